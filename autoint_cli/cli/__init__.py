@@ -1,0 +1,1 @@
+"""Thin command-line entry points: each module wires a library function to flags."""
