@@ -94,7 +94,6 @@ def test_conditioning_inputs_have_no_tangent_streams():
     t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
     point = Sum(o, Product(t, d))
     body = Sequential(point, PositionalEncoding(3, 3), mlp(21, 1, width=16, layers=3))
-    net = IntegralNetwork(body, 7).double()
     x = torch.randn(11, 7, dtype=torch.float64)
     jet = point(Jet.from_input(x, (0,)))
     assert jet.masks == (0, 1)
