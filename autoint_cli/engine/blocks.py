@@ -21,7 +21,7 @@ from torch import nn
 
 from .functions import Cosine, ElementwiseFunction, Sine, make_activation
 from .jet import Jet, faa_di_bruno_terms, leibniz_terms, union_masks
-from .ops import jet_elementwise, jet_linear
+from .ops import jet_act_linear, jet_elementwise, jet_linear
 
 
 class Block(nn.Module):
@@ -77,6 +77,15 @@ class Linear(Block):
             out = nn.functional.linear(jet.primal, self.weight, self.bias)
             return Jet(out.unsqueeze(0), (0,))
         return Jet(jet_linear(jet.data, self.weight, self.bias), jet.masks)
+
+    def after_activation(self, fn: ElementwiseFunction, jet: Jet) -> Jet:
+        """``self(Activation(fn)(jet))`` in one op that keeps only ``jet`` for the backward."""
+        if jet.masks == (0,):
+            return self(map_elementwise(fn, jet))
+        if jet.features != self.in_features:
+            raise ValueError(f"Linear expects {self.in_features} features, got {jet.features}")
+        masks = tuple(m for m, _ in faa_di_bruno_terms(jet.masks))
+        return Jet(jet_act_linear(fn, jet.data, jet.masks, self.weight, self.bias), masks)
 
     def extra_repr(self) -> str:
         return f"{self.in_features}, {self.out_features}, bias={self.bias is not None}"
@@ -177,8 +186,16 @@ class Sequential(Block):
         self.blocks = nn.ModuleList(blocks)
 
     def forward(self, jet: Jet) -> Jet:
-        for block in self.blocks:
-            jet = block(jet)
+        blocks, i = self.blocks, 0
+        while i < len(blocks):
+            block = blocks[i]
+            following = blocks[i + 1] if i + 1 < len(blocks) else None
+            if isinstance(block, Activation) and isinstance(following, Linear):
+                jet = following.after_activation(block.fn, jet)  # fused: saves less memory
+                i += 2
+            else:
+                jet = block(jet)
+                i += 1
         return jet
 
 

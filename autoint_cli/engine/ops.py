@@ -12,6 +12,8 @@ matrix units) and the elementwise derivative formulas in float32.
 
 from __future__ import annotations
 
+import os
+
 import torch
 from torch import Tensor
 
@@ -26,28 +28,37 @@ def _compute_dtype(x: Tensor) -> torch.dtype:
     return x.dtype
 
 
+def _linear_forward(x: Tensor, weight: Tensor, bias: Tensor | None) -> tuple[Tensor, Tensor]:
+    """All streams of ``x`` [k, *batch, in] times Wᵀ in one matmul, bias on stream 0 only.
+
+    Returns the output [k, *batch, out] and the weight in the compute dtype.
+    """
+    k, fin, fout = x.shape[0], x.shape[-1], weight.shape[0]
+    dt = _compute_dtype(x)
+    with torch.autocast(x.device.type, enabled=False):
+        flat = x.to(dt).contiguous().view(k, -1, fin)
+        w = weight.to(dt)
+        rows = flat.shape[1]
+        out = torch.empty(k, rows, fout, dtype=dt, device=x.device)
+        if bias is None:
+            torch.mm(flat.view(-1, fin), w.t(), out=out.view(-1, fout))
+        else:
+            torch.addmm(bias.to(dt), flat[0], w.t(), out=out[0])
+            if k > 1:
+                torch.mm(flat[1:].reshape(-1, fin), w.t(), out=out[1:].view(-1, fout))
+    return out.view(*x.shape[:-1], fout), w
+
+
 class _JetLinear(torch.autograd.Function):
     """All streams times Wᵀ in one matmul; the bias goes to the primal stream only."""
 
     @staticmethod
     def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
-        k, fin, fout = x.shape[0], x.shape[-1], weight.shape[0]
-        dt = _compute_dtype(x)
-        with torch.autocast(x.device.type, enabled=False):
-            xc = x.to(dt).contiguous()
-            w = weight.to(dt)
-            flat = xc.view(k, -1, fin)
-            rows = flat.shape[1]
-            out = torch.empty(k, rows, fout, dtype=dt, device=x.device)
-            if bias is None:
-                torch.mm(flat.view(-1, fin), w.t(), out=out.view(-1, fout))
-            else:
-                torch.addmm(bias.to(dt), flat[0], w.t(), out=out[0])
-                if k > 1:
-                    torch.mm(flat[1:].reshape(-1, fin), w.t(), out=out[1:].view(-1, fout))
+        out, w = _linear_forward(x, weight, bias)
+        xc = x.to(w.dtype).contiguous()
         ctx.save_for_backward(xc, w)
-        ctx.meta = (x.dtype, weight.dtype, bias is not None, rows)
-        return out.view(*x.shape[:-1], fout)
+        ctx.meta = (x.dtype, weight.dtype, bias is not None, out[0].numel() // out.shape[-1])
+        return out
 
     @staticmethod
     def backward(ctx, grad: Tensor):
@@ -67,10 +78,10 @@ class _JetLinear(torch.autograd.Function):
 
 def elementwise_streams(fn: ElementwiseFunction, z: Tensor, masks: tuple[int, ...]) -> Tensor:
     """Apply ``fn`` to the jet ``(z, masks)`` by Faà di Bruno (plain tensor ops, autograd-able)."""
-    terms = faa_di_bruno_terms(masks)
     if masks == (0, 1):  # the 1-D hot path: (f(z), f'(z)·ż)
         f0, f1 = fn.derivatives(z[0], 1)
         return torch.stack((f0, f1 * z[1]))
+    terms = faa_di_bruno_terms(masks)
     order = max(k for _, ts in terms for k, _ in ts)
     d = fn.derivatives(z[0], order)
     index = {m: i for i, m in enumerate(masks)}
@@ -86,6 +97,51 @@ def elementwise_streams(fn: ElementwiseFunction, z: Tensor, masks: tuple[int, ..
     return torch.stack(outs)
 
 
+def _lowp(z: Tensor) -> bool:
+    return z.dtype in (torch.bfloat16, torch.float16)
+
+
+def _jet1_forward(fn: ElementwiseFunction, z: Tensor) -> Tensor:
+    """1-D jet ``z`` [2, ...] → ``(f(z0), f'(z0)·z1)`` [2, ...], computed in float32 or wider."""
+    zf = z.float() if _lowp(z) else z
+    f0, f1 = fn.derivatives(zf[0], 1)
+    return torch.stack((f0, f1 * zf[1])).to(z.dtype)
+
+
+def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
+    """Vector-Jacobian product of `_jet1_forward` with ``g`` [2, ...], and its output again.
+
+    ``∂L/∂z0 = g0 f' + g1 f'' z1``, ``∂L/∂z1 = g1 f'``.
+    """
+    zf = z.float() if _lowp(z) else z
+    gf = g.float() if _lowp(g) else g
+    f0, f1, f2 = fn.derivatives(zf[0], 2)
+    gz = torch.stack((gf[0] * f1 + gf[1] * f2 * zf[1], gf[1] * f1)).to(z.dtype)
+    return gz, torch.stack((f0, f1 * zf[1])).to(z.dtype)
+
+
+# Fused kernels: torch.compile turns each of the two functions above into one loop over memory
+# (eager runs ~6-15 separate elementwise passes). Off by default: compiling costs seconds once
+# per process, worth it for training, not for a quick test.
+_COMPILE = {"enabled": os.environ.get("AUTOINT_COMPILE", "0") == "1"}
+
+
+def set_compiled_kernels(enabled: bool) -> None:
+    """Use torch.compile-fused elementwise jet kernels (also ``AUTOINT_COMPILE=1``)."""
+    _COMPILE["enabled"] = bool(enabled)
+
+
+def _kernels(fn: ElementwiseFunction):
+    if not _COMPILE["enabled"]:
+        return _jet1_forward, _jet1_backward
+    compiled = getattr(fn, "_compiled_kernels", None)
+    if compiled is None:
+        opts = {"dynamic": True}
+        compiled = (torch.compile(_jet1_forward, **opts), torch.compile(_jet1_backward, **opts))
+        fn._compiled_kernels = compiled
+    return compiled
+
+
 class _JetElementwise(torch.autograd.Function):
     """Elementwise map of a jet; saves the input streams and recomputes the formulas backward."""
 
@@ -94,18 +150,62 @@ class _JetElementwise(torch.autograd.Function):
         ctx.fn, ctx.masks = fn, masks
         ctx.save_for_backward(z)
         with torch.autocast(z.device.type, enabled=False):
-            zf = z.float() if z.dtype in (torch.bfloat16, torch.float16) else z
+            if masks == (0, 1):
+                return _kernels(fn)[0](fn, z)
+            zf = z.float() if _lowp(z) else z
             return elementwise_streams(fn, zf, masks).to(z.dtype)
 
     @staticmethod
     def backward(ctx, grad: Tensor):
         (z,) = ctx.saved_tensors
-        with torch.enable_grad(), torch.autocast(z.device.type, enabled=False):
-            zf = z.detach().float() if z.dtype in (torch.bfloat16, torch.float16) else z.detach()
+        return _elementwise_vjp(ctx.fn, ctx.masks, z, grad)[0], None, None
+
+
+def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor) -> tuple[Tensor, Tensor]:
+    """(∂L/∂z, f(z) jet) for the elementwise map of the jet ``(z, masks)``."""
+    with torch.autocast(z.device.type, enabled=False):
+        if masks == (0, 1):
+            return _kernels(fn)[1](fn, z, grad)
+        with torch.enable_grad():
+            zf = z.detach().float() if _lowp(z) else z.detach()
             zf.requires_grad_(True)
-            out = elementwise_streams(ctx.fn, zf, ctx.masks)
+            out = elementwise_streams(fn, zf, masks)
             (gz,) = torch.autograd.grad(out, zf, grad.to(out.dtype))
-        return gz.to(z.dtype), None, None
+        return gz.to(z.dtype), out.detach().to(z.dtype)
+
+
+class _JetActLinear(torch.autograd.Function):
+    """``Linear(f(z))`` on jets, saving only the pre-activation streams ``z``.
+
+    The activated streams are recomputed in the backward pass (needed for ∂L/∂W), together with
+    the chain-rule factors, so a hidden layer keeps one stacked tensor alive instead of two.
+    """
+
+    @staticmethod
+    def forward(ctx, z, weight, bias, fn: ElementwiseFunction, masks: tuple[int, ...]):
+        ctx.fn, ctx.masks = fn, masks
+        with torch.autocast(z.device.type, enabled=False):
+            if masks == (0, 1):
+                a = _kernels(fn)[0](fn, z)
+            else:
+                zf = z.float() if _lowp(z) else z
+                a = elementwise_streams(fn, zf, masks).to(z.dtype)
+        out, w = _linear_forward(a, weight, bias)
+        ctx.save_for_backward(z, w)
+        ctx.meta = (weight.dtype, bias is not None, a.dtype)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        z, w = ctx.saved_tensors
+        w_dtype, has_bias, a_dtype = ctx.meta
+        fout, fin = w.shape
+        g = grad.to(w.dtype).reshape(grad.shape[0], -1, fout)
+        ga = (g.view(-1, fout) @ w).view(grad.shape[0], *z.shape[1:])  # streams of f(z)
+        gz, a = _elementwise_vjp(ctx.fn, ctx.masks, z, ga.to(z.dtype))
+        gw = (g.view(-1, fout).t() @ a.to(w.dtype).reshape(-1, fin)).to(w_dtype)
+        gb = g[0].sum(0).to(w_dtype) if has_bias else None
+        return gz, gw, gb, None, None
 
 
 def jet_linear(data: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
@@ -117,3 +217,9 @@ def jet_elementwise(fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...
     """``fn`` applied to the jet ``(data, masks)``; the output masks are those of
     ``faa_di_bruno_terms(masks)``."""
     return _JetElementwise.apply(data, fn, masks)
+
+
+def jet_act_linear(fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...],
+                   weight: Tensor, bias: Tensor | None) -> Tensor:
+    """``Linear(fn(jet))`` fused so that only the pre-activation streams are saved."""
+    return _JetActLinear.apply(data, weight, bias, fn, masks)

@@ -1,0 +1,55 @@
+"""The memory-lean autograd Functions: fused Activation→Linear and compiled kernels."""
+
+import torch
+
+from autoint_cli.engine import IntegralNetwork, mlp
+from autoint_cli.engine.blocks import Activation, Linear, Sequential
+from autoint_cli.engine.ops import set_compiled_kernels
+
+
+def param_grads(net, x, dims):
+    net.zero_grad()
+    out = net.grad(x, dims)
+    out.pow(2).sum().backward()
+    return out.detach(), [p.grad.clone() for p in net.parameters()]
+
+
+def test_fused_activation_linear_equals_unfused():
+    torch.manual_seed(0)
+    fused = IntegralNetwork(mlp(3, 2, width=8, layers=3, activation="tanh"), 3).double()
+    # The same layers, but each Activation wrapped so Sequential cannot fuse it with the Linear.
+    blocks = list(fused.body.blocks)
+    unfused = IntegralNetwork(
+        Sequential(*[Sequential(b) if isinstance(b, Activation) else b for b in blocks]), 3
+    ).double()
+    x = torch.randn(10, 3, dtype=torch.float64)
+    for dims in [(0,), (0, 2)]:
+        a, ga = param_grads(fused, x, dims)
+        b, gb = param_grads(unfused, x, dims)
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+        for u, v in zip(ga, gb, strict=True):
+            torch.testing.assert_close(u, v, rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_kernels_match_eager():
+    torch.manual_seed(0)
+    net = IntegralNetwork(mlp(4, 1, width=16, layers=3, activation="swish"), 4)
+    x = torch.randn(33, 4)
+    eager = param_grads(net, x, (1,))
+    set_compiled_kernels(True)
+    try:
+        compiled = param_grads(net, x, (1,))
+        compiled_other_shape = net.grad(torch.randn(7, 4), (1,))  # dynamic shapes: no failure
+    finally:
+        set_compiled_kernels(False)
+    torch.testing.assert_close(compiled[0], eager[0], rtol=1e-5, atol=1e-6)
+    for u, v in zip(compiled[1], eager[1], strict=True):
+        torch.testing.assert_close(u, v, rtol=1e-4, atol=1e-6)
+    assert compiled_other_shape.shape == (7, 1)
+
+
+def test_linear_bias_only_on_primal():
+    lin = Linear(2, 3)
+    net = IntegralNetwork(lin, 2)
+    x = torch.randn(5, 2)
+    torch.testing.assert_close(net.grad(x, 0), lin.weight[:, 0].expand(5, 3))
