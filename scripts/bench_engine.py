@@ -11,9 +11,10 @@ Variants (each measured in its own process, so peak memory is its own):
             step is 2× this)
 
 Each step is forward + backward + Adam step on an MSE loss. Prints ms/step (the fastest timed
-step over all rounds: robust to other load on the machine), peak memory (RSS high-water mark above
-the RSS before the first full-size step; kernels are compiled on a tiny batch before that) and the ratios. The explicit variants use the
-torch.compile-fused elementwise kernels (`--eager` for the plain eager kernels).
+step over all rounds: robust to other load on the machine), peak memory (RSS high-water mark
+above the RSS before the first full-size step; kernels are compiled on a tiny batch before
+that) and the ratios. The explicit variants use the torch.compile-fused elementwise kernels
+(`--eager` for the plain eager kernels).
 
     python scripts/bench_engine.py                 # paper size (117 → 10×256 Swish → 1)
     python scripts/bench_engine.py --sizes tiny --batches 8192

@@ -219,7 +219,12 @@ def jet_elementwise(fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...
     return _JetElementwise.apply(data, fn, masks)
 
 
-def jet_act_linear(fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...],
-                   weight: Tensor, bias: Tensor | None) -> Tensor:
+def jet_act_linear(
+    fn: ElementwiseFunction,
+    data: Tensor,
+    masks: tuple[int, ...],
+    weight: Tensor,
+    bias: Tensor | None,
+) -> Tensor:
     """``Linear(fn(jet))`` fused so that only the pre-activation streams are saved."""
     return _JetActLinear.apply(data, weight, bias, fn, masks)

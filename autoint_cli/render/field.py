@@ -1,0 +1,215 @@
+"""The AutoInt radiance field: integral networks for density and colour along rays.
+
+Input of the integral networks, per point: ``[t, o (3), d (3), ω (6)]`` (13 features), where
+``x = o + t·d`` is encoded with a normalised positional encoding (10 bands → 63 features) and the
+ray-orientation code ω with 4 bands (→ 54), 117 features in all as in the paper. Only ``t`` is
+integrated; o, d and ω are conditioning inputs with no derivative streams.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from ..config import ConfigValueError
+from ..engine import (
+    ACTIVATIONS,
+    Concat,
+    IntegralNetwork,
+    PositionalEncoding,
+    Product,
+    Select,
+    Sequential,
+    Sum,
+    mlp,
+)
+from .compositing import composite, safe_divide, weights_from_optical_depth
+from .sampling import SamplingNetwork, stratified_samples, uniform_posts
+
+IN_FEATURES = 13  # t, o, d, ω
+
+
+@dataclass
+class FieldConfig:
+    n_sections: int = 32  # N: sections per ray (rendering evaluates Φ at the N+1 posts)
+    samples_per_section: int = 4  # K: grad-network samples per section in training
+    width: int = 256  # hidden width of each integral network
+    layers: int = 10  # Linear layers of each integral network
+    activation: str = "swish"  # activation of the integral networks
+    position_bands: int = 10  # normalised PE bands on x = o + t·d
+    orientation_bands: int = 4  # PE bands on the 6-D ray-orientation code (0: no view input)
+    shared_trunk: bool = False  # one network with 4 outputs instead of separate σ and colour
+    use_sampler: bool = True  # learn the section boundaries (else uniform posts)
+    sampler_width: int = 256  # hidden width of the sampling network
+    sampler_layers: int = 6  # Linear layers of the sampling network
+    min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
+    density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
+
+    def validate(self) -> None:
+        if not 1 <= self.n_sections <= 256:
+            raise ConfigValueError("n_sections", "must be in 1..256")
+        if self.samples_per_section < 1:
+            raise ConfigValueError("samples_per_section", "must be ≥ 1")
+        if not 0.0 <= self.min_section_width < 1.0:
+            raise ConfigValueError("min_section_width", "must be in [0, 1)")
+        if self.density_activation not in ("relu", "softplus"):
+            raise ConfigValueError("density_activation", "must be relu or softplus")
+        if self.activation not in ACTIVATIONS:
+            raise ConfigValueError("activation", f"must be one of {', '.join(ACTIVATIONS)}")
+
+
+def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
+    t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
+    position = Sequential(Sum(o, Product(t, d)), PositionalEncoding(3, cfg.position_bands))
+    features = 3 * (1 + 2 * cfg.position_bands)
+    if cfg.orientation_bands > 0:
+        orient = Sequential(
+            Select(list(range(7, 13))), PositionalEncoding(6, cfg.orientation_bands)
+        )
+        position = Concat(position, orient)
+        features += 6 * (1 + 2 * cfg.orientation_bands)
+    body = Sequential(position, mlp(features, out_features, cfg.width, cfg.layers, cfg.activation))
+    return IntegralNetwork(body, IN_FEATURES)
+
+
+@dataclass
+class Rays:
+    """A batch of rays. ``directions`` need not be unit length: t is measured in units of |d|
+    (unit directions for Blender/DeepVoxels, NDC directions for LLFF)."""
+
+    origins: Tensor  # [n_rays, 3]
+    directions: Tensor  # [n_rays, 3]
+    near: Tensor  # [n_rays]
+    far: Tensor  # [n_rays]
+    orientation: Tensor  # [n_rays, 6] ray-orientation code (zeros when unused)
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+    def __getitem__(self, idx) -> Rays:
+        return Rays(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+    def to(self, device) -> Rays:
+        return Rays(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
+
+
+class RadianceField(nn.Module):
+    """σ and colour integral networks plus an optional sampling network."""
+
+    def __init__(self, cfg: FieldConfig):
+        super().__init__()
+        cfg.validate()
+        self.cfg = cfg
+        if cfg.shared_trunk:
+            self.nets = nn.ModuleList([_integral_network(cfg, 4)])
+        else:
+            self.nets = nn.ModuleList([_integral_network(cfg, 1), _integral_network(cfg, 3)])
+        self.sampler = (
+            SamplingNetwork(
+                cfg.n_sections,
+                cfg.sampler_width,
+                cfg.sampler_layers,
+                min_width=cfg.min_section_width,
+            )
+            if cfg.use_sampler
+            else None
+        )
+
+    # -- posts -------------------------------------------------------------------------------
+    def posts(self, rays: Rays, n_sections: int | None = None) -> Tensor:
+        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N for uniform posts."""
+        if self.sampler is not None and n_sections in (None, self.cfg.n_sections):
+            return self.sampler(rays.origins, rays.directions, rays.near, rays.far)
+        return uniform_posts(rays.near, rays.far, n_sections or self.cfg.n_sections)
+
+    @staticmethod
+    def _inputs(rays: Rays, t: Tensor) -> Tensor:
+        """Network inputs [n_rays, *s, 13] for distances ``t`` [n_rays, *s]."""
+        cond = torch.cat([rays.origins, rays.directions, rays.orientation], -1)
+        cond = cond.view(cond.shape[0], *([1] * (t.dim() - 1)), cond.shape[-1])
+        return torch.cat([t.unsqueeze(-1), cond.expand(*t.shape, cond.shape[-1])], -1)
+
+    def _evaluate(self, x: Tensor, grad: bool) -> Tensor:
+        """[..., 13] → [..., 4] (σ, r, g, b), from Φ (grad=False) or ∂Φ/∂t (grad=True)."""
+        outs = [net.grad(x, (0,)) if grad else net(x) for net in self.nets]
+        return torch.cat(outs, -1) if len(outs) > 1 else outs[0]
+
+    def _density(self, sigma: Tensor) -> Tensor:
+        if self.cfg.density_activation == "relu":
+            return torch.relu(sigma)
+        return nn.functional.softplus(sigma)
+
+    # -- training: grad networks sampled inside sections --------------------------------------
+    def render_grad(
+        self,
+        rays: Rays,
+        background=None,
+        generator: torch.Generator | None = None,
+        jitter: bool = True,
+        samples_per_section: int | None = None,
+    ) -> dict[str, Tensor]:
+        """Render with the grad networks (the training path, supplement Eq. 8–12 and 15).
+
+        Per section: mean of K stratified samples of σ̃ and c̃, then σ̄ = relu(mean σ̃),
+        c̄ = sigmoid(mean c̃), τ = σ̄·δ with δ the exact section length from the posts.
+        Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1].
+        """
+        k = samples_per_section or self.cfg.samples_per_section
+        posts = self.posts(rays)
+        t = stratified_samples(posts, k, generator, jitter)  # [n_rays, N, K]
+        mean = self._evaluate(self._inputs(rays, t), grad=True).mean(-2)  # [n_rays, N, 4]
+        delta = posts[:, 1:] - posts[:, :-1]
+        tau = self._density(mean[..., 0]) * delta
+        w, t_end = weights_from_optical_depth(tau)
+        out = composite(
+            w, torch.sigmoid(mean[..., 1:]), t_end, background, 0.5 * (posts[:, 1:] + posts[:, :-1])
+        )
+        out["posts"] = posts
+        return out
+
+    # -- rendering: integral networks at the posts only ---------------------------------------
+    def render_integral(
+        self,
+        rays: Rays,
+        background=None,
+        n_sections: int | None = None,
+        dtype: torch.dtype | None = None,
+    ) -> dict[str, Tensor]:
+        """Render with the integral networks: Φ at the N+1 posts, sections by ΔΦ.
+
+        The optical depth of a section is ΔΦσ itself (relu-clamped; the number of negative
+        ΔΦσ is returned as ``negative_sections``); its colour is sigmoid(ΔΦc/δ). ``dtype``:
+        evaluate Φ in another precision (float64 removes the cancellation in ΔΦ).
+        Returns rgb, acc, depth, posts, negative_sections and evals_per_ray.
+        """
+        posts = self.posts(rays, n_sections)
+        x = self._inputs(rays, posts)
+        if dtype is not None:
+            from ..engine import evaluate
+
+            phi = torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
+        else:
+            phi = self._evaluate(x, grad=False)  # [n_rays, N+1, 4]
+        dphi = (phi[:, 1:] - phi[:, :-1]).to(posts.dtype)
+        delta = posts[:, 1:] - posts[:, :-1]
+        if self.cfg.density_activation == "relu":
+            tau = torch.relu(dphi[..., 0])
+        else:
+            tau = nn.functional.softplus(safe_divide(dphi[..., 0], delta)) * delta
+        w, t_end = weights_from_optical_depth(tau)
+        out = composite(
+            w,
+            torch.sigmoid(safe_divide(dphi[..., 1:], delta.unsqueeze(-1))),
+            t_end,
+            background,
+            0.5 * (posts[:, 1:] + posts[:, :-1]),
+        )
+        out["posts"] = posts
+        out["negative_sections"] = (dphi[..., 0] < 0).sum()
+        out["evals_per_ray"] = torch.tensor(
+            posts.shape[-1] * len(self.nets)
+            + (self.sampler is not None and n_sections in (None, self.cfg.n_sections))
+        )
+        return out

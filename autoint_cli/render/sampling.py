@@ -1,0 +1,98 @@
+"""Section boundaries (posts) along rays and samples inside sections.
+
+The sampling network of the paper (supplement §3) predicts the N section lengths of each ray
+from its encoded origin and direction; it is run once per ray and learns only through the
+rendering loss (gradients reach it through the sample positions and the section lengths).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def posts_from_fractions(frac: Tensor, near: Tensor, far: Tensor, min_width: float) -> Tensor:
+    """Monotone posts spanning exactly [near, far].
+
+    frac: Tensor  # [n_rays, N], positive, summing to 1 along the last axis
+    near, far: Tensor  # [n_rays]
+    min_width: each section gets at least this fraction of (far − near)/N
+    Returns posts [n_rays, N+1] with posts[:, 0] = near and posts[:, -1] = far exactly. A ray
+    with near ≥ far gets N zero-length sections at near.
+    """
+    n = frac.shape[-1]
+    length = (far - near).clamp_min(0.0).unsqueeze(-1)  # [n_rays, 1]
+    widths = length * (min_width / n + (1.0 - min_width) * frac)
+    posts = torch.cat([torch.zeros_like(length), torch.cumsum(widths, -1)], -1)
+    posts = near.unsqueeze(-1) + posts
+    end = torch.maximum(near, far).unsqueeze(-1)
+    return torch.cat([posts[..., :-1].minimum(end), end], -1)
+
+
+def uniform_posts(near: Tensor, far: Tensor, n_sections: int) -> Tensor:
+    """Equal sections: posts [n_rays, N+1] from near [n_rays] and far [n_rays]."""
+    frac = torch.full(
+        (near.shape[0], n_sections), 1.0 / n_sections, dtype=near.dtype, device=near.device
+    )
+    return posts_from_fractions(frac, near, far, 0.0)
+
+
+def stratified_samples(
+    posts: Tensor, per_section: int, generator: torch.Generator | None = None, jitter: bool = True
+) -> Tensor:
+    """``per_section`` stratified samples inside every section.
+
+    posts: Tensor  # [n_rays, N+1]
+    Returns t [n_rays, N, K]: t = t_i + (k + u)/K · (t_{i+1} − t_i), u ~ U[0, 1) (u = ½ when
+    ``jitter`` is off). Differentiable with respect to the posts.
+    """
+    lo, width = posts[..., :-1], posts[..., 1:] - posts[..., :-1]
+    shape = (*lo.shape, per_section)
+    if jitter:
+        dev = generator.device if generator is not None else posts.device
+        u = torch.rand(shape, generator=generator, dtype=posts.dtype, device=dev).to(posts.device)
+    else:
+        u = torch.full(shape, 0.5, device=posts.device, dtype=posts.dtype)
+    k = torch.arange(per_section, device=posts.device, dtype=posts.dtype)
+    return lo.unsqueeze(-1) + (k + u) / per_section * width.unsqueeze(-1)
+
+
+def encode(x: Tensor, bands: int) -> Tensor:
+    """Unnormalised positional encoding [x, sin(2^k x), cos(2^k x)]: [..., d] → [..., d(1+2L)]."""
+    freqs = 2.0 ** torch.arange(bands, device=x.device, dtype=x.dtype)
+    scaled = (x.unsqueeze(-2) * freqs[:, None]).flatten(-2)
+    return torch.cat([x, torch.sin(scaled), torch.cos(scaled)], -1)
+
+
+class SamplingNetwork(nn.Module):
+    """Predicts section fractions of each ray from PE(d) ⊕ PE(o) (5 bands: 66 features).
+
+    ReLU MLP (official: 6 Linear layers of width 256). The last layer starts at zero, so training
+    starts from uniform sections. Fractions are a softmax, so posts are monotone by construction.
+    """
+
+    def __init__(
+        self,
+        n_sections: int,
+        width: int = 256,
+        layers: int = 6,
+        bands: int = 5,
+        min_width: float = 0.05,
+    ):
+        super().__init__()
+        self.n_sections, self.bands, self.min_width = n_sections, bands, min_width
+        dims = [6 * (1 + 2 * bands)] + [width] * (layers - 1) + [n_sections]
+        mods: list[nn.Module] = []
+        for i in range(layers):
+            mods.append(nn.Linear(dims[i], dims[i + 1]))
+            if i < layers - 1:
+                mods.append(nn.ReLU())
+        self.mlp = nn.Sequential(*mods)
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, origins: Tensor, directions: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        """origins, directions [n_rays, 3]; near, far [n_rays] → posts [n_rays, N+1]."""
+        feats = torch.cat([encode(directions, self.bands), encode(origins, self.bands)], -1)
+        frac = torch.softmax(self.mlp(feats), dim=-1)
+        return posts_from_fractions(frac, near, far, self.min_width)

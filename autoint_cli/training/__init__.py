@@ -1,0 +1,1 @@
+"""Training and rendering runs: configs, checkpoints, the optimisation loop."""

@@ -1,0 +1,83 @@
+"""The run configuration: what `autoint train` reads from YAML and saves in the run folder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field as _field
+
+from ..config import ConfigValueError
+from ..render.field import FieldConfig
+
+
+@dataclass
+class DataConfig:
+    path: str = "builtin"  # scene folder, or 'builtin' for the procedural scene
+    format: str = "auto"  # auto, blender, llff or deepvoxels
+    factor: int = 1  # image downscale factor (Blender 800 → 100 is 8; LLFF 8 is 504×378)
+    background: str = "white"  # Blender compositing: white, black or none
+    test_every: int = 1  # evaluate on every k-th test view
+    val_views: int = 1  # validation views rendered at each validation step
+    builtin_size: int = 48  # built-in scene: image size in pixels
+    builtin_views: int = 24  # built-in scene: number of training views
+
+    def validate(self) -> None:
+        if self.factor < 1:
+            raise ConfigValueError("factor", "must be ≥ 1")
+        if self.background not in ("white", "black", "none"):
+            raise ConfigValueError("background", "must be white, black or none")
+        if self.test_every < 1:
+            raise ConfigValueError("test_every", "must be ≥ 1")
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 2000  # optimisation steps
+    rays_per_step: int = 1024  # rays per step (Blender: 4096 in the paper)
+    chunk: int = 1024  # rays per forward/backward pass; gradients accumulate over chunks
+    lr: float = 5e-4  # Adam learning rate
+    lr_decay_gamma: float = 0.1  # learning rate multiplier reached after lr_decay_steps
+    lr_decay_steps: int = 0  # exponential decay horizon (0: the whole run)
+    seed: int = 0  # seeds weights, ray sampling and stratified samples
+    precision: str = "fp32"  # fp32 or bf16 (autocast for the grad networks)
+    fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
+    log_every: int = 25  # steps between progress updates
+    val_every: int = 500  # steps between validation renders (integral mode); 0: never
+    ckpt_every: int = 500  # steps between checkpoints (and one at the end)
+    keep_checkpoints: int = 3  # newest checkpoints kept
+
+    def validate(self) -> None:
+        for key in ("steps", "rays_per_step", "chunk"):
+            if getattr(self, key) < 1:
+                raise ConfigValueError(key, "must be ≥ 1")
+        if self.lr <= 0:
+            raise ConfigValueError("lr", "must be > 0")
+        if not 0 < self.lr_decay_gamma <= 1:
+            raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigValueError("precision", "must be fp32 or bf16")
+
+
+@dataclass
+class RenderConfig:
+    chunk: int = 8192  # rays per integral-mode rendering pass
+    fps: int = 30  # frame rate of rendered videos
+    precision: str = "fp32"  # fp32 or fp64 evaluation of Φ at the posts
+
+    def validate(self) -> None:
+        if self.precision not in ("fp32", "fp64"):
+            raise ConfigValueError("precision", "must be fp32 or fp64")
+
+
+@dataclass
+class RunConfig:
+    name: str = "run"  # run folder name under runs/
+    model: str = "autoint"  # the model: autoint
+    device: str = "auto"  # auto, cpu, cuda, cuda:k or mps
+    data: DataConfig = _field(default_factory=DataConfig)  # the scene
+    field: FieldConfig = _field(default_factory=FieldConfig)  # the radiance field
+    train: TrainConfig = _field(default_factory=TrainConfig)  # optimisation
+    render: RenderConfig = _field(default_factory=RenderConfig)  # integral-mode rendering
+
+    def validate(self) -> None:
+        if self.model != "autoint":
+            raise ConfigValueError("model", "must be autoint")
