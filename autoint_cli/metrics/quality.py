@@ -1,0 +1,95 @@
+"""PSNR and SSIM on [0, 1] images, with the field's protocol (NeRF / tf.image.ssim).
+
+Example::
+
+    psnr(pred, gt)   # 10·log10(1 / MSE); identical images give math.inf
+    ssim(pred, gt)   # as tf.image.ssim(pred, gt, max_val=1.0), averaged over channels
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from skimage.metrics import structural_similarity
+
+PSNR_PROTOCOL = "PSNR = 10·log10(1/MSE) on [0, 1] images, per view, mean over views (identical: ∞)"
+SSIM_PROTOCOL = (
+    "SSIM as tf.image.ssim: 11×11 Gaussian window, σ=1.5, K1=0.01, K2=0.03, per channel, "
+    "averaged (scikit-image structural_similarity, gaussian_weights=True, "
+    "use_sample_covariance=False, data_range=1)"
+)
+
+# Values a float render may overshoot [0, 1] by through rounding before it counts as an error.
+_RANGE_SLACK = 1e-6
+
+
+def as_unit_image(img, name: str = "image") -> np.ndarray:
+    """``img`` as float64 in [0, 1]: uint8 is divided by 255, floats must already be in range.
+
+    img: array-like  # [H, W, C] or [H, W]; uint8 or float in [0, 1]
+    """
+    a = np.asarray(img)
+    if a.dtype == np.uint8:
+        return a.astype(np.float64) / 255.0
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: dtype {a.dtype} is not numeric")
+    a = a.astype(np.float64)
+    if a.size and (
+        not np.all(np.isfinite(a)) or a.min() < -_RANGE_SLACK or a.max() > 1 + _RANGE_SLACK
+    ):
+        raise ValueError(
+            f"{name}: values in [{np.nanmin(a):.4g}, {np.nanmax(a):.4g}] are not a [0, 1] image "
+            "(clip renders to [0, 1] first)"
+        )
+    return np.clip(a, 0.0, 1.0)
+
+
+def _pair(pred, gt) -> tuple[np.ndarray, np.ndarray]:
+    p, g = as_unit_image(pred, "pred"), as_unit_image(gt, "gt")
+    if p.shape != g.shape:
+        raise ValueError(f"pred {p.shape} and gt {g.shape} differ in shape")
+    if p.ndim not in (2, 3) or min(p.shape[:2]) == 0:
+        raise ValueError(f"images of shape {p.shape}: want [H, W] or [H, W, C]")
+    return p, g
+
+
+def psnr(pred, gt) -> float:
+    """Peak signal-to-noise ratio in dB for images on [0, 1]; ``math.inf`` when identical.
+
+    pred, gt: np.ndarray  # [H, W, 3] (or [H, W]) in [0, 1], same shape
+
+    Example: ``psnr(np.full((2, 2), 0.5), np.full((2, 2), 0.6))`` is 20.0 dB (MSE 0.01), up to
+    rounding.
+    """
+    p, g = _pair(pred, gt)
+    mse = float(np.mean((p - g) ** 2))
+    if mse == 0.0:
+        return math.inf
+    return -10.0 * math.log10(mse)
+
+
+def ssim(pred, gt) -> float:
+    """Structural similarity exactly as ``tf.image.ssim(pred, gt, max_val=1.0)``.
+
+    11×11 Gaussian window (σ=1.5), K1=0.01, K2=0.03, population covariances, statistics over the
+    valid (un-padded) window positions only, mean over pixels then channels.
+
+    pred, gt: np.ndarray  # [H, W, 3] (or [H, W]) in [0, 1], H and W at least 11
+    """
+    p, g = _pair(pred, gt)
+    if min(p.shape[:2]) < 11:
+        raise ValueError(f"images of shape {p.shape}: SSIM's 11×11 window needs H, W >= 11")
+    return float(
+        structural_similarity(
+            p,
+            g,
+            gaussian_weights=True,
+            sigma=1.5,
+            use_sample_covariance=False,
+            data_range=1.0,
+            K1=0.01,
+            K2=0.03,
+            channel_axis=-1 if p.ndim == 3 else None,
+        )
+    )
