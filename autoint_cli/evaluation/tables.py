@@ -1,0 +1,334 @@
+"""Per-scene tables in the paper's layout, as Markdown, LaTeX and rich; optionally beside the paper.
+
+Scenes are columns (the paper's order where it knows them), one row per method/N, a block each
+for PSNR ↑, SSIM ↑ and LPIPS ↓, and a mean column (over the columns shown; "—" where a row lacks a
+scene). With ``compare_paper=True`` each of the user's rows whose label matches a published row
+("AutoInt N=8", "NeRF", ...) is followed by the published row and the difference (ours − paper),
+and the other published rows follow. Every rendering ends with its protocol.
+
+Example::
+
+    protocol = EvalProtocol.blender(views=200, resolution="800×800", lpips_net="alex")
+    tables = scene_tables(scene_metrics, compare_paper=True)
+    print(to_markdown(tables, protocol))
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from importlib import resources
+
+from ..metrics.lpips_metric import lpips_protocol
+from ..metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
+from .records import SceneMetrics, row_label
+
+METRICS = ("psnr", "ssim", "lpips")
+HEADERS = {"psnr": "PSNR ↑", "ssim": "SSIM ↑", "lpips": "LPIPS ↓"}
+DIGITS = {"psnr": 2, "ssim": 3, "lpips": 3}
+MISSING = "—"
+
+
+@lru_cache(maxsize=1)
+def paper_tables() -> dict:
+    """The published rows shipped with autoint (``paper_tables.json``), with their ``source``."""
+    text = resources.files(__package__).joinpath("paper_tables.json").read_text("utf-8")
+    return json.loads(text)
+
+
+def scene_key(name: str) -> str:
+    """Case- and punctuation-free scene name: "T-Rex" and "trex" are the same scene."""
+    return re.sub(r"[^a-z0-9]", "", name.lower())
+
+
+def infer_dataset(scenes) -> str | None:
+    """ "blender" or "llff" when every scene is one of that paper table's, else None."""
+    keys = {scene_key(s) for s in scenes}
+    for name, d in paper_tables()["datasets"].items():
+        if keys and keys <= {scene_key(s) for s in d["scenes"]}:
+            return name
+    return None
+
+
+@dataclass(frozen=True)
+class EvalProtocol:
+    """What every table states: split, views, resolution, background, SSIM and LPIPS definitions."""
+
+    dataset: str  # "Blender", "LLFF", ...
+    split: str  # "test"
+    views: int | str  # 200, or "every 8th image"
+    resolution: str  # "800×800"
+    background: str  # "white"
+    lpips: str  # lpips_protocol(net) or "LPIPS unavailable: <reason>"
+    psnr: str = PSNR_PROTOCOL
+    ssim: str = SSIM_PROTOCOL
+
+    @classmethod
+    def blender(
+        cls, views: int = 200, resolution: str = "800×800", lpips_net: str = "alex"
+    ) -> EvalProtocol:
+        return cls("Blender", "test", views, resolution, "white", lpips_protocol(lpips_net))
+
+    def summary(self) -> str:
+        return (
+            f"{self.dataset}, {self.split} split, {self.views} views, {self.resolution}, "
+            f"{self.background} background"
+        )
+
+    def lines(self) -> list[str]:
+        return [f"Protocol: {self.summary()}.", f"{self.psnr}.", f"{self.ssim}.", f"{self.lpips}."]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Row:
+    label: str
+    values: dict[str, float | None]  # scene key -> value
+    kind: str = "ours"  # "ours", "paper" or "diff"
+
+
+@dataclass
+class MetricTable:
+    metric: str  # "psnr", "ssim" or "lpips"
+    scenes: list[str]  # display names, in column order
+    keys: list[str]  # scene_key of each column
+    rows: list[Row]
+    notes: list[str] = field(default_factory=list)  # e.g. "LPIPS unavailable: ..."
+    dataset: str | None = None  # the paper table compared with, if any
+
+    def mean(self, row: Row) -> float | None:
+        vals = [row.values.get(k) for k in self.keys]
+        if not vals or any(v is None for v in vals):
+            return None
+        return math.inf if any(math.isinf(v) for v in vals) else math.fsum(vals) / len(vals)
+
+    def cells(self, row: Row) -> list[float | None]:
+        """The row's values in column order, then its mean (for a diff row: the means' diff)."""
+        return [row.values.get(k) for k in self.keys] + [row.values.get("__mean__")]
+
+
+def scene_tables(
+    scenes: list[SceneMetrics], compare_paper: bool = False, dataset: str | None = None
+) -> list[MetricTable]:
+    """Three MetricTables (PSNR, SSIM, LPIPS) from per-scene records.
+
+    ``dataset`` ("blender" / "llff") picks the paper table to compare with; inferred from the
+    scene names when None.
+    """
+    paper = paper_tables()["datasets"]
+    dataset = dataset or infer_dataset(s.scene for s in scenes)
+    pd = paper.get(dataset) if dataset else None
+    display = {scene_key(n): n for n in (pd["scenes"] if pd else [])}
+    seen = list(dict.fromkeys(scene_key(s.scene) for s in scenes))
+    for s in scenes:
+        display.setdefault(scene_key(s.scene), s.scene)
+    order = [scene_key(n) for n in (pd["scenes"] if pd else [])]
+    keys = [k for k in order if k in seen] + [k for k in seen if k not in order]
+    labels = list(dict.fromkeys(_sort_labels(scenes)))
+
+    tables = []
+    for metric in METRICS:
+        rows, notes = [], []
+        published = {}
+        if compare_paper and pd:
+            published = {
+                label: {scene_key(sc): v for sc, v in vals.items()}
+                for label, vals in pd["metrics"][metric].items()
+            }
+        used = set()
+        for label in labels:
+            vals = {}
+            for s in scenes:
+                if s.label == label:
+                    vals[scene_key(s.scene)] = getattr(s, metric)
+                    if metric == "lpips" and s.lpips is None and s.lpips_note:
+                        notes.append(s.lpips_note)
+            rows.append(Row(label, vals))
+            match = next((p for p in published if p.lower() == label.lower()), None)
+            if match:
+                used.add(match)
+                rows.append(Row(f"{match} (paper)", published[match], "paper"))
+                rows.append(Row("Δ vs paper", {}, "diff"))
+        for p, vals in published.items():
+            if p not in used:
+                rows.append(Row(f"{p} (paper)", vals, "paper"))
+        names = [display[k] for k in keys]
+        table = MetricTable(metric, names, keys, rows, list(dict.fromkeys(notes)), dataset)
+        for i, row in enumerate(table.rows):
+            if row.kind != "diff":
+                row.values["__mean__"] = table.mean(row)
+            else:
+                ours, theirs = table.rows[i - 2], table.rows[i - 1]
+                row.values = {k: _diff(ours.values.get(k), theirs.values.get(k)) for k in keys}
+                row.values["__mean__"] = _diff(
+                    ours.values.get("__mean__"), theirs.values.get("__mean__")
+                )
+        tables.append(table)
+    return tables
+
+
+def _sort_labels(scenes: list[SceneMetrics]) -> list[str]:
+    """Methods in first-seen order, each method's N ascending (None first)."""
+    methods = list(dict.fromkeys(s.method for s in scenes))
+    pairs = {(s.method, s.sections) for s in scenes}
+    out = []
+    for m in methods:
+        ns = sorted((n for mm, n in pairs if mm == m), key=lambda n: (n is not None, n or 0))
+        out += [row_label(m, n) for n in ns]
+    return out
+
+
+def _diff(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or math.isinf(a) or math.isinf(b):
+        return None
+    return a - b
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def format_cell(value: float | None, metric: str, diff: bool = False, latex: bool = False) -> str:
+    """``25.10``, ``0.912``, ``+0.12`` / ``-0.99`` for differences, ∞, and "—" for missing."""
+    if value is None:
+        return "--" if latex else MISSING
+    if math.isinf(value):
+        return r"$\infty$" if latex else "∞"
+    d = DIGITS[metric]
+    text = f"{value:+.{d}f}" if diff else f"{value:.{d}f}"
+    return f"${text}$" if latex and diff else text
+
+
+def _paper_lines(tables: list[MetricTable]) -> list[str]:
+    if not tables or not any(r.kind == "paper" for t in tables for r in t.rows):
+        return []
+    p = paper_tables()["datasets"][tables[0].dataset]["protocol"]
+    views = f"{p['views']} views, " if p["views"] else ""
+    return [
+        f"Paper rows: {p['split']} split, {views}{p['resolution']}, {p['background']} "
+        f"background, LPIPS backbone {p['lpips_backbone']}; Δ = ours − paper. "
+        f"Source: {paper_tables()['source']}"
+    ]
+
+
+def _notes(tables: list[MetricTable]) -> list[str]:
+    return [n for t in tables for n in t.notes]
+
+
+def to_markdown(tables: list[MetricTable], protocol: EvalProtocol) -> str:
+    """The blocks as GitHub Markdown tables, then the notes and protocol lines."""
+    out = []
+    for t in tables:
+        out.append("| " + " | ".join([HEADERS[t.metric], *t.scenes, "mean"]) + " |")
+        out.append("|" + "---|" * (len(t.scenes) + 2))
+        for r in t.rows:
+            cells = [format_cell(v, t.metric, r.kind == "diff") for v in t.cells(r)]
+            out.append("| " + " | ".join([r.label, *cells]) + " |")
+        out.append("")
+    out += [*_notes(tables), *protocol.lines(), *_paper_lines(tables)]
+    return "\n".join(out).rstrip() + "\n"
+
+
+_LATEX = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "↑": r"$\uparrow$",
+    "↓": r"$\downarrow$",
+    "×": r"$\times$",
+    "σ": r"$\sigma$",
+    "∞": r"$\infty$",
+    "Δ": r"$\Delta$",
+    "·": r"$\cdot$",
+    "—": "--",
+    "–": "--",
+    "…": r"\ldots{}",
+}
+
+
+def latex_escape(text: str) -> str:
+    """Escape LaTeX specials and spell the few symbols the tables use as math."""
+    return "".join(_LATEX.get(c, c) for c in text)
+
+
+def to_latex(tables: list[MetricTable], protocol: EvalProtocol) -> str:
+    """One booktabs ``table`` with the three blocks; the protocol is its caption."""
+    ncol = len(tables[0].scenes) + 1 if tables else 1
+    out = [r"\begin{table}[t]", r"\centering", r"\begin{tabular}{l" + "c" * ncol + "}", r"\toprule"]
+    for i, t in enumerate(tables):
+        if i:
+            out.append(r"\midrule")
+        out.append(" & ".join(latex_escape(c) for c in [HEADERS[t.metric], *t.scenes, "mean"]))
+        out[-1] += r" \\"
+        out.append(r"\midrule")
+        for r in t.rows:
+            cells = [format_cell(v, t.metric, r.kind == "diff", latex=True) for v in t.cells(r)]
+            out.append(" & ".join([latex_escape(r.label), *cells]) + r" \\")
+    out.append(r"\bottomrule")
+    out.append(r"\end{tabular}")
+    caption = " ".join([*_notes(tables), *protocol.lines(), *_paper_lines(tables)])
+    out.append(r"\caption{" + latex_escape(caption) + "}")
+    out.append(r"\end{table}")
+    return "\n".join(out) + "\n"
+
+
+def to_rich(tables: list[MetricTable], protocol: EvalProtocol) -> list:
+    """One ``rich.table.Table`` per block, with the protocol summary and notes as its caption.
+
+    Print :meth:`EvalProtocol.lines` after them for the full protocol (render_rich_text does).
+    """
+    from rich.table import Table
+
+    out = []
+    for t in tables:
+        what = {"psnr": protocol.psnr, "ssim": protocol.ssim, "lpips": protocol.lpips}[t.metric]
+        caption = "\n".join([*t.notes, f"{protocol.summary()}; {what.split(' (')[0]}"])
+        rt = Table(title=HEADERS[t.metric], caption=caption, caption_justify="left")
+        rt.add_column("")
+        for name in [*t.scenes, "mean"]:
+            rt.add_column(name, justify="right")
+        for r in t.rows:
+            cells = [format_cell(v, t.metric, r.kind == "diff") for v in t.cells(r)]
+            style = {"paper": "dim", "diff": "italic"}.get(r.kind)
+            rt.add_row(r.label, *cells, style=style)
+        out.append(rt)
+    return out
+
+
+def render_rich_text(tables: list[MetricTable], protocol: EvalProtocol, width: int = 120) -> str:
+    """The rich tables as plain text (what the terminal shows, without colour)."""
+    from rich.console import Console
+
+    console = Console(width=width, record=True, color_system=None, file=_Null())
+    print_rich(tables, protocol, console)
+    return console.export_text()
+
+
+def print_rich(tables: list[MetricTable], protocol: EvalProtocol, console=None) -> None:
+    """Print the rich tables, then the full protocol and the paper's source, to ``console``."""
+    from rich.console import Console
+
+    console = console or Console()
+    for rt in to_rich(tables, protocol):
+        console.print(rt)
+    for line in [*protocol.lines(), *_paper_lines(tables)]:
+        console.print(line, highlight=False, soft_wrap=True)
+
+
+class _Null:
+    def write(self, _):
+        return 0
+
+    def flush(self):
+        pass
