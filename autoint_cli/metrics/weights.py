@@ -282,6 +282,9 @@ def save_backbone(state: dict[str, np.ndarray], net: str, path: Path, source: st
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, __source__=np.array(source), **state)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
