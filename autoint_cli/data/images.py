@@ -1,0 +1,171 @@
+"""Image files in and out: reading (imageio), integer-factor area downscaling (OpenImageIO's box
+filter), background compositing, and writing PNGs for the built-in scene.
+
+Every problem with a file becomes a one-line :class:`~autoint_cli.errors.UserError` that names
+the file, so loaders never leak a decoder traceback to the user.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import OpenImageIO as oiio
+
+from ..errors import UserError
+
+#: Extensions accepted as images when a loader lists a folder (case-insensitive), as NeRF's LLFF
+#: loader does (JPG/jpg/png) plus the obvious variants.
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
+
+# Background names accepted by the loaders: RGB value composited under the alpha, or None = keep
+# the alpha channel.
+BACKGROUNDS = {"white": 1.0, "black": 0.0, "none": None}
+
+
+def list_images(folder: Path) -> list[Path]:
+    """Image files of ``folder`` sorted by name (the LLFF/NeRF order)."""
+    return sorted(
+        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
+    )
+
+
+def read_image(path: Path) -> np.ndarray:
+    """Read one image as float32 in [0, 1], shape [H, W, C] with C in {1, 3, 4}.
+
+    8- and 16-bit integer files are divided by their maximum code value. A missing, unreadable or
+    truncated file raises ``UserError`` naming it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: image file not found")
+    try:
+        img = iio.imread(path)
+    except Exception as e:  # the decoders raise many types (OSError, SyntaxError, ValueError ...)
+        reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise UserError(f"{path}: cannot read image ({reason})") from None
+    if img.ndim == 2:
+        img = img[..., None]
+    if img.ndim != 3 or img.shape[-1] not in (1, 3, 4) or img.shape[0] == 0 or img.shape[1] == 0:
+        raise UserError(f"{path}: unsupported image shape {tuple(img.shape)}")
+    if np.issubdtype(img.dtype, np.integer):
+        return img.astype(np.float32) / np.float32(np.iinfo(img.dtype).max)
+    return np.clip(img.astype(np.float32), 0.0, 1.0)
+
+
+def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int]:
+    """Size after downscaling [H, W] by ``factor``; ``UserError`` if it does not divide both."""
+    if not isinstance(factor, int) or isinstance(factor, bool) or factor < 1:
+        raise UserError(f"{path}: downscale factor must be a positive integer, got {factor!r}")
+    h, w = hw
+    if h % factor or w % factor:
+        raise UserError(
+            f"{path}: downscale factor {factor} does not divide the image size {w}x{h} (W x H)"
+        )
+    return h // factor, w // factor
+
+
+def downscale(img: np.ndarray, factor: int) -> np.ndarray:
+    """Area (box-filter) downscale of [H, W, C] float32 by an integer factor that divides H and W.
+
+    Each output pixel is the exact mean of a ``factor``×``factor`` block (OpenImageIO's ``box``
+    filter at an integer ratio), so no aliasing and no blur beyond the block. Callers check the
+    factor first with :func:`check_factor`.
+    """
+    if factor == 1:
+        return img
+    h, w, c = img.shape
+    roi = oiio.ROI(0, w // factor, 0, h // factor, 0, 1, 0, c)
+    out = oiio.ImageBufAlgo.resize(oiio.ImageBuf(np.ascontiguousarray(img)), "box", roi=roi)
+    if out.has_error:
+        raise RuntimeError(f"OpenImageIO resize failed: {out.geterror()}")
+    return out.get_pixels(oiio.FLOAT).reshape(h // factor, w // factor, c)
+
+
+def composite(img: np.ndarray, background: float | None) -> np.ndarray:
+    """Composite straight-alpha RGBA [H, W, 4] over a constant ``background`` (NeRF:
+    ``rgb * a + bg * (1 - a)``); RGB images pass through; ``None`` keeps RGBA."""
+    if img.shape[-1] == 1:
+        img = np.repeat(img, 3, axis=-1)
+    if img.shape[-1] == 3:
+        if background is None:
+            return np.concatenate([img, np.ones_like(img[..., :1])], axis=-1)
+        return img
+    if background is None:
+        return img
+    rgb, a = img[..., :3], img[..., 3:]
+    return rgb * a + np.float32(background) * (1.0 - a)
+
+
+def prepare(img: np.ndarray, factor: int, background: float | None) -> np.ndarray:
+    """Composite then downscale: compositing is linear, so this equals compositing the
+    area-averaged *premultiplied* image, which is what a renderer integrating over the pixel
+    sees (resizing straight-alpha RGBA first, as NeRF's half_res path does, darkens/brightens
+    edges). With ``background=None`` the colour is averaged premultiplied and un-premultiplied
+    again, so RGBA output keeps straight alpha."""
+    if background is not None or img.shape[-1] != 4:
+        return downscale(composite(img, background), factor)
+    if factor == 1:
+        return img
+    a = img[..., 3:]
+    small = downscale(np.concatenate([img[..., :3] * a, a], axis=-1), factor)
+    rgb, a = small[..., :3], small[..., 3:]
+    rgb = np.where(a > 0, rgb / np.maximum(a, 1e-12), 0.0)
+    return np.concatenate([np.clip(rgb, 0.0, 1.0), a], axis=-1).astype(np.float32)
+
+
+def load_stack(
+    paths: Sequence[Path],
+    factor: int,
+    background: float | None,
+    source: Path | None = None,
+    fix: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> np.ndarray:
+    """Read, composite and downscale ``paths`` into one preallocated float32 array
+    [n, H/factor, W/factor, C] (C = 3, or 4 when ``background`` is None), decoding in a few
+    threads (the decoders release the GIL).
+
+    The array is allocated once from the first image's size, so peak memory is the result plus
+    a few full-resolution images in flight. Images whose size differs from the first raise
+    ``UserError`` naming both files.
+    """
+    if not paths:
+        raise UserError(f"{source}: no images found")
+    first = read_image(paths[0])
+    hw = first.shape[:2]
+    h, w = check_factor(paths[0], hw, factor)
+    out = np.empty((len(paths), h, w, 3 if background is not None else 4), np.float32)
+
+    def one(i: int, img: np.ndarray | None = None) -> None:
+        img = read_image(paths[i]) if img is None else img
+        if img.shape[:2] != hw:
+            raise UserError(
+                f"{paths[i]}: image size {img.shape[1]}x{img.shape[0]} differs from "
+                f"{hw[1]}x{hw[0]} of {paths[0].name} (all views must have one size)"
+            )
+        if fix is not None:
+            img = fix(img)
+        out[i] = prepare(img, factor, background)
+
+    one(0, first)
+    workers = max(1, min(4, os.cpu_count() or 1))
+    with ThreadPoolExecutor(workers) as pool:
+        for f in [pool.submit(one, i) for i in range(1, len(paths))]:
+            f.result()  # re-raises the first UserError in file order
+    return out
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """float [0, 1] → uint8 with rounding (what the PNG writers store)."""
+    return np.clip(np.rint(np.asarray(img) * 255.0), 0, 255).astype(np.uint8)
+
+
+def write_png(path: Path, img: np.ndarray) -> None:
+    """Write float [H, W, C] in [0, 1] (or uint8) as an 8-bit PNG."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = img if img.dtype == np.uint8 else to_uint8(img)
+    iio.imwrite(path, data, extension=".png")
