@@ -14,7 +14,7 @@ from .. import __version__
 from ..errors import UserError
 
 # Subcommand modules, in the order ``autoint --help`` lists them.
-COMMANDS = ["demo", "make_scene", "setup_metrics"]
+COMMANDS = ["demo", "train", "make_scene", "setup_metrics"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,56 @@
+"""``autoint train CONFIG``: train a radiance field; resumes a run folder automatically."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from ..device import pick_device
+from ..training.run import resolve_run, scene_source
+from ..training.trainer import Trainer
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train an AutoInt radiance field from a YAML config")
+    p.add_argument("config", nargs="?", help="YAML config (default: built-in scene defaults)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set train.steps=500 (repeatable)")
+    p.add_argument("--run-dir", help="run folder (default: runs/<name>); resumed if it exists")
+    p.add_argument("--device", help="override the config's device (auto, cpu, cuda, mps)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    console = Console(stderr=True)
+    overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
+    cfg, folder, resuming = resolve_run(args.config, overrides, args.run_dir)
+    device = pick_device(cfg.device)
+    source = scene_source(cfg)
+    trainer = Trainer(cfg, folder, source, device)
+    scene = source.scene
+    console.print(f"[bold]{'resuming' if resuming else 'training'}[/] {folder} at step "
+                  f"{trainer.step}/{cfg.train.steps} on {device}: {scene.format} scene "
+                  f"{scene.source} ({len(scene.splits['train'])} training views, "
+                  f"{scene.width}×{scene.height}), N={cfg.field.n_sections}")
+    with Progress(TextColumn("{task.description}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total}"), TextColumn("{task.fields[info]}"),
+                  TimeRemainingColumn(), console=console) as bar:
+        task = bar.add_task("train", total=cfg.train.steps, completed=trainer.step, info="")
+
+        def on_log(log):
+            bar.update(task, completed=log.step, info=f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}"
+                       f"  {log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}")
+
+        def on_val(rec):
+            bar.console.print(f"step {rec['step']}: validation PSNR (integral renderer) "
+                              f"{rec['val_psnr']:.2f} dB on {rec['val_views']} view(s)")
+
+        try:
+            trainer.fit(on_log, on_val)
+        except KeyboardInterrupt:
+            bar.stop()
+            console.print(f"saved checkpoint at step {trainer.step} in {folder}; run the same "
+                          "command to resume")
+            raise
+    console.print(f"done: {folder} (step {trainer.step})")
+    return 0

@@ -1,0 +1,69 @@
+"""Rays for training and rendering from a loaded scene (the adapter between datasets and the
+radiance field: neither knows the other)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..data.scene import SceneData
+from ..errors import UserError
+from ..rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation
+from ..render.field import Rays
+
+
+def make_rays(origins, directions, up, near, far, ndc: bool, H: int, W: int, focal: float,
+              ndc_near: float) -> Rays:
+    """Field rays from world rays (origins, directions [n, 3], up [n, 3] or [3]).
+
+    Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units across
+    the field of view. NDC scenes (LLFF): NeRF's NDC rays, t ∈ [near, far] = [0, 1].
+    The orientation code is computed from the world-space direction and camera up.
+    """
+    n = origins.shape[0]
+    orientation = ray_orientation(directions, up.expand(n, 3))
+    if ndc:
+        origins, directions = ndc_rays(H, W, focal, ndc_near, origins, directions)
+    else:
+        directions = directions / directions.norm(dim=-1, keepdim=True)
+    near_t = torch.as_tensor(near, dtype=torch.float32).expand(n).contiguous()
+    far_t = torch.as_tensor(far, dtype=torch.float32).expand(n).contiguous()
+    return Rays(origins.float(), directions.float(), near_t, far_t, orientation.float())
+
+
+class SceneRaySource:
+    """Random training rays and whole-view rays of a `SceneData`."""
+
+    def __init__(self, scene: SceneData):
+        if scene.background == "none" or scene.images.shape[-1] != 3:
+            raise UserError(f"{scene.source}: training needs RGB images composited on a "
+                            "background (set data.background to white or black)")
+        self.scene = scene
+        self.background = torch.ones(3) if scene.background == "white" else None
+        self.batcher = RayBatcher.from_scene(scene, "train")
+        self.focal = scene.intrinsics[0].focal_x
+
+    def num_views(self, split: str) -> int:
+        return int(len(self.scene.splits.get(split, ())))
+
+    def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
+        self.batcher.generator = generator  # one generator: checkpointed with the trainer
+        self.batcher.ndc = False  # NDC is applied by make_rays, after the orientation code
+        b = self.batcher.sample(n)
+        rays = make_rays(b.origins, b.directions, b.up, b.near, b.far, self.scene.ndc,
+                         self.scene.height, self.scene.width, self.focal, self.scene.ndc_near)
+        return rays, b.rgb[:, :3].float()
+
+    def pose_rays(self, c2w: np.ndarray, view: int = 0) -> Rays:
+        """All rays (row-major) of a camera pose with the intrinsics and near/far of ``view``."""
+        k = self.scene.intrinsics[view]
+        origins, directions = pixel_rays(k.height, k.width, k, c2w)
+        near, far = self.scene.view_near_far(view)
+        up = torch.as_tensor(np.asarray(c2w)[:3, 1], dtype=directions.dtype)
+        return make_rays(origins.reshape(-1, 3), directions.reshape(-1, 3), up, near, far,
+                         self.scene.ndc, k.height, k.width, self.focal, self.scene.ndc_near)
+
+    def view(self, split: str, index: int) -> tuple[Rays, torch.Tensor]:
+        i = int(self.scene.splits[split][index])
+        image = torch.as_tensor(self.scene.images[i][..., :3], dtype=torch.float32)
+        return self.pose_rays(self.scene.poses[i], i), image
