@@ -14,7 +14,7 @@ from .. import __version__
 from ..errors import UserError
 
 # Subcommand modules, in the order ``autoint --help`` lists them.
-COMMANDS = ["demo", "make_scene"]
+COMMANDS = ["demo", "make_scene", "scene_info"]
 
 
 def build_parser() -> argparse.ArgumentParser:

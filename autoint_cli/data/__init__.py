@@ -46,7 +46,8 @@ def load_scene(
         path: the scene folder, or ``"builtin"`` / ``"builtin:<format>"`` for the built-in
             procedural scene (generated in seconds on first use and cached).
         format: ``"auto"`` (from the files present), ``"blender"``, ``"llff"``, ``"deepvoxels"``.
-        factor: integer downscale; default 1 (LLFF: 8, i.e. 504×378 for real scenes).
+        factor: integer downscale; default 1 (LLFF: 8, i.e. 504×378 for real scenes; the
+            built-in scene: 1).
         background: ``"white"``, ``"black"`` or ``"none"`` (keep RGBA); default white for
             Blender/DeepVoxels, and for LLFF what the scene records (real LLFF photos: black).
         options: passed to the format's loader — Blender: ``near, far, splits, eval_every``;
@@ -66,6 +67,7 @@ def load_scene(
         if fmt not in FORMATS:
             raise UserError(f"{text}: unknown built-in format {fmt!r} (blender, llff, deepvoxels)")
         path, format = builtin_path(fmt), fmt
+        factor = 1 if factor is None else factor  # the built-in scene is already small
     root = Path(path)
     if not root.is_dir():
         raise UserError(f"{root}: dataset folder not found")

@@ -44,9 +44,13 @@ def read_image(path: Path) -> np.ndarray:
     if not path.is_file():
         raise UserError(f"{path}: image file not found")
     try:
-        img = iio.imread(path)
+        # pillow for the formats datasets use: no probing of every imageio plugin on bad files
+        plugin = "pillow" if path.suffix.lower() in IMAGE_EXTENSIONS else None
+        img = iio.imread(path, plugin=plugin)
     except Exception as e:  # the decoders raise many types (OSError, SyntaxError, ValueError ...)
         reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if "can not handle" in reason or "cannot identify" in reason:
+            reason = "not a decodable PNG/JPEG file"
         raise UserError(f"{path}: cannot read image ({reason})") from None
     if img.ndim == 2:
         img = img[..., None]
