@@ -21,6 +21,7 @@ accept numpy arrays and then return numpy.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,19 @@ DEFAULT_PRIMITIVES = (
     # translucent yellow sphere (optical depth ≈ 1 through its centre)
     Primitive("sphere", (-0.30, -0.45, -0.40), 0.35, 1.5, (0.95, 0.85, 0.2), (0.0, -0.3, 0.2)),
 )
+
+
+@contextmanager
+def single_thread():
+    """Run torch CPU ops on one thread. The renderer's tensors are small (~10⁵ elements), where
+    intra-op threads gain little and, on a shared machine, thread contention made rendering
+    ~30× slower (measured: 2 threads under load 0.1 s vs 1 thread 0.003 s for one gather)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def _torch_fn(fn):
@@ -215,6 +229,10 @@ class ProceduralScene:
 
             scene.optical_depth(torch.tensor([[0., 0, 4]]), torch.tensor([[0., 0, -1]]), 0., 8.)
         """
+        with single_thread():
+            return self._optical_depth(origins, directions, t0, t1, n, chunk)
+
+    def _optical_depth(self, origins, directions, t0, t1, n, chunk):
         a, b = self.clip_to_box(origins, directions, t0, t1)
         out = []
         for s in range(0, len(origins), chunk):
@@ -257,6 +275,10 @@ class ProceduralScene:
             o, d = rays.pixel_rays(64, 64, k, c2w)
             out = scene.render_rays(o.reshape(-1, 3), d.reshape(-1, 3), 2.0, 6.0)
         """
+        with single_thread():
+            return self._render_rays(origins, directions, near, far, n_samples, background, chunk)
+
+    def _render_rays(self, origins, directions, near, far, n_samples, background, chunk):
         t0, t1, chords = self._clip(origins, directions, near, far)
         n = len(origins)
         rgb = origins.new_full((n, 3), float(background))
