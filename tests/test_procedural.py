@@ -123,3 +123,14 @@ def _tiny(make_scene):
         return make_scene(out, formats, size=16, views=3, test_views=1, n_samples=32)
 
     return tiny
+
+
+def test_datasets_and_rays_do_not_import_the_engine():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, autoint_cli.data, autoint_cli.data.builtin, autoint_cli.rays;"
+        "assert not [m for m in sys.modules if m.startswith('autoint_cli.engine')]"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
