@@ -14,7 +14,7 @@ from .. import __version__
 from ..errors import UserError
 
 # Subcommand modules, in the order ``autoint --help`` lists them.
-COMMANDS = ["demo", "train", "make_scene", "scene_info", "setup_metrics"]
+COMMANDS = ["demo", "train", "render", "make_scene", "scene_info", "setup_metrics"]
 
 
 def build_parser() -> argparse.ArgumentParser:

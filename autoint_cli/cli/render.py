@@ -1,0 +1,44 @@
+"""``autoint render RUN``: render a trained run with the integral networks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+
+from ..device import pick_device
+from ..training.run import load_run, scene_source
+from ..training.views import SPLITS, build_model, render_split
+
+
+def register(sub) -> None:
+    p = sub.add_parser("render", help="render a trained run (PNG, depth EXR/PNG, MP4)")
+    p.add_argument("run", help="run folder (made by autoint train)")
+    p.add_argument("--split", default="test", choices=SPLITS, help="views to render")
+    p.add_argument("--sections", type=int, help="N sections (default: the trained N; another N "
+                   "uses uniform posts)")
+    p.add_argument("--every", type=int, default=1, help="render every k-th view")
+    p.add_argument("--limit", type=int, help="render at most this many views")
+    p.add_argument("--out", help="output folder (default: RUN/renders/<split>[-N<k>])")
+    p.add_argument("--device", help="auto, cpu, cuda, mps (default: the run's)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    console = Console(stderr=True)
+    cfg, state = load_run(args.run)
+    device = pick_device(args.device or cfg.device)
+    model = build_model(cfg, state, device)
+    source = scene_source(cfg)
+    name = args.split + (f"-N{args.sections}" if args.sections else "")
+    out = Path(args.out) if args.out else Path(args.run) / "renders" / name
+    res = render_split(model, cfg, source, args.split, out, device, args.every, args.sections,
+                       args.limit)
+    s = res.stats
+    console.print(f"rendered {s['views']} {args.split} view(s) at {s['width']}×{s['height']} "
+                  f"(step {state['step']}, N={s['n_sections']}, {s['evals_per_ray']} network "
+                  f"evaluations/ray) in {s['ms_per_frame_mean']:.1f} ± "
+                  f"{s['ms_per_frame_std']:.1f} ms/frame on {device} → {out}")
+    if s["negative_sections"]:
+        console.print(f"note: {s['negative_sections']} sections had ΔΦσ < 0 (clamped to 0)")
+    return 0
