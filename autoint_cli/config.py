@@ -1,0 +1,349 @@
+"""Typed configs: dataclasses loaded from YAML, overridden from the command line, saved back.
+
+Convention (nerfstudio style): a config is a dataclass whose fields carry defaults and a one-line
+doc as a trailing comment; sections are nested dataclasses::
+
+    @dataclass
+    class Train:
+        lr: float = 5e-4  # Adam learning rate
+        steps: int = 1000  # optimisation steps
+
+        def validate(self):  # optional: impossible values raise ValueError
+            if self.lr <= 0:
+                raise ConfigValueError("lr", "must be > 0")
+
+    @dataclass
+    class Config:
+        train: Train = field(default_factory=Train)  # optimisation
+
+    cfg = load_config(Config, "configs/x.yaml", ["train.lr=1e-3"])  # --set train.lr=1e-3
+
+Every problem is a `UserError` with one line naming the source (the file, or ``--set`` for an
+override) and the dotted key, e.g. ``configs/x.yaml: key 'train.lr': expected float, got 'abc'``.
+Supported field types: int, float, bool, str, list[T], tuple[T, ...], tuple[T1, T2], dict[str, T],
+Optional[T] / T | None, Literal[...], and nested dataclasses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import inspect
+import io
+import os
+import tempfile
+import tokenize
+import types
+import typing
+from typing import Any, Literal, TypeVar
+
+import yaml
+
+from .errors import UserError
+
+T = TypeVar("T")
+
+
+class ConfigValueError(ValueError):
+    """Raised by a dataclass's ``validate()`` to blame one of its fields: ``key`` is the field
+    name (relative to that dataclass); the loader prefixes the section path and the source."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key, self.message = key, message
+
+
+def load_config(cls: type[T], path: str | os.PathLike | None, overrides: list[str] = ()) -> T:
+    """Build ``cls`` from the YAML file at ``path`` (None: defaults only), then apply
+    ``overrides`` (``"key.sub=value"``, value parsed as a YAML scalar: ``3``, ``1e-3``, ``true``,
+    ``[1, 2]``, ``null``; anything unparsable stays a string). Raises `UserError`."""
+    source = str(path) if path is not None else "<defaults>"
+    data = _read_yaml(path) if path is not None else {}
+    overridden: set[str] = set()
+    for item in overrides:
+        key, value = _parse_override(item)
+        overridden.update(_assign(data, key, value, item))
+    return from_dict(cls, data, source, overridden)
+
+
+def from_dict(
+    cls: type[T], data: dict, source: str = "<config>", overridden: set[str] = frozenset()
+) -> T:
+    """Build the dataclass ``cls`` from a plain nested ``data`` mapping with all schema checks.
+
+    ``source`` names where the data came from in errors; keys in ``overridden`` (dotted) are
+    reported as coming from ``--set`` instead."""
+    return _Builder(source, overridden).dataclass(cls, data, "")
+
+
+def to_dict(obj: Any) -> Any:
+    """A dataclass instance as plain YAML-able data (tuples become lists)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, list | tuple):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def dump_config(obj: Any) -> str:
+    """YAML text of a config instance, each field followed by its doc comment; `load_config`
+    reads it back to an equal instance."""
+    lines: list[str] = []
+    _dump(obj, 0, lines)
+    return "\n".join(lines) + "\n"
+
+
+def save_config(obj: Any, path: str | os.PathLike) -> None:
+    """Write `dump_config(obj)` to ``path`` atomically (temp file in the same folder + replace)."""
+    atomic_write_text(path, dump_config(obj))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` so that readers see the old file or the new one, never half of it."""
+    write_atomic(path, text.encode())
+
+
+def write_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Atomic byte write: temp file in the target folder, fsync, ``os.replace``."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The trailing ``# comment`` of each field declaration of the dataclass ``cls``."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    docs, line_names = {}, {}
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    for i, tok in enumerate(tokens):
+        # A field declaration: NAME ':' at the start of a logical line of the class body.
+        if (
+            tok.type == tokenize.NAME
+            and tok.string in names
+            and i + 1 < len(tokens)
+            and tokens[i + 1].string == ":"
+            and tokens[i - 1].type in (tokenize.INDENT, tokenize.NEWLINE, tokenize.DEDENT)
+        ):
+            line_names[tok.start[0]] = tok.string
+        elif tok.type == tokenize.COMMENT and tok.start[0] in line_names:
+            docs[line_names[tok.start[0]]] = tok.string.lstrip("#").strip()
+    return docs
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _read_yaml(path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except FileNotFoundError:
+        raise UserError(f"{path}: config file not found") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot read config ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise UserError(f"{where}: invalid YAML: {problem}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a mapping of keys at the top, got {_kind(data)}")
+    return data
+
+
+def _parse_override(item: str) -> tuple[str, Any]:
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise UserError(f"--set {item!r}: expected key.sub=value")
+    try:
+        value = yaml.safe_load(text) if text.strip() else text
+    except yaml.YAMLError:
+        value = text  # not YAML: keep the raw string, the schema check decides
+    return key, value
+
+
+def _assign(data: dict, key: str, value: Any, item: str) -> list[str]:
+    """Set the dotted ``key``; returns the keys this created or replaced (blamed on ``--set``)."""
+    node, created = data, [key]
+    parts = key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+            created.append(".".join(parts[: i + 1]))
+        if not isinstance(child, dict):
+            prefix = ".".join(parts[: i + 1])
+            raise UserError(f"--set {item}: key '{prefix}' is not a section")
+        node = child
+    node[parts[-1]] = value
+    return created
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return repr(value)
+
+
+def _type_name(tp: Any) -> str:
+    if isinstance(tp, type):
+        return tp.__name__
+    return str(tp).replace("typing.", "")
+
+
+class _Builder:
+    def __init__(self, source: str, overridden: set[str]):
+        self.source, self.overridden = source, overridden
+
+    def fail(self, key: str, message: str):
+        from_set = any(key == k or key.startswith(k + ".") for k in self.overridden)
+        where = "--set" if from_set else self.source
+        raise UserError(f"{where}: key '{key}': {message}" if key else f"{where}: {message}")
+
+    def dataclass(self, cls: type, data: Any, prefix: str) -> Any:
+        if not isinstance(data, dict):
+            self.fail(prefix, f"expected a mapping of {cls.__name__} keys, got {_kind(data)}")
+        hints = typing.get_type_hints(cls)
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        for key in data:
+            if key not in fields:
+                close = difflib.get_close_matches(str(key), fields, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                self.fail(_join(prefix, str(key)), f"unknown key{hint}")
+        kwargs = {}
+        for name, f in fields.items():
+            key = _join(prefix, name)
+            if name in data:
+                kwargs[name] = self.value(hints[name], data[name], key)
+            elif dataclasses.is_dataclass(hints[name]) and f.default is dataclasses.MISSING:
+                # A section absent from the file: its defaults, still validated.
+                kwargs[name] = self.dataclass(hints[name], {}, key)
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                self.fail(key, "missing (no default)")
+        obj = cls(**kwargs)
+        validate = getattr(obj, "validate", None)
+        if callable(validate):
+            try:
+                validate()
+            except ConfigValueError as e:
+                self.fail(_join(prefix, e.key), e.message)
+            except ValueError as e:
+                self.fail(prefix, str(e))
+        return obj
+
+    def value(self, tp: Any, v: Any, key: str) -> Any:
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        if tp is Any:
+            return v
+        if dataclasses.is_dataclass(tp):
+            return self.dataclass(tp, v, key)
+        if origin in (typing.Union, types.UnionType):
+            if v is None and type(None) in args:
+                return None
+            options = [a for a in args if a is not type(None)]
+            errors = []
+            for a in options:
+                try:
+                    return self.value(a, v, key)
+                except UserError as e:
+                    errors.append(e)
+            if len(options) == 1:
+                raise errors[0]
+            self.fail(key, f"expected {_type_name(tp)}, got {_kind(v)}")
+        if origin is Literal:
+            if v in args and not (
+                isinstance(v, bool) and not any(isinstance(a, bool) for a in args)
+            ):
+                return v
+            choices = ", ".join(repr(a) for a in args)
+            self.fail(key, f"expected one of {choices}, got {_kind(v)}")
+        if tp is bool:
+            if isinstance(v, bool):
+                return v
+            self.fail(key, f"expected bool (true/false), got {_kind(v)}")
+        if tp is int:
+            if isinstance(v, int) and not isinstance(v, bool):
+                return v
+            if isinstance(v, float) and v.is_integer():
+                return int(v)
+            self.fail(key, f"expected int, got {_kind(v)}")
+        if tp is float:
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                return float(v)
+            if isinstance(v, str):
+                # PyYAML (YAML 1.1) reads 1e-3 as a string; accept what float() accepts.
+                try:
+                    return float(v)
+                except ValueError:
+                    pass
+            self.fail(key, f"expected float, got {_kind(v)}")
+        if tp is str:
+            if isinstance(v, str):
+                return v
+            self.fail(key, f"expected str, got {_kind(v)}")
+        if origin in (list, tuple):
+            if not isinstance(v, list | tuple):
+                self.fail(key, f"expected {_type_name(tp)}, got {_kind(v)}")
+            if origin is list or (len(args) == 2 and args[1] is Ellipsis) or not args:
+                inner = args[0] if args else Any
+                items = [self.value(inner, x, f"{key}[{i}]") for i, x in enumerate(v)]
+            else:
+                if len(v) != len(args):
+                    self.fail(key, f"expected {len(args)} items, got {len(v)}")
+                items = [self.value(a, x, f"{key}[{i}]") for i, (a, x) in enumerate(zip(args, v))]
+            return items if origin is list else tuple(items)
+        if origin is dict:
+            if not isinstance(v, dict):
+                self.fail(key, f"expected a mapping, got {_kind(v)}")
+            kt, vt = args or (Any, Any)
+            return {
+                self.value(kt, k, key): self.value(vt, x, _join(key, str(k))) for k, x in v.items()
+            }
+        raise TypeError(f"config field '{key}': unsupported type {_type_name(tp)}")
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _scalar(value: Any) -> str:
+    text = yaml.safe_dump(to_dict(value), default_flow_style=True, width=1 << 30)
+    text = text.strip()
+    return text[: -len("...")].strip() if text.endswith("...") else text
+
+
+def _dump(obj: Any, indent: int, lines: list[str]) -> None:
+    docs = field_docs(type(obj))
+    pad = " " * indent
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        doc = docs.get(f.name)
+        comment = f"  # {doc}" if doc else ""
+        if dataclasses.is_dataclass(value):
+            lines.append(f"{pad}{f.name}:{comment}")
+            _dump(value, indent + 2, lines)
+        else:
+            lines.append(f"{pad}{f.name}: {_scalar(value)}{comment}")
