@@ -35,9 +35,9 @@ def run(args) -> int:
     ) as bar:
         task = bar.add_task("training", total=cfg.steps, loss="")
 
-        def progress(step, total, loss):
+        def progress(step, total, status):
             if step % 25 == 0 or step == total:
-                bar.update(task, completed=step, loss=f"loss {loss:.2e}")
+                bar.update(task, completed=step, loss=status)
 
         result = integral_1d.run(cfg, device, progress)
     table = Table(title=f"Φ(b) − Φ(a) vs F(b) − F(a) over {cfg.intervals} random intervals")

@@ -14,7 +14,7 @@ from .. import __version__
 from ..errors import UserError
 
 # Subcommand modules, in the order ``autoint --help`` lists them.
-COMMANDS = ["demo"]
+COMMANDS = ["demo", "experiment"]
 
 
 def build_parser() -> argparse.ArgumentParser:

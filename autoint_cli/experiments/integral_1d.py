@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 import torch
 
+from ..config import ConfigValueError
 from ..engine import IntegralNetwork, PositionalEncoding, Sequential, definite_integral, mlp
+from .common import Progress, Table, adam_cosine, e, positive, pyplot, save_figure
 
 
 def polynomial(x):
@@ -25,6 +28,9 @@ def polynomial_integral(x):
     return x**6 / 60 - 0.04 * x**5 + 0.05 * x**4 - 0.4 / 3 * x**3 + 0.05 * x**2
 
 
+Activation = Literal["swish", "sine", "softplus", "tanh", "sigmoid", "relu"]
+
+
 @dataclass
 class Integral1DConfig:
     steps: int = 1500  # Adam steps fitting ∂Φ/∂x to f
@@ -33,11 +39,21 @@ class Integral1DConfig:
     width: int = 64  # hidden width of Φ
     layers: int = 4  # Linear layers of Φ
     bands: int = 4  # normalised positional-encoding bands on x
-    activation: str = "swish"  # activation of Φ (swish, sine, softplus, tanh, sigmoid, relu)
+    activation: Activation = "swish"  # activation of Φ
     lo: float = -1.0  # domain start
     hi: float = 2.0  # domain end
     intervals: int = 2000  # random test intervals [a, b] ⊂ [lo, hi]
     seed: int = 0  # seeds the network and the data
+
+    def validate(self) -> None:
+        positive(self, "steps", "batch", "lr", "width", "layers", "intervals")
+        if self.bands < 0:
+            raise ConfigValueError("bands", f"must be >= 0, got {self.bands}")
+        if not self.hi > self.lo:
+            raise ConfigValueError("hi", f"must be > lo ({self.lo}), got {self.hi}")
+
+
+Config = Integral1DConfig
 
 
 def build_network(cfg: Integral1DConfig) -> IntegralNetwork:
@@ -66,16 +82,33 @@ def integral_errors(net: IntegralNetwork, cfg: Integral1DConfig, gen: torch.Gene
     }
 
 
-def run(cfg: Integral1DConfig, device: torch.device | None = None, progress=None) -> dict:
-    """Train and evaluate; returns the metrics before and after training (JSON-serialisable)."""
+def curves(net: IntegralNetwork, cfg: Integral1DConfig) -> dict:
+    """f, ∂Φ/∂x, F and Φ on a grid; F and Φ with their mean removed (the constant is arbitrary)."""
+    x = torch.linspace(cfg.lo, cfg.hi, 400, dtype=torch.float64)[:, None]
+    with torch.no_grad():
+        f_hat = net.grad(x.float(), 0)[:, 0].double()
+        phi = net.double()(x)[:, 0]
+        net.float()
+    F = polynomial_integral(x[:, 0])
+    return {
+        "x": x[:, 0].numpy(),
+        "f": polynomial(x[:, 0]).numpy(),
+        "f_hat": f_hat.numpy(),
+        "F": (F - F.mean()).numpy(),
+        "phi": (phi - phi.mean()).numpy(),
+    }
+
+
+def run(cfg: Integral1DConfig, device: torch.device | None = None, progress: Progress = None):
+    """Train and evaluate; returns the metrics before and after training (JSON-serialisable,
+    except ``arrays``: the curves for the figure)."""
     device = device or torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     net = build_network(cfg).to(device)
     before = integral_errors(net.cpu(), cfg, torch.Generator().manual_seed(cfg.seed + 1))
     net.to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.steps, eta_min=cfg.lr * 0.01)
+    opt, sched = adam_cosine(net.parameters(), cfg.lr, cfg.steps)
     start = time.perf_counter()
     for step in range(cfg.steps):
         x = cfg.lo + (cfg.hi - cfg.lo) * torch.rand(cfg.batch, 1, generator=gen)
@@ -86,7 +119,51 @@ def run(cfg: Integral1DConfig, device: torch.device | None = None, progress=None
         opt.step()
         sched.step()
         if progress is not None:
-            progress(step + 1, cfg.steps, loss.item())
+            progress(step + 1, cfg.steps, f"loss {loss.item():.2e}")
     seconds = time.perf_counter() - start
-    after = integral_errors(net.cpu(), cfg, torch.Generator().manual_seed(cfg.seed + 1))
-    return {"config": asdict(cfg), "untrained": before, "trained": after, "train_seconds": seconds}
+    net.cpu()
+    after = integral_errors(net, cfg, torch.Generator().manual_seed(cfg.seed + 1))
+    return {
+        "config": asdict(cfg),
+        "untrained": before,
+        "trained": after,
+        "train_seconds": seconds,
+        "arrays": curves(net, cfg),
+    }
+
+
+def tables(result: dict) -> list[Table]:
+    cfg = result["config"]
+    header = ["network", "mean |error|", "max |error|", "relative RMSE", "mean |∂Φ/∂x − f|"]
+    rows = []
+    for name in ("untrained", "trained"):
+        m = result[name]
+        rows.append(
+            [
+                name,
+                e(m["integral_mae"]),
+                e(m["integral_max_error"]),
+                e(m["integral_relative_rmse"]),
+                e(m["grad_mae"]),
+            ]
+        )
+    title = f"Φ(b) − Φ(a) vs F(b) − F(a) over {cfg['intervals']} random intervals"
+    return [(title, header, rows)]
+
+
+def plot(result: dict, path) -> None:
+    plt = pyplot()
+    a = result["arrays"]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
+    left.plot(a["x"], a["f"], "k", lw=2, label="f (ground truth)")
+    left.plot(a["x"], a["f_hat"], "C1--", lw=1.5, label="∂Φ/∂x (grad network)")
+    left.set(title="grad network", xlabel="x")
+    right.plot(a["x"], a["F"], "k", lw=2, label="F (closed form)")
+    right.plot(a["x"], a["phi"], "C0--", lw=1.5, label="Φ (integral network)")
+    right.set(title="integral network (mean removed)", xlabel="x")
+    for ax in (left, right):
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    m = result["trained"]
+    fig.suptitle(f"1-D AutoInt: relative RMSE of Φ(b) − Φ(a) = {m['integral_relative_rmse']:.1e}")
+    save_figure(fig, path)

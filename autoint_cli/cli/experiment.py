@@ -1,0 +1,98 @@
+"""``autoint experiment NAME [CONFIG] [--set k=v ...] [--out DIR] [--device auto]``.
+
+Runs one of the supplement's experiments (`autoint_cli.experiments`), prints its metric tables
+and writes ``metrics.json``, ``figure.png`` and the resolved ``config.yaml`` to the out dir.
+Without CONFIG the experiment's built-in defaults are used (``configs/experiments/NAME.yaml``
+holds the same values, documented).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from ..config import atomic_write_text, load_config, save_config
+from ..device import pick_device
+from ..experiments import EXPERIMENTS, load
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="run a supplement experiment (1d, antiderivative, multivar, ct)",
+        description=__doc__.split("\n\n")[1],
+    )
+    p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
+    p.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set steps=500 (repeatable)",
+    )
+    p.add_argument("--out", help="output folder (default: runs/experiments/NAME)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:k or mps")
+    p.set_defaults(func=run)
+
+
+def _json_safe(obj):
+    """Metrics as strict JSON: non-finite floats become null."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def run(args) -> int:
+    console = Console()
+    module = load(args.name)
+    cfg = load_config(module.Config, args.config, args.overrides)
+    device = pick_device(args.device)
+    out = args.out or os.path.join("runs", "experiments", args.name)
+    console.print(f"[bold]autoint experiment {args.name}[/] on {device} → {out}")
+    start = time.perf_counter()
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task(args.name, total=None, status="")
+
+        def progress(step: int, total: int, status: str) -> None:
+            bar.update(task, completed=step, total=total, status=status)
+
+        result = module.run(cfg, device, progress)
+    seconds = time.perf_counter() - start
+    for title, header, rows in module.tables(result):
+        table = Table(title=title)
+        for i, col in enumerate(header):
+            table.add_column(col, justify="left" if i == 0 else "right")
+        for row in rows:
+            table.add_row(*row)
+        console.print(table)
+    os.makedirs(out, exist_ok=True)
+    metrics = {k: v for k, v in result.items() if k != "arrays"}
+    metrics.update(experiment=args.name, device=str(device), seconds=seconds, config=asdict(cfg))
+    atomic_write_text(
+        os.path.join(out, "metrics.json"), json.dumps(_json_safe(metrics), indent=2) + "\n"
+    )
+    save_config(cfg, os.path.join(out, "config.yaml"))
+    module.plot(result, os.path.join(out, "figure.png"))
+    console.print(f"done in {seconds:.1f} s; wrote metrics.json, figure.png, config.yaml to {out}")
+    return 0

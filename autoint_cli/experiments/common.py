@@ -1,0 +1,64 @@
+"""Helpers shared by the experiments: optimisation, metrics, figures, table cells."""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from ..config import write_atomic
+
+# (title, header, rows): a metric table as strings, rendered by the CLI with rich.
+Table = tuple[str, list[str], list[list[str]]]
+Progress = Callable[[int, int, str], None] | None
+
+
+def adam_cosine(params, lr: float, steps: int) -> tuple[torch.optim.Optimizer, object]:
+    """Adam with the learning rate cosine-decayed to 1 % over ``steps``."""
+    opt = torch.optim.Adam(params, lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1), eta_min=lr * 0.01)
+    return opt, sched
+
+
+def psnr(estimate: np.ndarray, target: np.ndarray, data_range: float) -> float:
+    """Peak signal-to-noise ratio in dB (``data_range``: the target's peak-to-peak range)."""
+    mse = float(np.mean((np.asarray(estimate) - np.asarray(target)) ** 2))
+    return math.inf if mse == 0 else 10 * math.log10(data_range**2 / mse)
+
+
+def save_figure(fig, path: str | os.PathLike) -> None:
+    """Render a matplotlib figure to PNG and write it atomically; closes the figure."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (works headless, in threads)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def e(x: float) -> str:
+    """A table cell in scientific notation."""
+    return f"{x:.2e}"
+
+
+def positive(obj, *names: str) -> None:
+    """Raise `ConfigValueError` naming the first of ``names`` that is not > 0."""
+    from ..config import ConfigValueError
+
+    for name in names:
+        if not getattr(obj, name) > 0:
+            raise ConfigValueError(name, f"must be > 0, got {getattr(obj, name)!r}")
