@@ -14,12 +14,14 @@ import os
 import time
 from dataclasses import asdict
 
+import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from ..config import atomic_write_text, load_config, save_config
 from ..device import pick_device
+from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
 
 
@@ -41,6 +43,13 @@ def register(sub) -> None:
     )
     p.add_argument("--out", help="output folder (default: runs/experiments/NAME)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:k or mps")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="CPU threads for torch (default: torch's choice; 1 is often fastest for these "
+        "small networks, and much faster on a busy machine)",
+    )
     p.set_defaults(func=run)
 
 
@@ -60,6 +69,10 @@ def run(args) -> int:
     module = load(args.name)
     cfg = load_config(module.Config, args.config, args.overrides)
     device = pick_device(args.device)
+    if args.threads < 0:
+        raise UserError(f"--threads: expected a count >= 0, got {args.threads}")
+    if args.threads:
+        torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "experiments", args.name)
     console.print(f"[bold]autoint experiment {args.name}[/] on {device} → {out}")
     start = time.perf_counter()
