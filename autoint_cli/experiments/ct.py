@@ -10,8 +10,8 @@ against radon in the tests). The measured value is the sinogram entry × 2/size 
 in the units where the image spans 2).
 
 Model: Φ(ρ, θ̂, t) (encoding: `build_network`) with θ̂ = θ/π − 1 (θ ∈ [0, 2π) maps to
-[−1, 1)); the grad network ∂Φ/∂t is the density along the ray. Training sees every ``k``-th angle only, each labelled with its
-*true* angle (the official script labelled column 4k with πk/15, up to 8.6° off). With
+[−1, 1)); the grad network ∂Φ/∂t is the density along the ray. Training sees every ``k``-th
+angle only, each labelled with its *true* angle (the official script labelled column 4k with πk/15, up to 8.6° off). With
 ``mirror`` each measured ray is also shown as its mirror (−ρ, θ + π), the same line traversed
 backwards (radon(θ + 180°)[i] = radon(θ)[size − i]), so no test angle is an extrapolation.
 
