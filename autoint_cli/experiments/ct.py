@@ -11,9 +11,10 @@ in the units where the image spans 2).
 
 Model: Φ(ρ, θ̂, t) (encoding: `build_network`) with θ̂ = θ/π − 1 (θ ∈ [0, 2π) maps to
 [−1, 1)); the grad network ∂Φ/∂t is the density along the ray. Training sees every ``k``-th
-angle only, each labelled with its *true* angle (the official script labelled column 4k with πk/15, up to 8.6° off). With
-``mirror`` each measured ray is also shown as its mirror (−ρ, θ + π), the same line traversed
-backwards (radon(θ + 180°)[i] = radon(θ)[size − i]), so no test angle is an extrapolation.
+angle only, each labelled with its *true* angle (the official script labelled column 4k with
+πk/15, up to 8.6° off). With ``mirror`` each measured ray is also shown as its mirror
+(−ρ, θ + π), the same line traversed backwards (radon(θ + 180°)[i] = radon(θ)[size − i]), so
+no test angle is an extrapolation.
 
 Supervision (``supervision``): ``grad`` fits the chord integral of the grad network by stratified
 sampling, 2h·mean_s ∂Φ/∂t(ρ, θ̂, t_s) (the paper's AutoInt training; the official script does the
@@ -250,14 +251,18 @@ def scores(estimate: np.ndarray, sino: np.ndarray, columns: np.ndarray, ref_fbp,
     rng = float(sino.max() - sino.min())
     recon = fbp(inpainted, theta)
     fbp_rng = float(ref_fbp.max() - ref_fbp.min())
-    return {
-        "psnr_heldout": psnr(estimate[:, held], sino[:, held], rng),
-        "ssim_heldout": float(
-            structural_similarity(estimate[:, held], sino[:, held], data_range=rng)
-        ),
-        "psnr_fbp": psnr(recon, ref_fbp, fbp_rng),
-        "ssim_fbp": float(structural_similarity(recon, ref_fbp, data_range=fbp_rng)),
-    }, inpainted, recon
+    return (
+        {
+            "psnr_heldout": psnr(estimate[:, held], sino[:, held], rng),
+            "ssim_heldout": float(
+                structural_similarity(estimate[:, held], sino[:, held], data_range=rng)
+            ),
+            "psnr_fbp": psnr(recon, ref_fbp, fbp_rng),
+            "ssim_fbp": float(structural_similarity(recon, ref_fbp, data_range=fbp_rng)),
+        },
+        inpainted,
+        recon,
+    )
 
 
 def run(cfg: Config, device: torch.device | None = None, progress: Progress = None) -> dict:
