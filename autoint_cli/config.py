@@ -129,10 +129,10 @@ def field_docs(cls: type) -> dict[str, str]:
     except (OSError, TypeError):
         return {}
     names = {f.name for f in dataclasses.fields(cls)}
-    docs, line_names = {}, {}
+    docs: dict[str, str] = {}
+    current = None  # the field whose declaration (possibly spanning lines) is being read
     tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
     for i, tok in enumerate(tokens):
-        # A field declaration: NAME ':' at the start of a logical line of the class body.
         if (
             tok.type == tokenize.NAME
             and tok.string in names
@@ -140,9 +140,11 @@ def field_docs(cls: type) -> dict[str, str]:
             and tokens[i + 1].string == ":"
             and tokens[i - 1].type in (tokenize.INDENT, tokenize.NEWLINE, tokenize.DEDENT)
         ):
-            line_names[tok.start[0]] = tok.string
-        elif tok.type == tokenize.COMMENT and tok.start[0] in line_names:
-            docs[line_names[tok.start[0]]] = tok.string.lstrip("#").strip()
+            current = tok.string
+        elif tok.type == tokenize.COMMENT and current is not None:
+            docs.setdefault(current, tok.string.lstrip("#").strip())
+        elif tok.type == tokenize.NEWLINE:
+            current = None
     return docs
 
 

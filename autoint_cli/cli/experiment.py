@@ -65,7 +65,7 @@ def _json_safe(obj):
 
 
 def run(args) -> int:
-    console = Console()
+    console = Console(width=max(Console().width, 110))  # metric tables are wide
     module = load(args.name)
     cfg = load_config(module.Config, args.config, args.overrides)
     device = pick_device(args.device)

@@ -272,16 +272,7 @@ def run(cfg: Config, device: torch.device | None = None, progress: Progress = No
 
 
 def tables(result: dict) -> list[Table]:
-    header = [
-        "target",
-        "untrained rel. err",
-        "AutoInt rel. err",
-        "AutoInt evals/box",
-        "MC samples, equal err",
-        "AutoInt time",
-        "MC time, equal err",
-        "speed-up",
-    ]
+    header = ["target", "untrained", "AutoInt", "evals", "MC N", "t AutoInt", "t MC", "speed-up"]
     rows = []
     for name, r in result["targets"].items():
         rows.append(
@@ -297,7 +288,11 @@ def tables(result: dict) -> list[Table]:
             ]
         )
     boxes = result["config"]["boxes"]
-    title = f"Box integrals from 2ⁿ corners of Φ vs exact, {boxes} random boxes per target"
+    title = (
+        f"Box integrals over {boxes} random boxes: relative error untrained / AutoInt (2ⁿ corner "
+        "evaluations of Φ); MC N = samples of the exact f for equal error, timed as grad-network "
+        "evaluations"
+    )
     return [(title, header, rows)]
 
 
