@@ -92,7 +92,12 @@ def phantom(size: int) -> np.ndarray:
     from skimage.data import shepp_logan_phantom
     from skimage.transform import resize
 
-    return resize(shepp_logan_phantom(), (size, size), anti_aliasing=True)
+    image = resize(shepp_logan_phantom(), (size, size), anti_aliasing=True)
+    # radon(circle=True) assumes nothing outside the inscribed circle (its own test of it):
+    # resizing leaks a little there, so clear it.
+    yy, xx = np.ogrid[:size, :size]
+    image[(yy - size // 2) ** 2 + (xx - size // 2) ** 2 > (size // 2) ** 2] = 0
+    return image
 
 
 def angles_deg(cfg: Config) -> np.ndarray:
