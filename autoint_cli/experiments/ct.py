@@ -306,7 +306,7 @@ def run(cfg: Config, device: torch.device | None = None, progress: Progress = No
                 train_seconds=seconds,
             )
             results["networks"].setdefault(act, {})[str(k)] = m
-            arrays["inpainted"][(act, k)] = (inpainted, recon)
+            arrays["inpainted"][(act, k)] = (inpainted, recon, est)
     registration = [{"column": int(j), "angle_deg": float(theta[j])} for j in range(cfg.angles)]
     return {"config": asdict(cfg), **results, "angles": registration, "arrays": arrays}
 
@@ -359,13 +359,13 @@ def plot(result: dict, path) -> None:
         bottom[0].imshow(ref, cmap="gray")
         bottom[0].set_title("FBP, all angles", fontsize=8)
         for c, act in enumerate(acts, start=1):
-            inpainted, recon = a["inpainted"][(act, k)]
+            inpainted, recon, est = a["inpainted"][(act, k)]
             m = result["networks"][act][str(k)]
             top[c].imshow(inpainted, cmap="gray", aspect="auto", vmin=sino.min(), vmax=sino.max())
             top[c].set_title(f"{act}: {m['psnr_heldout']:.1f} dB", fontsize=8)
             bottom[c].imshow(recon, cmap="gray", vmin=ref.min(), vmax=ref.max())
             bottom[c].set_title(f"{act} FBP: {m['psnr_fbp']:.1f} dB", fontsize=8)
-            top[-1].plot(inpainted[centre], lw=1, label=act)
+            top[-1].plot(est[centre], lw=1, label=act)  # the network at every angle
         top[-1].plot(sino[centre], "k", lw=1.5, label="GT")
         top[-1].plot(columns, sino[centre, columns], "k.", ms=4)
         top[-1].set_title("centre bin vs angle", fontsize=8)
