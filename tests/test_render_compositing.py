@@ -28,8 +28,13 @@ def test_opaque_sections_give_exact_zeros_and_finite_gradients():
 
 def test_background_and_depth():
     w = torch.tensor([[0.25, 0.25]])
-    out = composite(w, torch.zeros(1, 2, 3), torch.tensor([0.5]), torch.tensor([1.0, 0.0, 0.0]),
-                    torch.tensor([[2.0, 4.0]]))
+    out = composite(
+        w,
+        torch.zeros(1, 2, 3),
+        torch.tensor([0.5]),
+        torch.tensor([1.0, 0.0, 0.0]),
+        torch.tensor([[2.0, 4.0]]),
+    )
     torch.testing.assert_close(out["rgb"], torch.tensor([[0.5, 0.0, 0.0]]))
     torch.testing.assert_close(out["depth"], torch.tensor([3.0]))
     torch.testing.assert_close(out["acc"], torch.tensor([0.5]))

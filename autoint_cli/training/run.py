@@ -16,12 +16,16 @@ from .sources import SceneRaySource
 CONFIG_NAME = "config.yaml"
 
 
-def resolve_run(config: str | None, overrides: list[str], run_dir: str | None
-                ) -> tuple[RunConfig, Path, bool]:
+def resolve_run(
+    config: str | None, overrides: list[str], run_dir: str | None
+) -> tuple[RunConfig, Path, bool]:
     """The config and folder of a run to train. An existing run folder with checkpoints is
     resumed with its saved config (plus ``overrides``); returns (cfg, folder, resuming)."""
-    if run_dir is not None and (Path(run_dir) / CONFIG_NAME).is_file() and \
-            latest_checkpoint(run_dir) is not None:
+    if (
+        run_dir is not None
+        and (Path(run_dir) / CONFIG_NAME).is_file()
+        and latest_checkpoint(run_dir) is not None
+    ):
         cfg = load_config(RunConfig, Path(run_dir) / CONFIG_NAME, overrides)
         return cfg, Path(run_dir), True
     cfg = load_config(RunConfig, config, overrides)
@@ -38,8 +42,9 @@ def load_run(run_dir: str, overrides: list[str] = ()) -> tuple[RunConfig, dict]:
     """The saved config and latest checkpoint of a trained run."""
     folder = Path(run_dir)
     if not (folder / CONFIG_NAME).is_file():
-        raise UserError(f"{folder}: not a run folder (no {CONFIG_NAME}; train one with "
-                        "`autoint train`)")
+        raise UserError(
+            f"{folder}: not a run folder (no {CONFIG_NAME}; train one with `autoint train`)"
+        )
     cfg = load_config(RunConfig, folder / CONFIG_NAME, list(overrides))
     ckpt = latest_checkpoint(folder)
     if ckpt is None:

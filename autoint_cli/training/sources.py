@@ -12,8 +12,9 @@ from ..rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation
 from ..render.field import Rays
 
 
-def make_rays(origins, directions, up, near, far, ndc: bool, H: int, W: int, focal: float,
-              ndc_near: float) -> Rays:
+def make_rays(
+    origins, directions, up, near, far, ndc: bool, H: int, W: int, focal: float, ndc_near: float
+) -> Rays:
     """Field rays from world rays (origins, directions [n, 3], up [n, 3] or [3]).
 
     Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units across
@@ -36,8 +37,10 @@ class SceneRaySource:
 
     def __init__(self, scene: SceneData):
         if scene.background == "none" or scene.images.shape[-1] != 3:
-            raise UserError(f"{scene.source}: training needs RGB images composited on a "
-                            "background (set data.background to white or black)")
+            raise UserError(
+                f"{scene.source}: training needs RGB images composited on a "
+                "background (set data.background to white or black)"
+            )
         self.scene = scene
         self.background = torch.ones(3) if scene.background == "white" else None
         self.batcher = RayBatcher.from_scene(scene, "train")
@@ -50,8 +53,18 @@ class SceneRaySource:
         self.batcher.generator = generator  # one generator: checkpointed with the trainer
         self.batcher.ndc = False  # NDC is applied by make_rays, after the orientation code
         b = self.batcher.sample(n)
-        rays = make_rays(b.origins, b.directions, b.up, b.near, b.far, self.scene.ndc,
-                         self.scene.height, self.scene.width, self.focal, self.scene.ndc_near)
+        rays = make_rays(
+            b.origins,
+            b.directions,
+            b.up,
+            b.near,
+            b.far,
+            self.scene.ndc,
+            self.scene.height,
+            self.scene.width,
+            self.focal,
+            self.scene.ndc_near,
+        )
         return rays, b.rgb[:, :3].float()
 
     def pose_rays(self, c2w: np.ndarray, view: int = 0) -> Rays:
@@ -60,8 +73,18 @@ class SceneRaySource:
         origins, directions = pixel_rays(k.height, k.width, k, c2w)
         near, far = self.scene.view_near_far(view)
         up = torch.as_tensor(np.asarray(c2w)[:3, 1], dtype=directions.dtype)
-        return make_rays(origins.reshape(-1, 3), directions.reshape(-1, 3), up, near, far,
-                         self.scene.ndc, k.height, k.width, self.focal, self.scene.ndc_near)
+        return make_rays(
+            origins.reshape(-1, 3),
+            directions.reshape(-1, 3),
+            up,
+            near,
+            far,
+            self.scene.ndc,
+            k.height,
+            k.width,
+            self.focal,
+            self.scene.ndc_near,
+        )
 
     def view(self, split: str, index: int) -> tuple[Rays, torch.Tensor]:
         i = int(self.scene.splits[split][index])

@@ -39,10 +39,18 @@ def build_model(cfg: RunConfig, state: dict, device: torch.device) -> RadianceFi
     return model.eval()
 
 
-def render_split(model: RadianceField, cfg: RunConfig, source: SceneRaySource, split: str,
-                 out_dir: Path, device: torch.device, every: int = 1,
-                 n_sections: int | None = None, limit: int | None = None,
-                 write: bool = True) -> RenderResult:
+def render_split(
+    model: RadianceField,
+    cfg: RunConfig,
+    source: SceneRaySource,
+    split: str,
+    out_dir: Path,
+    device: torch.device,
+    every: int = 1,
+    n_sections: int | None = None,
+    limit: int | None = None,
+    write: bool = True,
+) -> RenderResult:
     """Render every ``every``-th view of ``split`` ('path': the scene's render path) and write
     ``rgb_XXX.png``, ``depth_XXX.exr``, ``depth_XXX.png`` (+ ``video.mp4`` for the path) and
     ``stats.json``. ms/frame is measured per frame after one warm-up frame, device synchronised.
@@ -55,8 +63,9 @@ def render_split(model: RadianceField, cfg: RunConfig, source: SceneRaySource, s
         items = [(i, source.pose_rays(p), None) for i, p in enumerate(poses)][::every]
     else:
         if split not in scene.splits:
-            raise UserError(f"split {split!r}: not in {scene.source} (has "
-                            f"{', '.join(scene.splits)})")
+            raise UserError(
+                f"split {split!r}: not in {scene.source} (has {', '.join(scene.splits)})"
+            )
         idx = range(0, source.num_views(split), every)
         items = [(i, *source.view(split, i)) for i in idx]
     if limit:
@@ -67,8 +76,14 @@ def render_split(model: RadianceField, cfg: RunConfig, source: SceneRaySource, s
     dtype = torch.float64 if cfg.render.precision == "fp64" else None
     k = scene.intrinsics[0]
     result = RenderResult(Path(out_dir))
-    render = lambda rays: render_rays(model, rays.to(device), bg, cfg.render.chunk,  # noqa: E731
-                                      dtype, n_sections)
+    render = lambda rays: render_rays(
+        model,
+        rays.to(device),
+        bg,
+        cfg.render.chunk,  # noqa: E731
+        dtype,
+        n_sections,
+    )
     render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)])  # warm-up
     times, negatives, frames, evals = [], 0, [], 0
     for i, rays, image in items:
@@ -93,12 +108,19 @@ def render_split(model: RadianceField, cfg: RunConfig, source: SceneRaySource, s
         frames.append(rgb)
     ms = 1e3 * np.array(times)
     result.stats = {
-        "split": split, "views": len(items), "every": every, "height": k.height,
-        "width": k.width, "n_sections": n_sections or cfg.field.n_sections,
+        "split": split,
+        "views": len(items),
+        "every": every,
+        "height": k.height,
+        "width": k.width,
+        "n_sections": n_sections or cfg.field.n_sections,
         "sampler": model.sampler is not None and n_sections in (None, cfg.field.n_sections),
-        "evals_per_ray": evals, "negative_sections": int(negatives),
-        "ms_per_frame_mean": float(ms.mean()), "ms_per_frame_std": float(ms.std()),
-        "ms_per_frame": [round(float(t), 3) for t in ms], "device": str(device),
+        "evals_per_ray": evals,
+        "negative_sections": int(negatives),
+        "ms_per_frame_mean": float(ms.mean()),
+        "ms_per_frame_std": float(ms.std()),
+        "ms_per_frame": [round(float(t), 3) for t in ms],
+        "device": str(device),
     }
     if write:
         if split == "path":
