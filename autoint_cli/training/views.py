@@ -76,14 +76,9 @@ def render_split(
     dtype = torch.float64 if cfg.render.precision == "fp64" else None
     k = scene.intrinsics[0]
     result = RenderResult(Path(out_dir))
-    render = lambda rays: render_rays(
-        model,
-        rays.to(device),
-        bg,
-        cfg.render.chunk,  # noqa: E731
-        dtype,
-        n_sections,
-    )
+    def render(rays):
+        return render_rays(model, rays.to(device), bg, cfg.render.chunk, dtype, n_sections)
+
     render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)])  # warm-up
     times, negatives, frames, evals = [], 0, [], 0
     for i, rays, image in items:
