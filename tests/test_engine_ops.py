@@ -53,3 +53,21 @@ def test_linear_bias_only_on_primal():
     net = IntegralNetwork(lin, 2)
     x = torch.randn(5, 2)
     torch.testing.assert_close(net.grad(x, 0), lin.weight[:, 0].expand(5, 3))
+
+
+def test_swish_jet1_fast_path_matches_generic_formulas():
+    from autoint_cli.engine.functions import Swish
+    from autoint_cli.engine.ops import elementwise_streams
+
+    fn = Swish()
+    z = torch.randn(2, 50, 7, dtype=torch.float64, requires_grad=True)
+    g = torch.randn(2, 50, 7, dtype=torch.float64)
+    out = torch.empty_like(z)
+    fn.jet1_forward(z.detach(), out)
+    ref = elementwise_streams(fn, z, (0, 1))
+    torch.testing.assert_close(out, ref.detach(), rtol=1e-13, atol=1e-13)
+    gz, a = torch.empty_like(out), torch.empty_like(out)
+    fn.jet1_backward(z.detach(), g, gz, a)
+    (gref,) = torch.autograd.grad(ref, z, g)
+    torch.testing.assert_close(gz, gref, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(a, ref.detach(), rtol=1e-13, atol=1e-13)

@@ -75,6 +75,30 @@ class Swish(ElementwiseFunction):
         s = _sigmoid_derivatives(torch.sigmoid(z), order)
         return [z * s[0]] + [k * s[k - 1] + z * s[k] for k in range(1, order + 1)]
 
+    # The 1-D jet hot path, written for few memory passes (eager mode runs one kernel per op):
+    # with a = zσ, f' = σ + a(1 − σ) and f'' = σ(1 − σ)(2 + z − 2a).
+    @staticmethod
+    def jet1_forward(z: Tensor, out: Tensor) -> None:
+        """out[0] = f(z0), out[1] = f'(z0)·z1 for z, out [2, ...]."""
+        z0, z1 = z[0], z[1]
+        s = torch.sigmoid(z0)
+        torch.mul(z0, s, out=out[0])
+        f1 = torch.addcmul(s, torch.rsub(s, 1), out[0])
+        torch.mul(f1, z1, out=out[1])
+
+    @staticmethod
+    def jet1_backward(z: Tensor, g: Tensor, gz: Tensor, a: Tensor) -> None:
+        """gz = vector-Jacobian product of `jet1_forward` with g; a = its output again."""
+        z0, z1 = z[0], z[1]
+        s = torch.sigmoid(z0)
+        one_minus = torch.rsub(s, 1)
+        torch.mul(z0, s, out=a[0])
+        f1 = torch.addcmul(s, one_minus, a[0])
+        torch.mul(f1, z1, out=a[1])
+        f2 = torch.add(z0, a[0], alpha=-2).add_(2).mul_(s).mul_(one_minus)
+        torch.mul(g[1], f1, out=gz[1])
+        torch.addcmul(f2.mul_(z1).mul_(g[1]), g[0], f1, out=gz[0])
+
 
 class Softplus(ElementwiseFunction):
     """log(1 + e^z); f' = σ(z)."""

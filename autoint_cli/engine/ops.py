@@ -103,6 +103,10 @@ def _lowp(z: Tensor) -> bool:
 
 def _jet1_forward(fn: ElementwiseFunction, z: Tensor) -> Tensor:
     """1-D jet ``z`` [2, ...] → ``(f(z0), f'(z0)·z1)`` [2, ...], computed in float32 or wider."""
+    if hasattr(fn, "jet1_forward") and not _lowp(z):
+        out = torch.empty_like(z)
+        fn.jet1_forward(z, out)
+        return out
     zf = z.float() if _lowp(z) else z
     f0, f1 = fn.derivatives(zf[0], 1)
     return torch.stack((f0, f1 * zf[1])).to(z.dtype)
@@ -113,6 +117,10 @@ def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tenso
 
     ``∂L/∂z0 = g0 f' + g1 f'' z1``, ``∂L/∂z1 = g1 f'``.
     """
+    if hasattr(fn, "jet1_backward") and not _lowp(z):
+        gz, a = torch.empty_like(z), torch.empty_like(z)
+        fn.jet1_backward(z, g.to(z.dtype), gz, a)
+        return gz, a
     zf = z.float() if _lowp(z) else z
     gf = g.float() if _lowp(g) else g
     f0, f1, f2 = fn.derivatives(zf[0], 2)
