@@ -34,3 +34,24 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
     elif device.type == "mps":
         torch.mps.synchronize()
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed large blocks for reuse instead of unmapping them (CPU only).
+
+    PyTorch's CPU tensors come from malloc; glibc serves blocks over its mmap threshold (at most
+    32 MiB) with fresh mmaps, so every large activation is page-faulted and zeroed anew on each
+    step — that can double a CPU training step. Raising the threshold makes malloc reuse them
+    (what jemalloc/tcmalloc do). The cost: the process keeps its peak heap. Returns False where
+    it does not apply (not glibc).
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    return bool(
+        libc.mallopt(m_mmap_threshold, 1 << 30) and libc.mallopt(m_trim_threshold, (1 << 31) - 1)
+    )

@@ -11,10 +11,11 @@ Variants (each measured in its own process, so peak memory is its own):
             step is 2× this)
 
 Each step is forward + backward + Adam step on an MSE loss. Prints ms/step (the fastest timed
-step over all rounds: robust to other load on the machine), peak memory (RSS high-water mark
-above the RSS before the first full-size step; kernels are compiled on a tiny batch before
-that) and the ratios. The explicit variants use the torch.compile-fused elementwise kernels
-(`--eager` for the plain eager kernels).
+step over all rounds: robust to other load on the machine; glibc told to reuse freed blocks, as
+`autoint train` does on CPU), peak memory (in a separate process with the default allocator:
+RSS high-water mark above the RSS before the first full-size step; kernels are compiled on a
+tiny batch before that) and the ratios. The explicit variants use the torch.compile-fused
+elementwise kernels (`--eager` for the plain eager kernels).
 
     python scripts/bench_engine.py                 # paper size (117 → 10×256 Swish → 1)
     python scripts/bench_engine.py --sizes tiny --batches 8192
@@ -40,10 +41,20 @@ def rss_kib(field: str) -> int:
     raise RuntimeError(field)
 
 
-def worker(variant: str, size: str, batch: int, steps: int, threads: int | None) -> dict:
+def worker(variant: str, size: str, batch: int, steps: int, threads: int | None, mode: str) -> dict:
+    """``mode`` 'time': the fastest of ``steps`` steps, glibc keeping freed blocks (see
+    `keep_freed_memory`); 'memory': RSS high-water mark of 2 steps with the default allocator,
+    which returns freed blocks, so RSS follows the live tensors."""
     import torch
 
+    from autoint_cli.device import keep_freed_memory
     from autoint_cli.engine import IntegralNetwork, mlp
+
+    if mode == "time":
+        keep_freed_memory()
+        steps = max(steps, 1)
+    else:
+        steps = 2
 
     if threads:
         torch.set_num_threads(threads)
@@ -120,12 +131,12 @@ def main() -> None:
     )
     args = p.parse_args()
     if args.worker:
-        v, s, b = args.worker
+        v, s, b, mode = args.worker
         if not args.eager:
             from autoint_cli.engine.ops import set_compiled_kernels
 
             set_compiled_kernels(True)
-        print(json.dumps(worker(v, s, int(b), args.steps, args.threads)))
+        print(json.dumps(worker(v, s, int(b), args.steps, args.threads, mode)))
         return
 
     results = []
@@ -155,6 +166,24 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)
+
+
+def run_worker(args, variant: str, size: str, batch: int, mode: str) -> dict:
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        variant,
+        size,
+        str(batch),
+        mode,
+        "--steps",
+        str(args.steps),
+    ]
+    cmd += ["--threads", str(args.threads)] if args.threads else []
+    cmd += ["--eager"] if args.eager else []
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def report(size: str, batch: int, row: dict) -> None:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..device import pick_device
+from ..device import keep_freed_memory, pick_device
 from ..training.run import resolve_run, scene_source
 from ..training.trainer import Trainer
 
@@ -31,6 +32,10 @@ def run(args) -> int:
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
     cfg, folder, resuming = resolve_run(args.config, overrides, args.run_dir)
     device = pick_device(cfg.device)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    if device.type == "cpu":
+        keep_freed_memory()  # reuse activation buffers instead of page-faulting them anew
     source = scene_source(cfg)
     trainer = Trainer(cfg, folder, source, device)
     scene = source.scene

@@ -40,6 +40,7 @@ class TrainConfig:
     seed: int = 0  # seeds weights, ray sampling and stratified samples
     precision: str = "fp32"  # fp32 or bf16 (autocast for the grad networks)
     fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
+    threads: int = 0  # CPU threads for torch (0: torch's default; 1 is fastest on a busy CPU)
     log_every: int = 25  # steps between progress updates
     val_every: int = 500  # steps between validation renders (integral mode); 0: never
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)

@@ -76,6 +76,7 @@ def render_split(
     dtype = torch.float64 if cfg.render.precision == "fp64" else None
     k = scene.intrinsics[0]
     result = RenderResult(Path(out_dir))
+
     def render(rays):
         return render_rays(model, rays.to(device), bg, cfg.render.chunk, dtype, n_sections)
 
