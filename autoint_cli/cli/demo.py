@@ -1,58 +1,78 @@
-"""``autoint demo``: the built-in demonstration (for now: 1-D automatic integration)."""
+"""``autoint demo``: train AutoInt on the built-in scene and render it, on whatever device is
+there (CPU: a few minutes). The same settings as ``configs/builtin.yaml``."""
 
 from __future__ import annotations
 
+import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from ..device import pick_device
-from ..experiments import integral_1d
+from ..metrics import psnr, ssim
+from ..training.run import resolve_run
+from ..training.views import build_model, render_split
+from .train import train_with_progress
+
+# Sized for a 2-core CPU: ~3 minutes of training reaches ~24 dB on the built-in scene.
+DEMO = [
+    "name=demo",
+    "data.path=builtin",
+    "data.builtin_size=48",
+    "data.builtin_views=24",
+    "field.n_sections=16",
+    "field.samples_per_section=2",
+    "field.width=64",
+    "field.layers=4",
+    "field.shared_trunk=true",
+    "field.position_bands=6",
+    "field.orientation_bands=0",
+    "field.sampler_width=64",
+    "field.sampler_layers=3",
+    "train.steps=1500",
+    "train.rays_per_step=1024",
+    "train.lr=3e-3",
+    "train.val_every=500",
+    "train.ckpt_every=500",
+    "train.log_every=100",
+]
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="fit a grad network to a known f and check its integrals")
-    p.add_argument("--steps", type=int, default=integral_1d.Integral1DConfig.steps)
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:k or mps")
+    p = sub.add_parser("demo", help="train and render AutoInt on the built-in scene")
+    p.add_argument("--steps", type=int, help="training steps (default 1500)")
+    p.add_argument("--run-dir", default="runs/demo", help="run folder (resumed if it exists)")
+    p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    console = Console()
-    cfg = integral_1d.Integral1DConfig(steps=args.steps)
-    device = pick_device(args.device)
-    console.print(
-        f"[bold]AutoInt 1-D demo[/] on {device}: fitting ∂Φ/∂x to "
-        "f(x) = 0.1x⁵ − 0.2x⁴ + 0.2x³ − 0.4x² + 0.1x on [−1, 2]"
+    console = Console(stderr=True)
+    overrides = DEMO + ([f"train.steps={args.steps}"] if args.steps else [])
+    overrides += [f"device={args.device}"] if args.device else []
+    cfg, folder, resuming = resolve_run(None, overrides, args.run_dir)
+    trainer = train_with_progress(cfg, folder, resuming, console)
+    model = build_model(cfg, {"model": trainer.model.state_dict()}, trainer.device)
+    test = render_split(
+        model, cfg, trainer.source, "test", folder / "renders" / "test", trainer.device
     )
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.fields[loss]}"),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("training", total=cfg.steps, loss="")
-
-        def progress(step, total, status):
-            if step % 25 == 0 or step == total:
-                bar.update(task, completed=step, loss=status)
-
-        result = integral_1d.run(cfg, device, progress)
-    table = Table(title=f"Φ(b) − Φ(a) vs F(b) − F(a) over {cfg.intervals} random intervals")
-    table.add_column("network")
-    for col in ("mean |error|", "max |error|", "relative RMSE", "mean |∂Φ/∂x − f|"):
+    path = render_split(
+        model, cfg, trainer.source, "path", folder / "renders" / "path", trainer.device
+    )
+    scores = [(psnr(p, g), ssim(p, g)) for p, g in zip(test.rgb, test.gt, strict=True)]
+    s = test.stats
+    table = Table(
+        title=f"AutoInt on the built-in scene: {s['views']} test views, "
+        f"{s['width']}×{s['height']}, white background"
+    )
+    for col in ("N", "PSNR ↑", "SSIM ↑", "network evals/ray", "ms/frame", "device"):
         table.add_column(col, justify="right")
-    for name in ("untrained", "trained"):
-        m = result[name]
-        table.add_row(
-            name,
-            f"{m['integral_mae']:.2e}",
-            f"{m['integral_max_error']:.2e}",
-            f"{m['integral_relative_rmse']:.2e}",
-            f"{m['grad_mae']:.2e}",
-        )
-    console.print(table)
-    console.print(f"trained in {result['train_seconds']:.1f} s")
+    table.add_row(
+        str(s["n_sections"]),
+        f"{np.mean([p for p, _ in scores]):.2f}",
+        f"{np.mean([q for _, q in scores]):.3f}",
+        str(s["evals_per_ray"]),
+        f"{s['ms_per_frame_mean']:.1f}",
+        s["device"],
+    )
+    Console().print(table)
+    console.print(f"renders: {test.folder}  video: {path.folder / 'video.mp4'}")
     return 0

@@ -31,6 +31,13 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
     cfg, folder, resuming = resolve_run(args.config, overrides, args.run_dir)
+    train_with_progress(cfg, folder, resuming, console)
+    return 0
+
+
+def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Trainer:
+    """Train the run in ``folder`` to ``cfg.train.steps`` with a progress bar (or plain log
+    lines when not on a terminal); Ctrl-C saves a checkpoint and re-raises."""
     device = pick_device(cfg.device)
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
@@ -56,12 +63,13 @@ def run(args) -> int:
         task = bar.add_task("train", total=cfg.train.steps, completed=trainer.step, info="")
 
         def on_log(log):
-            bar.update(
-                task,
-                completed=log.step,
-                info=f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}"
-                f"  {log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}",
+            info = (
+                f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}  "
+                f"{log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}"
             )
+            bar.update(task, completed=log.step, info=info)
+            if not console.is_terminal:  # logs and batch jobs get plain lines
+                bar.console.print(f"step {log.step}/{cfg.train.steps}: {info}")
 
         def on_val(rec):
             bar.console.print(
@@ -78,5 +86,5 @@ def run(args) -> int:
                 "command to resume"
             )
             raise
-    console.print(f"done: {folder} (step {trainer.step})")
-    return 0
+    console.print(f"trained {folder} to step {trainer.step}")
+    return trainer
