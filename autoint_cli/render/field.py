@@ -141,6 +141,21 @@ class RadianceField(nn.Module):
             return torch.relu(sigma)
         return nn.functional.softplus(sigma)
 
+    # -- the model protocol of the trainer and renderer --------------------------------------
+    def render_train(self, rays: Rays, background, generator: torch.Generator | None = None):
+        """Training render (grad mode)."""
+        return self.render_grad(rays, background, generator)
+
+    def render(
+        self,
+        rays: Rays,
+        background=None,
+        n_sections: int | None = None,
+        dtype: torch.dtype | None = None,
+    ) -> dict[str, Tensor]:
+        """Evaluation render (integral mode)."""
+        return self.render_integral(rays, background, n_sections, dtype)
+
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
         self,

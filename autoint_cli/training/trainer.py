@@ -47,7 +47,11 @@ class StepLog:
     lr: float
 
 
-def build_field(cfg: RunConfig) -> RadianceField:
+def build_field(cfg: RunConfig) -> torch.nn.Module:
+    """The run's model. Models implement ``render_train(rays, background, generator)`` (the
+    training render: a dict with ``rgb`` [n, 3]) and ``render(rays, background, n_sections,
+    dtype)`` (the evaluation render: ``rgb``, ``depth``, ``acc``, ``negative_sections``,
+    ``evals_per_ray``), see `RadianceField`."""
     return RadianceField(cfg.field)
 
 
@@ -59,7 +63,7 @@ def _lr_lambda(cfg: RunConfig) -> Callable[[int], float]:
 
 @torch.no_grad()
 def render_rays(
-    model: RadianceField,
+    model: torch.nn.Module,
     rays: Rays,
     background,
     chunk: int,
@@ -69,7 +73,7 @@ def render_rays(
     """Integral-mode render of any number of rays in chunks; rgb [n, 3], depth [n], acc [n]."""
     outs = []
     for i in range(0, len(rays), chunk):
-        o = model.render_integral(rays[i : i + chunk], background, n_sections, dtype)
+        o = model.render(rays[i : i + chunk], background, n_sections, dtype)
         outs.append(
             {k: o[k] for k in ("rgb", "depth", "acc")}
             | {"negative_sections": o["negative_sections"], "evals_per_ray": o["evals_per_ray"]}
@@ -139,7 +143,7 @@ class Trainer:
             with torch.autocast(
                 self.device.type, dtype=torch.bfloat16, enabled=tc.precision == "bf16"
             ):
-                out = self.model.render_grad(chunk, bg, self.generator)
+                out = self.model.render_train(chunk, bg, self.generator)
             mse = (out["rgb"].float() - tgt).pow(2).mean()
             (mse * len(chunk) / len(rays)).backward()  # gradient accumulation over chunks
             total += mse.item() * len(chunk)

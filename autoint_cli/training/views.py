@@ -14,10 +14,9 @@ from ..config import atomic_write_text
 from ..device import synchronize
 from ..errors import UserError
 from ..outputs import colorize_depth, write_exr, write_png, write_video
-from ..render.field import RadianceField
 from .config import RunConfig
 from .sources import SceneRaySource
-from .trainer import render_rays
+from .trainer import build_field, render_rays
 
 SPLITS = ("test", "val", "train", "path")
 
@@ -33,14 +32,14 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
-def build_model(cfg: RunConfig, state: dict, device: torch.device) -> RadianceField:
-    model = RadianceField(cfg.field).to(device)
+def build_model(cfg: RunConfig, state: dict, device: torch.device) -> torch.nn.Module:
+    model = build_field(cfg).to(device)
     model.load_state_dict(state["model"])
     return model.eval()
 
 
 def render_split(
-    model: RadianceField,
+    model: torch.nn.Module,
     cfg: RunConfig,
     source: SceneRaySource,
     split: str,
@@ -110,7 +109,8 @@ def render_split(
         "height": k.height,
         "width": k.width,
         "n_sections": n_sections or cfg.field.n_sections,
-        "sampler": model.sampler is not None and n_sections in (None, cfg.field.n_sections),
+        "sampler": getattr(model, "sampler", None) is not None
+        and n_sections in (None, cfg.field.n_sections),
         "evals_per_ray": evals,
         "negative_sections": int(negatives),
         "ms_per_frame_mean": float(ms.mean()),
