@@ -100,13 +100,9 @@ def worker(variant: str, size: str, batch: int, steps: int, threads: int | None,
         step()
         if i:  # the first full-size step is a warm-up too
             times.append(time.perf_counter() - t0)
-    out = {
-        "variant": variant,
-        "size": size,
-        "batch": batch,
-        "ms": 1e3 * min(times),
-        "peak_mib": (rss_kib("VmHWM") - base) / 1024,
-    }
+    if mode == "memory":
+        return {"peak_mib": (rss_kib("VmHWM") - base) / 1024}
+    out = {"variant": variant, "size": size, "batch": batch, "ms": 1e3 * min(times)}
     if variant == "explicit-bf16":  # derivative accuracy of bf16 against fp32
         with torch.no_grad():
             ref = net.grad(x[:4096], (0,))
@@ -121,21 +117,21 @@ def main() -> None:
     p.add_argument("--sizes", nargs="+", default=["paper", "tiny"], choices=list(SIZES))
     p.add_argument("--batches", nargs="+", type=int, default=[8192, 32768])
     p.add_argument("--variants", nargs="+", default=VARIANTS, choices=VARIANTS)
-    p.add_argument("--steps", type=int, default=5, help="timed steps per variant (after 2 warm-up)")
+    p.add_argument("--steps", type=int, default=5, help="timed steps per variant (after warm-up)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--rounds", type=int, default=2, help="rounds over all variants (best kept)")
     p.add_argument("--eager", action="store_true", help="explicit variants without torch.compile")
     p.add_argument("--json", help="also write the results here")
     p.add_argument(
-        "--worker", nargs=3, metavar=("VARIANT", "SIZE", "BATCH"), help=argparse.SUPPRESS
+        "--worker", nargs=4, metavar=("VARIANT", "SIZE", "BATCH", "MODE"), help=argparse.SUPPRESS
     )
     args = p.parse_args()
     if args.worker:
-        v, s, b, mode = args.worker
         if not args.eager:
             from autoint_cli.engine.ops import set_compiled_kernels
 
             set_compiled_kernels(True)
+        v, s, b, mode = args.worker
         print(json.dumps(worker(v, s, int(b), args.steps, args.threads, mode)))
         return
 
@@ -145,22 +141,11 @@ def main() -> None:
             row = {}
             for _ in range(args.rounds):  # interleaved, so passing load hits every variant
                 for v in args.variants:
-                    cmd = [
-                        sys.executable,
-                        __file__,
-                        "--worker",
-                        v,
-                        size,
-                        str(batch),
-                        "--steps",
-                        str(args.steps),
-                    ]
-                    cmd += ["--threads", str(args.threads)] if args.threads else []
-                    cmd += ["--eager"] if args.eager else []
-                    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
-                    r = json.loads(out.stdout.strip().splitlines()[-1])
+                    r = run_worker(args, v, size, batch, "time")
                     if v not in row or r["ms"] < row[v]["ms"]:
-                        row[v] = {**r, "peak_mib": max(r["peak_mib"], row.get(v, r)["peak_mib"])}
+                        row[v] = r
+            for v in args.variants:  # memory: one process each, default allocator
+                row[v]["peak_mib"] = run_worker(args, v, size, batch, "memory")["peak_mib"]
             results.extend(row.values())
             report(size, batch, row)
     if args.json:
