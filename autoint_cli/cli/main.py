@@ -18,6 +18,7 @@ COMMANDS = [
     "demo",
     "train",
     "render",
+    "eval",
     "experiment",
     "make_scene",
     "scene_info",

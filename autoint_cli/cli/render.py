@@ -36,7 +36,16 @@ def run(args) -> int:
     name = args.split + (f"-N{args.sections}" if args.sections else "")
     out = Path(args.out) if args.out else Path(args.run) / "renders" / name
     res = render_split(
-        model, cfg, source, args.split, out, device, args.every, args.sections, args.limit
+        model,
+        cfg,
+        source,
+        args.split,
+        out,
+        device,
+        args.every,
+        args.sections,
+        args.limit,
+        step=state["step"],
     )
     s = res.stats
     console.print(

@@ -49,6 +49,7 @@ def render_split(
     n_sections: int | None = None,
     limit: int | None = None,
     write: bool = True,
+    step: int | None = None,
 ) -> RenderResult:
     """Render every ``every``-th view of ``split`` ('path': the scene's render path) and write
     ``rgb_XXX.png``, ``depth_XXX.exr``, ``depth_XXX.png`` (+ ``video.mp4`` for the path) and
@@ -117,6 +118,7 @@ def render_split(
         "ms_per_frame_std": float(ms.std()),
         "ms_per_frame": [round(float(t), 3) for t in ms],
         "device": str(device),
+        "step": step,  # the checkpoint rendered, when known (renders are reused by eval)
     }
     if write:
         if split == "path":

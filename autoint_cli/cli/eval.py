@@ -1,0 +1,154 @@
+"""``autoint eval RUN…``: PSNR/SSIM/LPIPS tables in the paper's layout, and speed vs error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+
+from ..device import pick_device
+from ..errors import UserError
+from ..evaluation import (
+    aggregate,
+    matmul_gflops,
+    plot_speed,
+    print_rich,
+    scene_tables,
+    speed_markdown,
+    to_latex,
+    to_markdown,
+    write_csv,
+    write_json,
+    write_speed_csv,
+)
+from ..evaluation.records import atomic_write_text
+from ..training.evaluate import (
+    make_lpips,
+    open_run,
+    protocol_for,
+    render_or_reuse,
+    speed_point,
+    view_metrics,
+)
+
+SPEED_SECTIONS = "2,4,8,16,32,64"
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",") if x]
+    except ValueError:
+        raise UserError(f"--sections {text!r}: expected comma-separated integers") from None
+    if not values or min(values) < 1:
+        raise UserError(f"--sections {text!r}: sections must be ≥ 1")
+    return values
+
+
+def register(sub) -> None:
+    p = sub.add_parser("eval", help="metric tables (PSNR/SSIM/LPIPS) and speed against error")
+    p.add_argument("runs", nargs="+", help="run folders (made by autoint train)")
+    p.add_argument(
+        "--sections",
+        help=f"N to evaluate, e.g. 8,16,32 (default: each run's N; with --speed: {SPEED_SECTIONS})",
+    )
+    p.add_argument("--split", default="test", choices=("test", "val", "train"))
+    p.add_argument("--every", type=int, default=1, help="evaluate every k-th view")
+    p.add_argument(
+        "--lpips",
+        default="alex",
+        choices=("alex", "vgg", "none"),
+        help="LPIPS backbone (AlexNet as nerfstudio, VGG as NeRF)",
+    )
+    p.add_argument("--compare", choices=("paper",), help="add the published rows")
+    p.add_argument(
+        "--speed",
+        action="store_true",
+        help="sweep N with and without the sampling network (Figure 6)",
+    )
+    p.add_argument("--no-reuse", action="store_true", help="always render anew")
+    p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
+    p.add_argument("--device", help="auto, cpu, cuda, mps")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    console = Console(stderr=True)
+    device = pick_device(args.device or "auto")
+    out = (
+        Path(args.out)
+        if args.out
+        else (Path(args.runs[0]) / "eval" if len(args.runs) == 1 else Path("eval"))
+    )
+    lpips_model, lpips_text = make_lpips(args.lpips, device)
+    views, points, protocol = [], [], None
+    for folder in args.runs:
+        r = open_run(folder, device)
+        trained_n = r.cfg.field.n_sections
+        sections = (
+            _ints(args.sections)
+            if args.sections
+            else (_ints(SPEED_SECTIONS) if args.speed else [trained_n])
+        )
+        if r.cfg.model == "nerf":
+            sections = [trained_n]
+        settings = [(n, True) for n in sections if n == trained_n]
+        settings += [(n, False) for n in sections if n != trained_n or args.speed]
+        if r.cfg.model != "nerf" and not r.cfg.field.use_sampler:
+            settings = [(n, False) for n in sections]
+        for n, sampler in settings:
+            res = render_or_reuse(
+                r, args.split, args.every, n, sampler, device, reuse=not args.no_reuse
+            )
+            vm = view_metrics(r, res, None if r.cfg.model == "nerf" else n, lpips_model)
+            if sampler or n != trained_n or not r.cfg.field.use_sampler:
+                views += vm  # tables: the trained model as deployed at each N
+            points.append(speed_point(r, res, n, sampler, float(np.mean([v.psnr for v in vm]))))
+            console.print(
+                f"{folder}: N={n} sampler {'on' if sampler else 'off'}: PSNR "
+                f"{points[-1].psnr:.2f} dB, {points[-1].ms_per_frame:.1f} ms/frame, "
+                f"{points[-1].evals_per_ray:g} evaluations/ray"
+            )
+        protocol = protocol or protocol_for(r, args.split, len(res.views), lpips_text)
+    scenes = aggregate(views, lpips_text if lpips_model is None else "")
+    dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
+    tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
+    write_json(out / "metrics.json", views=views, scenes=scenes, protocol=protocol.as_dict())
+    write_csv(out / "views.csv", views)
+    write_csv(out / "scenes.csv", scenes)
+    markdown = to_markdown(tables, protocol)
+    atomic_write_text(out / "tables.md", markdown)
+    atomic_write_text(out / "tables.tex", to_latex(tables, protocol))
+    print_rich(tables, protocol, Console())
+    if args.speed:
+        width = r.cfg.field.width
+        write_speed(out, points, protocol, device, (r.cfg.render.chunk, width, width))
+    console.print(
+        f"wrote {out}/tables.md, tables.tex, metrics.json, views.csv, scenes.csv"
+        + (", speed.csv, speed.md, speed.png" if args.speed else "")
+    )
+    return 0
+
+
+def write_speed(out: Path, points, protocol, device, shape: tuple[int, int, int]) -> None:
+    text = speed_markdown(points, protocol.summary())
+    # How close integral rendering gets to the machine: achieved GFLOP/s of the fastest AutoInt
+    # point against a plain matmul of its hidden-layer shape on the same device.
+    auto = [p for p in points if p.method == "AutoInt"]
+    if auto:
+        best = min(auto, key=lambda p: p.ms_per_frame)
+        pixels = int(protocol.resolution.split("×")[0]) * int(protocol.resolution.split("×")[1])
+        achieved = best.flops_per_ray * pixels / (best.ms_per_frame / 1e3) / 1e9
+        ref = matmul_gflops(8192, 256, 256, device)
+        text += (
+            f"\nIntegral rendering at {best.label}: {achieved:.1f} GFLOP/s achieved "
+            f"(matmul FLOPs only) vs {ref.gflops:.1f} GFLOP/s for a plain "
+            f"[8192×256]·[256×256] {ref.dtype} matmul on {ref.device} "
+            f"({100 * achieved / ref.gflops:.0f} %).\n"
+        )
+    atomic_write_text(out / "speed.md", text)
+    write_speed_csv(out / "speed.csv", points)
+    plot_speed(
+        points, out / "speed.png", title="PSNR against time per frame", protocol=protocol.summary()
+    )
+    Console().print(text)
