@@ -139,11 +139,12 @@ def write_speed(out: Path, points, protocol, device, shape: tuple[int, int, int]
         best = min(auto, key=lambda p: p.ms_per_frame)
         pixels = int(protocol.resolution.split("×")[0]) * int(protocol.resolution.split("×")[1])
         achieved = best.flops_per_ray * pixels / (best.ms_per_frame / 1e3) / 1e9
-        ref = matmul_gflops(8192, 256, 256, device)
+        m, k, n = shape  # one hidden layer on one render chunk
+        ref = matmul_gflops(m, k, n, device)
         text += (
             f"\nIntegral rendering at {best.label}: {achieved:.1f} GFLOP/s achieved "
             f"(matmul FLOPs only) vs {ref.gflops:.1f} GFLOP/s for a plain "
-            f"[8192×256]·[256×256] {ref.dtype} matmul on {ref.device} "
+            f"[{m}×{k}]·[{k}×{n}] {ref.dtype} matmul on {ref.device} "
             f"({100 * achieved / ref.gflops:.0f} %).\n"
         )
     atomic_write_text(out / "speed.md", text)
