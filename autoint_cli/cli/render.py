@@ -9,6 +9,7 @@ from rich.console import Console
 from ..device import pick_device
 from ..training.run import load_run, scene_source
 from ..training.views import SPLITS, build_model, render_split
+from .train import model_summary
 
 
 def register(sub) -> None:
@@ -41,8 +42,9 @@ def run(args) -> int:
     s = res.stats
     console.print(
         f"rendered {s['views']} {args.split} view(s) at {s['width']}×{s['height']} "
-        f"(step {state['step']}, N={s['n_sections']}, {s['evals_per_ray']} network "
-        f"evaluations/ray) in {s['ms_per_frame_mean']:.1f} ± "
+        f"(step {state['step']}, {model_summary(cfg, args.sections)}, "
+        f"{s['evals_per_ray']} network evaluations/ray nominal, "
+        f"{s['evals_per_ray_actual']:.1f} actual) in {s['ms_per_frame_mean']:.1f} ± "
         f"{s['ms_per_frame_std']:.1f} ms/frame on {device} → {out}"
     )
     if s["negative_sections"]:

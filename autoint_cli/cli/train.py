@@ -35,6 +35,13 @@ def run(args) -> int:
     return 0
 
 
+def model_summary(cfg, n_sections: int | None = None) -> str:
+    """One phrase naming the model: 'AutoInt N=16' or 'NeRF 64+128 samples'."""
+    if cfg.model == "nerf":
+        return f"NeRF {cfg.nerf.coarse_samples}+{cfg.nerf.fine_samples} samples"
+    return f"AutoInt N={n_sections or cfg.field.n_sections}"
+
+
 def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Trainer:
     """Train the run in ``folder`` to ``cfg.train.steps`` with a progress bar (or plain log
     lines when not on a terminal); Ctrl-C saves a checkpoint and re-raises."""
@@ -50,7 +57,7 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
         f"[bold]{'resuming' if resuming else 'training'}[/] {folder} at step "
         f"{trainer.step}/{cfg.train.steps} on {device}: {scene.format} scene "
         f"{scene.source} ({len(scene.splits['train'])} training views, "
-        f"{scene.width}×{scene.height}), N={cfg.field.n_sections}"
+        f"{scene.width}×{scene.height}), {model_summary(cfg)}"
     )
     with Progress(
         TextColumn("{task.description}"),
@@ -86,5 +93,11 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
                 "command to resume"
             )
             raise
-    console.print(f"trained {folder} to step {trainer.step}")
+    if trainer.step < cfg.train.steps and trainer.out_of_time():
+        console.print(
+            f"stopped {folder} at step {trainer.step}: train.max_minutes="
+            f"{cfg.train.max_minutes:g} spent ({trainer.train_seconds:.0f} s)"
+        )
+    else:
+        console.print(f"trained {folder} to step {trainer.step}")
     return trainer

@@ -122,6 +122,7 @@ def load_blender(
     far: float = 6.0,
     splits: tuple[str, ...] = SPLITS,
     eval_every: int = 1,
+    keep_alpha: bool = False,
 ) -> SceneData:
     """Load a NeRF-synthetic scene folder.
 
@@ -133,6 +134,8 @@ def load_blender(
         splits: which splits to load; each needs its JSON file.
         eval_every: keep every k-th view of ``val``/``test`` (NeRF's ``testskip``) for quick
             evaluation; ``train`` is always complete.
+        keep_alpha: also keep the downscaled alpha of every view as ``extra["alpha"]``
+            [n, H, W] float32 (for estimating the scene's box from the masks).
 
     Example::
 
@@ -170,7 +173,14 @@ def load_blender(
             poses.append(_frame_pose(js, i, frame))
             metas.append((js, meta, frame))
         index[split] = np.arange(start, len(files), dtype=np.int64)
-    images = imgs.load_stack(files, factor, imgs.BACKGROUNDS[background], source=root)
+    alpha: list = []
+    images = imgs.load_stack(
+        files,
+        factor,
+        imgs.BACKGROUNDS[background],
+        source=root,
+        alpha=alpha if keep_alpha else None,
+    )
     h, w = images.shape[1] * factor, images.shape[2] * factor
     intr = [_intrinsics(js, meta, fr, h, w).scaled(factor) for js, meta, fr in metas]
     poses = np.stack(poses).astype(np.float32)
@@ -189,5 +199,5 @@ def load_blender(
         render_poses=orbit_poses(radius),
         bounding_box=bounding_box,
         image_paths=files,
-        extra={"factor": factor, "eval_every": eval_every},
+        extra={"factor": factor, "eval_every": eval_every} | ({"alpha": alpha[0]} if alpha else {}),
     )

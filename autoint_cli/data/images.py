@@ -128,10 +128,12 @@ def load_stack(
     background: float | None,
     source: Path | None = None,
     fix: Callable[[np.ndarray], np.ndarray] | None = None,
+    alpha: list | None = None,
 ) -> np.ndarray:
     """Read, composite and downscale ``paths`` into one preallocated float32 array
     [n, H/factor, W/factor, C] (C = 3, or 4 when ``background`` is None), decoding in a few
-    threads (the decoders release the GIL).
+    threads (the decoders release the GIL). With ``alpha`` (an empty list), it receives the
+    area-downscaled alpha [n, H/factor, W/factor] float32 as its one item (ones for RGB files).
 
     The array is allocated once from the first image's size, so peak memory is the result plus
     a few full-resolution images in flight. Images whose size differs from the first raise
@@ -143,6 +145,7 @@ def load_stack(
     hw = first.shape[:2]
     h, w = check_factor(paths[0], hw, factor)
     out = np.empty((len(paths), h, w, 3 if background is not None else 4), np.float32)
+    mask = np.ones((len(paths), h, w), np.float32) if alpha is not None else None
 
     def one(i: int, img: np.ndarray | None = None) -> None:
         img = read_image(paths[i]) if img is None else img
@@ -154,12 +157,16 @@ def load_stack(
         if fix is not None:
             img = fix(img)
         out[i] = prepare(img, factor, background)
+        if mask is not None and img.shape[-1] == 4:
+            mask[i] = downscale(np.ascontiguousarray(img[..., 3:]), factor)[..., 0]
 
     one(0, first)
     workers = max(1, min(4, os.cpu_count() or 1))
     with ThreadPoolExecutor(workers) as pool:
         for f in [pool.submit(one, i) for i in range(1, len(paths))]:
             f.result()  # re-raises the first UserError in file order
+    if alpha is not None:
+        alpha.append(mask)
     return out
 
 

@@ -25,10 +25,12 @@ from ..engine import (
     Sum,
     mlp,
 )
+from .aabb import render_hits
 from .compositing import composite, safe_divide, weights_from_optical_depth
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 
 IN_FEATURES = 13  # t, o, d, ω
+STOP_GROUP = 8  # sections evaluated together between early-termination checks
 
 
 @dataclass
@@ -143,8 +145,9 @@ class RadianceField(nn.Module):
 
     # -- the model protocol of the trainer and renderer --------------------------------------
     def render_train(self, rays: Rays, background, generator: torch.Generator | None = None):
-        """Training render (grad mode)."""
-        return self.render_grad(rays, background, generator)
+        """Training render (grad mode); rays with an empty interval (near ≥ far, e.g. outside
+        the scene's box) render the background with no network call."""
+        return render_hits(self.render_grad, rays, background, generator)
 
     def render(
         self,
@@ -152,9 +155,11 @@ class RadianceField(nn.Module):
         background=None,
         n_sections: int | None = None,
         dtype: torch.dtype | None = None,
+        early_stop: float = 0.0,
+        stop_group: int = STOP_GROUP,
     ) -> dict[str, Tensor]:
-        """Evaluation render (integral mode)."""
-        return self.render_integral(rays, background, n_sections, dtype)
+        """Evaluation render (integral mode), see `render_integral`."""
+        return self.render_integral(rays, background, n_sections, dtype, early_stop, stop_group)
 
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
@@ -191,40 +196,96 @@ class RadianceField(nn.Module):
         background=None,
         n_sections: int | None = None,
         dtype: torch.dtype | None = None,
+        early_stop: float = 0.0,
+        stop_group: int = STOP_GROUP,
     ) -> dict[str, Tensor]:
         """Render with the integral networks: Φ at the N+1 posts, sections by ΔΦ.
 
         The optical depth of a section is ΔΦσ itself (relu-clamped; the number of negative
         ΔΦσ is returned as ``negative_sections``); its colour is sigmoid(ΔΦc/δ). ``dtype``:
         evaluate Φ in another precision (float64 removes the cancellation in ΔΦ).
-        Returns rgb, acc, depth, posts, negative_sections and evals_per_ray.
-        """
-        posts = self.posts(rays, n_sections)
-        x = self._inputs(rays, posts)
-        if dtype is not None:
-            from ..engine import evaluate
 
-            phi = torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
-        else:
-            phi = self._evaluate(x, grad=False)  # [n_rays, N+1, 4]
-        dphi = (phi[:, 1:] - phi[:, :-1]).to(posts.dtype)
-        delta = posts[:, 1:] - posts[:, :-1]
-        if self.cfg.density_activation == "relu":
-            tau = torch.relu(dphi[..., 0])
-        else:
-            tau = nn.functional.softplus(safe_divide(dphi[..., 0], delta)) * delta
-        w, t_end = weights_from_optical_depth(tau)
-        out = composite(
-            w,
-            torch.sigmoid(safe_divide(dphi[..., 1:], delta.unsqueeze(-1))),
-            t_end,
-            background,
-            0.5 * (posts[:, 1:] + posts[:, :-1]),
+        Early termination (``early_stop`` > 0): the posts are evaluated ``stop_group`` sections
+        at a time and composited progressively; a ray whose transmittance T fell to
+        ``early_stop`` or below gets no further evaluations and only the background for the
+        rest. Its colour error is ≤ T < early_stop per channel (the skipped sections and the
+        background share the remaining T and all colours lie in [0, 1]). Rays with an empty
+        interval (near ≥ far) render the background with no network call.
+
+        Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1],
+        negative_sections, evals_per_ray (nominal: (N+1)·nets + 1 with the sampler) and
+        evals_per_ray_actual (the mean over the rays of the evaluations made).
+
+        Example::
+
+            out = field.render_integral(rays, torch.ones(3), early_stop=1e-4)
+            out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
+        """
+        out = render_hits(
+            self._integral, rays, background, n_sections, dtype, early_stop, stop_group
         )
-        out["posts"] = posts
-        out["negative_sections"] = (dphi[..., 0] < 0).sum()
         out["evals_per_ray"] = torch.tensor(
-            posts.shape[-1] * len(self.nets)
-            + (self.sampler is not None and n_sections in (None, self.cfg.n_sections))
+            (1 + (n_sections or self.cfg.n_sections)) * len(self.nets)
+            + self._uses_sampler(n_sections)
         )
         return out
+
+    def _uses_sampler(self, n_sections: int | None) -> bool:
+        return self.sampler is not None and n_sections in (None, self.cfg.n_sections)
+
+    def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
+        """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b)."""
+        x = self._inputs(rays, t)
+        if dtype is None:
+            return self._evaluate(x, grad=False)
+        from ..engine import evaluate
+
+        return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
+
+    def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group):
+        posts = self.posts(rays, n_sections)  # [n, N+1]
+        n, n_sec = posts.shape
+        n_sec -= 1
+        group = max(1, min(stop_group, n_sec)) if early_stop > 0 else n_sec
+        color = posts.new_zeros(n, 3)
+        acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
+        active = torch.arange(n, device=posts.device)
+        phi_prev, negatives = None, 0
+        evals = n * self._uses_sampler(n_sections)  # the sampler runs once per ray
+        for s in range(0, n_sec, group):
+            e = min(s + group, n_sec)
+            sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]
+            if phi_prev is None:
+                phi = self._phi(sub, p, dtype)
+            else:
+                phi = torch.cat([phi_prev.unsqueeze(1), self._phi(sub, p[:, 1:], dtype)], 1)
+            evals += (phi.shape[1] - (phi_prev is not None)) * len(active) * len(self.nets)
+            dphi = (phi[:, 1:] - phi[:, :-1]).to(posts.dtype)
+            delta = p[:, 1:] - p[:, :-1]
+            if self.cfg.density_activation == "relu":
+                tau = torch.relu(dphi[..., 0])
+            else:
+                tau = nn.functional.softplus(safe_divide(dphi[..., 0], delta)) * delta
+            negatives = negatives + (dphi[..., 0] < 0).sum()
+            w, _ = weights_from_optical_depth(tau)
+            w = w * torch.exp(log_t[active]).unsqueeze(-1)  # [m, g]
+            rgb = torch.sigmoid(safe_divide(dphi[..., 1:], delta.unsqueeze(-1)))
+            color = color.index_add(0, active, (w.unsqueeze(-1) * rgb).sum(-2))
+            acc = acc.index_add(0, active, w.sum(-1))
+            depth_sum = depth_sum.index_add(0, active, (w * 0.5 * (p[:, 1:] + p[:, :-1])).sum(-1))
+            log_t = log_t.index_add(0, active, -tau.sum(-1))
+            keep = torch.exp(log_t[active]) > early_stop
+            active, phi_prev = active[keep], phi[keep, -1]
+            if not len(active):
+                break
+        if background is not None:
+            bg = torch.as_tensor(background, dtype=color.dtype, device=color.device)
+            color = color + torch.exp(log_t).unsqueeze(-1) * bg
+        return {
+            "rgb": color,
+            "acc": acc,
+            "depth": depth_sum / acc.clamp_min(1e-10),
+            "posts": posts,
+            "negative_sections": torch.as_tensor(negatives),
+            "evals_per_ray_actual": torch.tensor(evals / max(n, 1)),
+        }

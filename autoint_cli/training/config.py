@@ -6,7 +6,11 @@ from dataclasses import dataclass
 from dataclasses import field as _field
 
 from ..config import ConfigValueError
-from ..render.field import FieldConfig
+from ..render.field import STOP_GROUP, FieldConfig
+from ..render.nerf import NerfConfig
+
+MODELS = ("autoint", "nerf")
+AABB_MODES = ("scene", "estimate")
 
 
 @dataclass
@@ -19,6 +23,10 @@ class DataConfig:
     val_views: int = 1  # validation views rendered at each validation step
     builtin_size: int = 48  # built-in scene: image size in pixels
     builtin_views: int = 24  # built-in scene: number of training views
+    # Clip rays to a box (Blender-style scenes): [[xmin, ymin, zmin], [xmax, ymax, zmax]],
+    # 'scene' (the box the dataset records), 'estimate' (carved from the training alpha), or
+    # null (no clipping). Rays that miss the box get the background with no network call.
+    aabb: str | list[list[float]] | None = None  # the scene's box: list, scene, estimate or null
 
     def validate(self) -> None:
         if self.factor < 1:
@@ -27,6 +35,15 @@ class DataConfig:
             raise ConfigValueError("background", "must be white, black or none")
         if self.test_every < 1:
             raise ConfigValueError("test_every", "must be ≥ 1")
+        if isinstance(self.aabb, str) and self.aabb not in AABB_MODES:
+            raise ConfigValueError(
+                "aabb", "must be a box [[x, y, z], [x, y, z]], scene or estimate"
+            )
+        if isinstance(self.aabb, list):
+            if len(self.aabb) != 2 or any(len(c) != 3 for c in self.aabb):
+                raise ConfigValueError("aabb", "must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
+            if any(lo >= hi for lo, hi in zip(*self.aabb, strict=True)):
+                raise ConfigValueError("aabb", "min corner must be below max corner on every axis")
 
 
 @dataclass
@@ -45,6 +62,7 @@ class TrainConfig:
     val_every: int = 500  # steps between validation renders (integral mode); 0: never
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)
     keep_checkpoints: int = 3  # newest checkpoints kept
+    max_minutes: float = 0.0  # stop (and checkpoint) after this much training wall-clock; 0: off
 
     def validate(self) -> None:
         for key in ("steps", "rays_per_step", "chunk"):
@@ -56,6 +74,8 @@ class TrainConfig:
             raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigValueError("precision", "must be fp32 or bf16")
+        if self.max_minutes < 0:
+            raise ConfigValueError("max_minutes", "must be ≥ 0")
 
 
 @dataclass
@@ -63,22 +83,29 @@ class RenderConfig:
     chunk: int = 8192  # rays per integral-mode rendering pass
     fps: int = 30  # frame rate of rendered videos
     precision: str = "fp32"  # fp32 or fp64 evaluation of Φ at the posts
+    early_stop: float = 1e-4  # AutoInt: stop a ray once its transmittance is ≤ this (0: off)
+    stop_group: int = STOP_GROUP  # AutoInt: sections evaluated between early-stop checks
 
     def validate(self) -> None:
         if self.precision not in ("fp32", "fp64"):
             raise ConfigValueError("precision", "must be fp32 or fp64")
+        if not 0.0 <= self.early_stop < 1.0:
+            raise ConfigValueError("early_stop", "must be in [0, 1)")
+        if self.stop_group < 1:
+            raise ConfigValueError("stop_group", "must be ≥ 1")
 
 
 @dataclass
 class RunConfig:
     name: str = "run"  # run folder name under runs/
-    model: str = "autoint"  # the model: autoint
+    model: str = "autoint"  # the model: autoint (section `field`) or nerf (section `nerf`)
     device: str = "auto"  # auto, cpu, cuda, cuda:k or mps
     data: DataConfig = _field(default_factory=DataConfig)  # the scene
-    field: FieldConfig = _field(default_factory=FieldConfig)  # the radiance field
+    field: FieldConfig = _field(default_factory=FieldConfig)  # the AutoInt radiance field
+    nerf: NerfConfig = _field(default_factory=NerfConfig)  # the NeRF baseline (model: nerf)
     train: TrainConfig = _field(default_factory=TrainConfig)  # optimisation
     render: RenderConfig = _field(default_factory=RenderConfig)  # integral-mode rendering
 
     def validate(self) -> None:
-        if self.model != "autoint":
-            raise ConfigValueError("model", "must be autoint")
+        if self.model not in MODELS:
+            raise ConfigValueError("model", f"must be one of {', '.join(MODELS)}")

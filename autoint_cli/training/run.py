@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..config import load_config, save_config
-from ..data import load_scene
+from ..data import detect_format, load_scene
 from ..data.builtin import FORMATS, builtin_path
+from ..data.carve import estimate_box
 from ..errors import UserError
 from .checkpoint import latest_checkpoint, load_checkpoint
 from .config import RunConfig
@@ -52,8 +55,29 @@ def load_run(run_dir: str, overrides: list[str] = ()) -> tuple[RunConfig, dict]:
     return cfg, load_checkpoint(ckpt)
 
 
+def scene_box(cfg: RunConfig, scene) -> np.ndarray | None:
+    """The box [2, 3] that ``data.aabb`` names for ``scene`` (None: no clipping)."""
+    aabb = cfg.data.aabb
+    if aabb is None:
+        return None
+    if aabb == "scene":
+        if scene.bounding_box is None:
+            raise UserError(
+                f"data.aabb: scene: {scene.source} records no bounding box "
+                "(give the box as [[x, y, z], [x, y, z]] or use estimate)"
+            )
+        return np.asarray(scene.bounding_box, np.float32)
+    if aabb == "estimate":
+        if "alpha" not in scene.extra:
+            raise UserError(
+                f"data.aabb: estimate: {scene.source} is not a Blender scene (no alpha masks)"
+            )
+        return estimate_box(scene, scene.extra.pop("alpha"))
+    return np.asarray(aabb, np.float32)
+
+
 def scene_source(cfg: RunConfig) -> SceneRaySource:
-    """Load the run's scene and wrap it as a ray source."""
+    """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``)."""
     d = cfg.data
     path, fmt = d.path, d.format
     if path == "builtin" or path.startswith("builtin:"):
@@ -61,4 +85,9 @@ def scene_source(cfg: RunConfig) -> SceneRaySource:
         if fmt not in FORMATS:
             raise UserError(f"data.path {path!r}: unknown built-in format (blender, llff)")
         path = builtin_path(fmt, size=d.builtin_size, views=d.builtin_views)
-    return SceneRaySource(load_scene(path, fmt, d.factor, d.background))
+    folder = Path(path)
+    if fmt == "auto" and folder.is_dir():
+        fmt = detect_format(folder)
+    alpha = {"keep_alpha": True} if d.aabb == "estimate" and fmt == "blender" else {}
+    scene = load_scene(path, fmt, d.factor, d.background, **alpha)
+    return SceneRaySource(scene, scene_box(cfg, scene))

@@ -9,17 +9,29 @@ import torch
 from ..data.scene import SceneData
 from ..errors import UserError
 from ..rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation
+from ..render.aabb import ray_box
 from ..render.field import Rays
 
 
 def make_rays(
-    origins, directions, up, near, far, ndc: bool, H: int, W: int, focal: float, ndc_near: float
+    origins,
+    directions,
+    up,
+    near,
+    far,
+    ndc: bool,
+    H: int,
+    W: int,
+    focal: float,
+    ndc_near: float,
+    box: torch.Tensor | None = None,
 ) -> Rays:
     """Field rays from world rays (origins, directions [n, 3], up [n, 3] or [3]).
 
     Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units across
     the field of view. NDC scenes (LLFF): NeRF's NDC rays, t ∈ [near, far] = [0, 1].
-    The orientation code is computed from the world-space direction and camera up.
+    The orientation code is computed from the world-space direction and camera up. ``box``
+    [2, 3] (non-NDC only): [near, far] is clipped to the box per ray, misses get near = far.
     """
     n = origins.shape[0]
     orientation = ray_orientation(directions, up.expand(n, 3))
@@ -29,19 +41,25 @@ def make_rays(
         directions = directions / directions.norm(dim=-1, keepdim=True)
     near_t = torch.as_tensor(near, dtype=torch.float32).expand(n).contiguous()
     far_t = torch.as_tensor(far, dtype=torch.float32).expand(n).contiguous()
+    if box is not None:
+        near_t, far_t = ray_box(origins.float(), directions.float(), box, near_t, far_t)
     return Rays(origins.float(), directions.float(), near_t, far_t, orientation.float())
 
 
 class SceneRaySource:
-    """Random training rays and whole-view rays of a `SceneData`."""
+    """Random training rays and whole-view rays of a `SceneData`; with ``box`` [2, 3] (world
+    min/max corner, non-NDC scenes) every ray's [near, far] is clipped to it."""
 
-    def __init__(self, scene: SceneData):
+    def __init__(self, scene: SceneData, box: np.ndarray | None = None):
         if scene.background == "none" or scene.images.shape[-1] != 3:
             raise UserError(
                 f"{scene.source}: training needs RGB images composited on a "
                 "background (set data.background to white or black)"
             )
+        if box is not None and scene.ndc:
+            raise UserError(f"{scene.source}: data.aabb needs world-space rays (not NDC/LLFF)")
         self.scene = scene
+        self.box = None if box is None else torch.as_tensor(np.asarray(box), dtype=torch.float32)
         self.background = torch.ones(3) if scene.background == "white" else None
         self.batcher = RayBatcher.from_scene(scene, "train")
         self.focal = scene.intrinsics[0].focal_x
@@ -64,6 +82,7 @@ class SceneRaySource:
             self.scene.width,
             self.focal,
             self.scene.ndc_near,
+            self.box,
         )
         return rays, b.rgb[:, :3].float()
 
@@ -84,6 +103,7 @@ class SceneRaySource:
             k.width,
             self.focal,
             self.scene.ndc_near,
+            self.box,
         )
 
     def view(self, split: str, index: int) -> tuple[Rays, torch.Tensor]:

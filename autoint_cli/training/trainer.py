@@ -16,6 +16,7 @@ import torch
 from ..config import to_dict
 from ..engine.ops import set_compiled_kernels
 from ..render.field import RadianceField, Rays
+from ..render.nerf import Nerf
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .config import RunConfig
 
@@ -41,17 +42,27 @@ def psnr(mse: float) -> float:
 @dataclass
 class StepLog:
     step: int
-    loss: float
-    psnr: float
+    loss: float  # the training loss: sum of the MSEs of the LOSS_KEYS outputs
+    psnr: float  # PSNR of the rendered colour (``rgb``) alone
     rays_per_second: float
     lr: float
 
 
+#: Colour outputs of ``render_train`` that enter the loss (sum of their MSEs) when present:
+#: ``rgb`` always, ``rgb_coarse`` for NeRF's coarse network.
+LOSS_KEYS = ("rgb", "rgb_coarse")
+
+
 def build_field(cfg: RunConfig) -> torch.nn.Module:
-    """The run's model. Models implement ``render_train(rays, background, generator)`` (the
-    training render: a dict with ``rgb`` [n, 3]) and ``render(rays, background, n_sections,
-    dtype)`` (the evaluation render: ``rgb``, ``depth``, ``acc``, ``negative_sections``,
-    ``evals_per_ray``), see `RadianceField`."""
+    """The run's model: `RadianceField` (``model: autoint``) or `Nerf` (``model: nerf``).
+
+    Models implement ``render_train(rays, background, generator)`` (the training render: a
+    dict with ``rgb`` [n, 3] and optionally other `LOSS_KEYS`) and ``render(rays, background,
+    n_sections, dtype, early_stop, stop_group)`` (the evaluation render: ``rgb`` [n, 3],
+    ``depth`` [n], ``acc`` [n], and tensor scalars ``negative_sections``, ``evals_per_ray``
+    (nominal) and ``evals_per_ray_actual`` (mean over the rays of the evaluations made))."""
+    if cfg.model == "nerf":
+        return Nerf(cfg.nerf)
     return RadianceField(cfg.field)
 
 
@@ -69,21 +80,25 @@ def render_rays(
     chunk: int,
     dtype: torch.dtype | None = None,
     n_sections: int | None = None,
+    early_stop: float = 0.0,
+    stop_group: int = 8,
 ) -> dict:
-    """Integral-mode render of any number of rays in chunks; rgb [n, 3], depth [n], acc [n]."""
-    outs = []
+    """Evaluation render of any number of rays in chunks: rgb [n, 3], depth [n], acc [n], the
+    total ``negative_sections``, nominal ``evals_per_ray`` and ``evals_per_ray_actual`` (the
+    mean over all rays)."""
+    outs, actual = [], 0.0
     for i in range(0, len(rays), chunk):
-        o = model.render(rays[i : i + chunk], background, n_sections, dtype)
-        outs.append(
-            {k: o[k] for k in ("rgb", "depth", "acc")}
-            | {"negative_sections": o["negative_sections"], "evals_per_ray": o["evals_per_ray"]}
-        )
+        part = rays[i : i + chunk]
+        o = model.render(part, background, n_sections, dtype, early_stop, stop_group)
+        outs.append(o)
+        actual += float(o["evals_per_ray_actual"]) * len(part)
     return {
         "rgb": torch.cat([o["rgb"] for o in outs]),
         "depth": torch.cat([o["depth"] for o in outs]),
         "acc": torch.cat([o["acc"] for o in outs]),
         "negative_sections": int(sum(o["negative_sections"] for o in outs)),
         "evals_per_ray": int(outs[0]["evals_per_ray"]) if outs else 0,
+        "evals_per_ray_actual": actual / max(len(rays), 1),
     }
 
 
@@ -101,6 +116,7 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(cfg.train.seed)
         self.step = 0
         self.history: list[dict] = []
+        self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
         ckpt = latest_checkpoint(run_dir)
         if ckpt is not None:
             self._restore(load_checkpoint(ckpt, map_location=device))
@@ -115,6 +131,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "config": to_dict(self.cfg),
             "history": self.history,
+            "train_seconds": self.train_seconds,
         }
 
     def _restore(self, state: dict) -> None:
@@ -124,6 +141,7 @@ class Trainer:
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
+        self.train_seconds = float(state.get("train_seconds", 0.0))
         self.step = state["step"]
 
     def save(self) -> None:
@@ -137,24 +155,25 @@ class Trainer:
         rays, target = rays.to(self.device), target.to(self.device)
         bg = None if self.source.background is None else self.source.background.to(self.device)
         self.opt.zero_grad(set_to_none=True)
-        total = 0.0
+        total = fine = 0.0  # the loss (sum over LOSS_KEYS) and the MSE of rgb alone
         for i in range(0, len(rays), tc.chunk):
             chunk, tgt = rays[i : i + tc.chunk], target[i : i + tc.chunk]
             with torch.autocast(
                 self.device.type, dtype=torch.bfloat16, enabled=tc.precision == "bf16"
             ):
                 out = self.model.render_train(chunk, bg, self.generator)
-            mse = (out["rgb"].float() - tgt).pow(2).mean()
-            (mse * len(chunk) / len(rays)).backward()  # gradient accumulation over chunks
-            total += mse.item() * len(chunk)
+            mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
+            loss = sum(mses)
+            (loss * len(chunk) / len(rays)).backward()  # gradient accumulation over chunks
+            total += loss.item() * len(chunk)
+            fine += mses[0].item() * len(chunk)
         self.opt.step()
         self.sched.step()
         self.step += 1
-        loss = total / len(rays)
         return StepLog(
             self.step,
-            loss,
-            psnr(loss),
+            total / len(rays),
+            psnr(fine / len(rays)),
             len(rays) / (time.perf_counter() - t0),
             self.sched.get_last_lr()[0],
         )
@@ -172,6 +191,8 @@ class Trainer:
                 rays.to(self.device),
                 None if bg is None else bg.to(self.device),
                 self.cfg.render.chunk,
+                early_stop=self.cfg.render.early_stop,
+                stop_group=self.cfg.render.stop_group,
             )
             pred = out["rgb"].clamp(0, 1).cpu().view(image.shape)
             mses.append((pred - image).pow(2).mean().item())
@@ -181,27 +202,49 @@ class Trainer:
         self.history.append(record)
         return record
 
+    def out_of_time(self) -> bool:
+        """True once ``train.max_minutes`` of training wall-clock (over all resumes) is spent."""
+        limit = self.cfg.train.max_minutes
+        return bool(limit) and self.train_seconds >= 60.0 * limit
+
     def fit(
         self,
         on_log: Callable[[StepLog], None] | None = None,
         on_val: Callable[[dict], None] | None = None,
     ) -> None:
-        """Train to ``train.steps``; checkpoint periodically and on Ctrl-C (then re-raise)."""
+        """Train to ``train.steps``, or until ``train.max_minutes`` of wall-clock is spent (then
+        the run stops cleanly: final validation and checkpoint as at the last step). Checkpoints
+        periodically and on Ctrl-C (then re-raises)."""
         tc = self.cfg.train
+        clock = time.perf_counter()
+
+        def tick() -> None:
+            nonlocal clock
+            now = time.perf_counter()
+            self.train_seconds += now - clock
+            clock = now
+
         try:
-            while self.step < tc.steps:
+            while self.step < tc.steps and not self.out_of_time():
                 log = self.train_step()
-                if on_log and (log.step % tc.log_every == 0 or log.step == tc.steps):
+                tick()
+                last = log.step == tc.steps or self.out_of_time()
+                if on_log and (log.step % tc.log_every == 0 or last):
                     on_log(log)
-                if tc.val_every and self.step % tc.val_every == 0 and self.step < tc.steps:
+                if tc.val_every and self.step % tc.val_every == 0 and not last:
                     record = self.validate()
                     if on_val:
                         on_val(record)
-                if self.step % tc.ckpt_every == 0 and self.step < tc.steps:
+                if self.step % tc.ckpt_every == 0 and not last:
+                    tick()
                     self.save()
         except KeyboardInterrupt:
+            tick()
             self.save()
             raise
+        tick()
+        if self.step < tc.steps:
+            self.history.append({"step": self.step, "stopped": "max_minutes"})
         record = self.validate() if tc.val_every else None
         if on_val and record:
             on_val(record)

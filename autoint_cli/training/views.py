@@ -77,10 +77,13 @@ def render_split(
     result = RenderResult(Path(out_dir))
 
     def render(rays):
-        return render_rays(model, rays.to(device), bg, cfg.render.chunk, dtype, n_sections)
+        rc = cfg.render
+        return render_rays(
+            model, rays.to(device), bg, rc.chunk, dtype, n_sections, rc.early_stop, rc.stop_group
+        )
 
     render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)])  # warm-up
-    times, negatives, frames, evals = [], 0, [], 0
+    times, negatives, frames, evals, actual = [], 0, [], 0, []
     for i, rays, image in items:
         synchronize(device)
         t0 = time.perf_counter()
@@ -89,6 +92,7 @@ def render_split(
         times.append(time.perf_counter() - t0)
         negatives += out["negative_sections"]
         evals = out["evals_per_ray"]
+        actual.append(out["evals_per_ray_actual"])
         rgb = out["rgb"].clamp(0, 1).view(k.height, k.width, 3).cpu().numpy()
         depth = out["depth"].view(k.height, k.width).cpu().numpy()
         acc = out["acc"].view(k.height, k.width).cpu().numpy()
@@ -102,16 +106,20 @@ def render_split(
             write_png(result.folder / f"depth_{i:03d}.png", colorize_depth(depth, acc, near, far))
         frames.append(rgb)
     ms = 1e3 * np.array(times)
+    autoint = cfg.model == "autoint"
     result.stats = {
         "split": split,
         "views": len(items),
         "every": every,
         "height": k.height,
         "width": k.width,
-        "n_sections": n_sections or cfg.field.n_sections,
+        "model": cfg.model,
+        "n_sections": (n_sections or cfg.field.n_sections) if autoint else None,
         "sampler": getattr(model, "sampler", None) is not None
         and n_sections in (None, cfg.field.n_sections),
-        "evals_per_ray": evals,
+        "evals_per_ray": evals,  # nominal
+        "evals_per_ray_actual": float(np.mean(actual)),  # box misses, early termination
+        "early_stop": cfg.render.early_stop if autoint else 0.0,
         "negative_sections": int(negatives),
         "ms_per_frame_mean": float(ms.mean()),
         "ms_per_frame_std": float(ms.std()),

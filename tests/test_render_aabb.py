@@ -1,0 +1,106 @@
+"""Ray–box slab intersection against hand-computed cases, and rendering only the rays that hit."""
+
+import math
+
+import pytest
+import torch
+
+from autoint_cli.render.aabb import ray_box, render_hits
+from autoint_cli.render.field import Rays
+
+BOX = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+
+
+def clip(origin, direction, near=0.0, far=10.0, box=BOX):
+    o, d = torch.tensor([origin], dtype=torch.float32), torch.tensor([direction])
+    lo, hi = ray_box(o, d.float(), box, torch.tensor([near]), torch.tensor([far]))
+    return lo.item(), hi.item()
+
+
+@pytest.mark.parametrize(
+    "origin, direction, near, far, expected",
+    [
+        ((-3, 0, 0), (1, 0, 0), 0, 10, (2, 4)),  # straight through along x
+        ((-3, 0.5, 0.5), (1, 0, 0), 0, 10, (2, 4)),  # parallel to y and z slabs, inside them
+        ((-3, 1, 0), (1, 0, 0), 0, 10, (2, 4)),  # along a face: closed slabs count it in
+        ((-3, 0, 0), (2, 0, 0), 0, 10, (1, 2)),  # t in units of |d|
+        ((0, 0, 0), (0, 0, 1), 0, 10, (0, 1)),  # starting inside: keeps near
+        ((0, 0, 0), (0, 0, 1), 0.5, 10, (0.5, 1)),  # inside, near already past the entry
+        ((-3, 0, 0), (1, 0, 0), 0, 3, (2, 3)),  # far inside the box
+        ((0.5, 0, 0), (-1, 0, 0), 0, 10, (0, 1.5)),  # negative direction component
+        ((1, 2, 3), (-1, -2, -3), 0, 10, (2 / 3, 4 / 3)),  # oblique: y and z slabs bind
+    ],
+)
+def test_hits(origin, direction, near, far, expected):
+    assert clip(origin, direction, near, far) == pytest.approx(expected, abs=1e-6)
+
+
+def test_diagonal_ray_enters_at_the_corner_edge():
+    s = 1 / math.sqrt(2)
+    lo, hi = clip((-3, -3, 0), (s, s, 0))
+    assert (lo, hi) == pytest.approx((2 * math.sqrt(2), 4 * math.sqrt(2)), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "origin, direction, near, far",
+    [
+        ((-3, 2, 0), (1, 0, 0), 0, 10),  # parallel to the y slab, outside it
+        ((3, 0, 0), (1, 0, 0), 0, 10),  # box behind the ray
+        ((-3, 0, 0), (1, 0, 0), 5, 10),  # interval starts after the exit
+        ((-3, 0, 0), (1, 0, 0), 0, 1.5),  # interval ends before the entry
+        ((-3, 0, 0), (1, 1.1, 0), 0, 10),  # passes beside an edge
+        ((-2, 0, 0), (1, -1, 0), 0, 10),  # touches an edge only: empty
+    ],
+)
+def test_misses_get_an_empty_interval_at_near(origin, direction, near, far):
+    lo, hi = clip(origin, direction, near, far)
+    assert lo == hi == pytest.approx(near)
+
+
+def test_batched_rays_and_an_off_centre_box():
+    box = torch.tensor([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0]])
+    o = torch.tensor([[0.0, 3.0, 4.0], [1.5, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    d = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    lo, hi = ray_box(o, d, box, torch.zeros(3), torch.full((3,), 10.0))
+    assert lo.tolist() == pytest.approx([1.0, 3.0, 0.0])
+    assert hi.tolist() == pytest.approx([2.0, 6.0, 0.0])
+
+
+def _rays(n: int, near, far) -> Rays:
+    return Rays(torch.zeros(n, 3), torch.ones(n, 3), near, far, torch.zeros(n, 6))
+
+
+def test_render_hits_calls_the_model_on_hits_only_and_fills_misses_with_background():
+    calls = []
+    weight = torch.tensor(2.0, requires_grad=True)
+
+    def render(rays, background):
+        calls.append(len(rays))
+        rgb = weight * rays.far.unsqueeze(-1).expand(-1, 3)
+        return {
+            "rgb": rgb,
+            "acc": torch.ones(len(rays)),
+            "negative_sections": torch.tensor(3),
+            "evals_per_ray_actual": torch.tensor(10.0),
+        }
+
+    near = torch.zeros(4)
+    far = torch.tensor([1.0, 0.0, 2.0, 0.0])  # rays 1 and 3 are empty
+    bg = torch.tensor([0.25, 0.5, 1.0])
+    out = render_hits(render, _rays(4, near, far), bg)
+    assert calls == [2]
+    assert out["rgb"][[1, 3]].tolist() == [bg.tolist()] * 2
+    assert out["rgb"][[0, 2], 0].tolist() == [2.0, 4.0]
+    assert out["acc"].tolist() == [1.0, 0.0, 1.0, 0.0]
+    assert out["negative_sections"].item() == 3
+    assert out["evals_per_ray_actual"].item() == pytest.approx(5.0)  # misses count 0
+    out["rgb"].sum().backward()
+    assert weight.grad.item() == pytest.approx(3 * (1.0 + 2.0))
+
+
+def test_render_hits_with_no_hits_costs_nothing():
+    def render(rays, background):
+        return {"rgb": torch.zeros(len(rays), 3), "evals_per_ray_actual": torch.tensor(7.0)}
+
+    out = render_hits(render, _rays(3, torch.ones(3), torch.ones(3)), None)
+    assert out["rgb"].abs().sum() == 0 and out["evals_per_ray_actual"].item() == 0.0
