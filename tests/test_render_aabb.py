@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -104,3 +105,56 @@ def test_render_hits_with_no_hits_costs_nothing():
 
     out = render_hits(render, _rays(3, torch.ones(3), torch.ones(3)), None)
     assert out["rgb"].abs().sum() == 0 and out["evals_per_ray_actual"].item() == 0.0
+
+
+def test_aabb_config_values_and_errors():
+    from autoint_cli.config import load_config
+    from autoint_cli.errors import UserError
+    from autoint_cli.training.config import RunConfig
+
+    box = load_config(RunConfig, None, ["data.aabb=[[-1, -2, -3], [1, 2, 3]]"]).data.aabb
+    assert box == [[-1.0, -2.0, -3.0], [1.0, 2.0, 3.0]]
+    for bad, why in [
+        ("[[0, 0], [1, 1]]", "xmin"),
+        ("[[1, 0, 0], [0, 1, 1]]", "min corner"),
+        ("guess", "scene or estimate"),
+    ]:
+        with pytest.raises(UserError, match=f"key 'data.aabb'.*{why}"):
+            load_config(RunConfig, None, [f"data.aabb={bad}"])
+
+
+def test_scene_and_estimated_boxes_of_the_builtin_scene(written):
+    from autoint_cli.config import load_config
+    from autoint_cli.data.procedural import ProceduralScene
+    from autoint_cli.training.config import RunConfig
+    from autoint_cli.training.run import scene_source
+
+    root = written["root"] / "blender"
+    src = scene_source(load_config(RunConfig, None, [f"data.path={root}", "data.aabb=scene"]))
+    assert src.box.flatten().tolist() == pytest.approx([-1.3] * 3 + [1.3] * 3)
+    est = scene_source(load_config(RunConfig, None, [f"data.path={root}", "data.aabb=estimate"]))
+    # conservative: holds every primitive's core (centre ± size); 6 views at 32 px carve loosely
+    scene = ProceduralScene()
+    for p in scene.primitives:
+        c, r = torch.tensor(p.center), float(np.max(p.size))
+        assert (est.box[0] <= c - r).all() and (c + r <= est.box[1]).all()
+    assert (est.box[1] - est.box[0]).max() < 2 * 4.0  # far tighter than the camera sphere
+    rays, _ = est.view("test", 0)
+    assert (rays.near >= 2.0).all() and (rays.far <= 6.0).all() and (rays.far > rays.near).any()
+
+
+def test_estimate_needs_alpha_and_world_rays(written):
+    from autoint_cli.config import load_config
+    from autoint_cli.errors import UserError
+    from autoint_cli.training.config import RunConfig
+    from autoint_cli.training.run import scene_source
+
+    for fmt, match in (("llff", "not a Blender scene"), ("deepvoxels", "not a Blender scene")):
+        cfg = load_config(
+            RunConfig, None, [f"data.path={written['root'] / fmt}", "data.aabb=estimate"]
+        )
+        with pytest.raises(UserError, match=match):
+            scene_source(cfg)
+    cfg = load_config(RunConfig, None, [f"data.path={written['root'] / 'llff'}", "data.aabb=scene"])
+    with pytest.raises(UserError, match="data.aabb"):
+        scene_source(cfg)

@@ -243,8 +243,9 @@ class Trainer:
             self.save()
             raise
         tick()
-        if self.step < tc.steps:
-            self.history.append({"step": self.step, "stopped": "max_minutes"})
+        stopped = {"step": self.step, "stopped": "max_minutes"}
+        if self.step < tc.steps and self.history[-1:] != [stopped]:
+            self.history.append(stopped)
         record = self.validate() if tc.val_every else None
         if on_val and record:
             on_val(record)

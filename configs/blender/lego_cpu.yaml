@@ -1,0 +1,46 @@
+# AutoInt on NeRF-synthetic "lego" at 100×100 (factor 8), sized for a 2-core CPU: the issue-5
+# comparison (scripts/compare_lego.py) trains AutoInt N=8/16/32 (--set field.n_sections=N) and
+# the NeRF baseline (--set model=nerf, the `nerf:` section) each for the same wall-clock budget
+# (train.max_minutes). Rays are clipped to the box carved from the training masks.
+name: lego_cpu
+data:
+  path: ../shared/data/nerf_synthetic/lego  # relative to the repository root
+  format: blender
+  factor: 8
+  background: white
+  aabb: estimate  # carved from the training alpha: misses get the background at no cost
+field:
+  n_sections: 32
+  samples_per_section: 2
+  width: 128
+  layers: 6
+  activation: swish
+  shared_trunk: true  # one 4-output network: half the cost of separate σ and colour nets
+  position_bands: 10
+  orientation_bands: 4
+  use_sampler: true
+  sampler_width: 64
+  sampler_layers: 3
+nerf:  # the NeRF baseline at the same width and depth (64 coarse + 128 fine samples)
+  width: 128
+  layers: 6
+  skip: 3
+  position_bands: 10
+  direction_bands: 4
+  coarse_samples: 64
+  fine_samples: 128
+train:
+  steps: 1000000  # the wall-clock budget ends training
+  max_minutes: 60
+  rays_per_step: 1024
+  chunk: 1024
+  lr: 1.0e-3
+  lr_decay_gamma: 0.1
+  lr_decay_steps: 20000
+  threads: 2
+  val_every: 0
+  ckpt_every: 250
+  log_every: 50
+render:
+  chunk: 4096
+  early_stop: 1.0e-4

@@ -1,0 +1,44 @@
+"""train.max_minutes: training stops cleanly on a wall-clock budget (checkpoint saved) and the
+budget counts over resumes."""
+
+import torch
+
+from autoint_cli.config import load_config
+from autoint_cli.training.checkpoint import latest_checkpoint, load_checkpoint
+from autoint_cli.training.config import RunConfig
+from autoint_cli.training.run import scene_source
+from autoint_cli.training.trainer import Trainer
+
+TINY = [
+    "field.n_sections=4",
+    "field.samples_per_section=2",
+    "field.width=16",
+    "field.layers=3",
+    "field.position_bands=3",
+    "field.sampler_width=16",
+    "field.sampler_layers=2",
+    "train.rays_per_step=32",
+    "train.chunk=32",
+    "train.val_every=0",
+    "train.steps=1000000",
+]
+
+
+def test_max_minutes_stops_saves_and_counts_over_resumes(written, tmp_path):
+    root = written["root"] / "blender"
+    cfg = load_config(RunConfig, None, [f"data.path={root}", *TINY, "train.max_minutes=0.01"])
+    source = scene_source(cfg)
+    trainer = Trainer(cfg, tmp_path, source, torch.device("cpu"))
+    trainer.fit()
+    assert 0 < trainer.step < cfg.train.steps and trainer.out_of_time()
+    assert 0.6 <= trainer.train_seconds < 5.0
+    state = load_checkpoint(latest_checkpoint(tmp_path))
+    assert state["step"] == trainer.step and state["train_seconds"] == trainer.train_seconds
+    assert state["history"][-1] == {"step": trainer.step, "stopped": "max_minutes"}
+    again = Trainer(cfg, tmp_path, source, torch.device("cpu"))  # resume: the budget is spent
+    again.fit()
+    assert again.step == trainer.step
+    more = load_config(RunConfig, None, [f"data.path={root}", *TINY, "train.max_minutes=0.02"])
+    longer = Trainer(more, tmp_path, source, torch.device("cpu"))
+    longer.fit()
+    assert longer.step > trainer.step and longer.train_seconds >= 1.2
