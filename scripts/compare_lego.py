@@ -26,7 +26,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-LEGO = REPO.parent / "shared" / "data" / "nerf_synthetic" / "lego"
+# Default lego folder: ../shared/data next to the repository (the project's layout), else data/.
+CANDIDATES = [REPO.parent / "shared" / "data", REPO / "data"]
+LEGO = next((c for c in CANDIDATES if c.is_dir()), CANDIDATES[0]) / "nerf_synthetic" / "lego"
 # The built-in scene is small and Lambertian: a tiny NeRF without view input, box from the scene.
 BUILTIN = [
     "data.path=builtin",
