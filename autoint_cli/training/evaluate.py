@@ -99,33 +99,30 @@ def render_or_reuse(
 ) -> RenderResult:
     """Render ``split`` at ``n_sections`` (sampler on/off), or reuse an earlier render of the
     same checkpoint and view selection from ``RUN/renders/`` (8-bit PNGs)."""
-    tag = f"{split}-N{n_sections}" + ("" if sampler else "-uniform")
+    trained = n_sections == run.cfg.field.n_sections
+    # The folders `autoint render` writes: RUN/renders/<split> for the trained N (sampler as
+    # trained), <split>-N<k> for another N; and <split>-N<k>-uniform for the sampler turned off.
+    tag = split if trained and sampler else f"{split}-N{n_sections}"
+    tag += "-uniform" if trained and not sampler else ""
     folder = run.folder / "renders" / tag
     stats_file = folder / "stats.json"
     if reuse and stats_file.is_file():
         stats = json.loads(stats_file.read_text())
-        if stats.get("step") == run.step and stats.get("every") == every:
-            res = render_split(
-                run.model,
-                run.cfg,
-                run.source,
-                split,
+        views = list(range(0, run.source.num_views(split), every))
+        if (stats.get("step"), stats.get("every"), stats.get("views")) == (
+            run.step,
+            every,
+            len(views),
+        ):
+            return RenderResult(
                 folder,
-                device,
-                every,
-                n_sections,
-                write=False,
-                limit=1,
-            )  # ground truth + view ids
-            views = range(0, run.source.num_views(split), every)
-            res.views = list(views)
-            res.gt = [run.source.view(split, i)[1].numpy() for i in views]
-            res.rgb = [
-                iio.imread(folder / f"rgb_{i:03d}.png").astype(np.float32) / 255 for i in views
-            ]
-            res.stats = stats
-            return res
-    trained = n_sections == run.cfg.field.n_sections
+                rgb=[
+                    iio.imread(folder / f"rgb_{i:03d}.png").astype(np.float32) / 255 for i in views
+                ],
+                gt=[run.source.view(split, i)[1].numpy() for i in views],
+                views=views,
+                stats=stats,
+            )
     ctx = contextlib.nullcontext() if sampler else without_sampler(run.model)
     with ctx:
         res = render_split(
