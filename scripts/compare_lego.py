@@ -120,7 +120,9 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     cfg, state = load_run(str(run_dir))
     model = build_model(cfg, state, device)
     source = scene_source(cfg)
-    res = render_split(model, cfg, source, "test", run_dir / "renders" / "test", device, every)
+    res = render_split(
+        model, cfg, source, "test", run_dir / "renders" / "test", device, every, step=state["step"]
+    )  # the step lets `autoint eval` reuse these renders
     s = res.stats
     per_view = [psnr(float(np.mean((a - b) ** 2))) for a, b in zip(res.rgb, res.gt, strict=True)]
     return {
