@@ -90,19 +90,23 @@ def run(args) -> int:
             if args.sections
             else (_ints(SPEED_SECTIONS) if args.speed else [trained_n])
         )
+        uses_sampler = r.cfg.model != "nerf" and r.cfg.field.use_sampler
         if r.cfg.model == "nerf":
-            sections = [trained_n]
-        settings = [(n, True) for n in sections if n == trained_n]
-        settings += [(n, False) for n in sections if n != trained_n or args.speed]
-        if r.cfg.model != "nerf" and not r.cfg.field.use_sampler:
+            settings = [(trained_n, True)]  # NeRF has no sections to sweep
+        elif not uses_sampler:
             settings = [(n, False) for n in sections]
+        else:
+            settings = [(n, True) for n in sections if n == trained_n]
+            settings += [(n, False) for n in sections if n != trained_n or args.speed]
         for n, sampler in settings:
             res = render_or_reuse(
                 r, args.split, args.every, n, sampler, device, reuse=not args.no_reuse
             )
             vm = view_metrics(r, res, None if r.cfg.model == "nerf" else n, lpips_model)
-            if sampler or n != trained_n or not r.cfg.field.use_sampler:
-                views += vm  # tables: the trained model as deployed at each N
+            # Tables: each run as trained (its N, its sampler); a single run's other N too.
+            as_trained = n == trained_n and sampler == uses_sampler
+            if r.cfg.model == "nerf" or as_trained or (len(args.runs) == 1 and n != trained_n):
+                views += vm
             points.append(speed_point(r, res, n, sampler, float(np.mean([v.psnr for v in vm]))))
             console.print(
                 f"{folder}: N={n} sampler {'on' if sampler else 'off'}: PSNR "
@@ -134,7 +138,7 @@ def write_speed(out: Path, points, protocol, device, shape: tuple[int, int, int]
     text = speed_markdown(points, protocol.summary())
     # How close integral rendering gets to the machine: achieved GFLOP/s of the fastest AutoInt
     # point against a plain matmul of its hidden-layer shape on the same device.
-    auto = [p for p in points if p.method == "AutoInt"]
+    auto = [p for p in points if p.method.startswith("AutoInt")]
     if auto:
         best = min(auto, key=lambda p: p.ms_per_frame)
         pixels = int(protocol.resolution.split("×")[0]) * int(protocol.resolution.split("×")[1])

@@ -187,8 +187,9 @@ def speed_point(
     run: LoadedRun, res: RenderResult, n_sections: int, sampler: bool, mean_psnr: float
 ) -> SpeedPoint:
     nerf = run.cfg.model == "nerf"
+    trained = "" if nerf else f" (trained N={run.cfg.field.n_sections})"
     return SpeedPoint(
-        run.method,
+        run.method + trained,  # one run re-rendered at several N: say which model it is
         None if nerf else n_sections,
         None if nerf else sampler,
         mean_psnr,
