@@ -110,8 +110,8 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     import numpy as np
     import torch
 
+    from autoint_cli.metrics import psnr_from_mse as psnr
     from autoint_cli.training.run import load_run, scene_source
-    from autoint_cli.training.trainer import psnr
     from autoint_cli.training.views import build_model, render_split
 
     if threads:

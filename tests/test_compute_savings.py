@@ -20,10 +20,11 @@ from torch import nn
 from autoint_cli.config import load_config
 from autoint_cli.data.builtin import look_at
 from autoint_cli.data.procedural import ProceduralScene
+from autoint_cli.metrics import psnr_from_mse as psnr
 from autoint_cli.render.nerf import Nerf, NerfConfig
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
-from autoint_cli.training.trainer import Trainer, psnr, render_rays
+from autoint_cli.training.trainer import Trainer, render_rays
 from autoint_cli.training.views import render_split
 
 TOY = [

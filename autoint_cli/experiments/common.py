@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import math
 import os
 from collections.abc import Callable
 
@@ -11,6 +10,7 @@ import numpy as np
 import torch
 
 from ..config import write_atomic
+from ..metrics.quality import psnr_from_mse
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]
@@ -27,7 +27,7 @@ def adam_cosine(params, lr: float, steps: int) -> tuple[torch.optim.Optimizer, o
 def psnr(estimate: np.ndarray, target: np.ndarray, data_range: float) -> float:
     """Peak signal-to-noise ratio in dB (``data_range``: the target's peak-to-peak range)."""
     mse = float(np.mean((np.asarray(estimate) - np.asarray(target)) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(data_range**2 / mse)
+    return psnr_from_mse(mse, data_range)
 
 
 def save_figure(fig, path: str | os.PathLike) -> None:

@@ -14,7 +14,7 @@ from .lpips_metric import (
     lpips_distance,
     lpips_protocol,
 )
-from .quality import PSNR_PROTOCOL, SSIM_PROTOCOL, as_unit_image, psnr, ssim
+from .quality import PSNR_PROTOCOL, SSIM_PROTOCOL, as_unit_image, psnr, psnr_from_mse, ssim
 
 __all__ = [
     "PSNR_PROTOCOL",
@@ -26,5 +26,6 @@ __all__ = [
     "lpips_distance",
     "lpips_protocol",
     "psnr",
+    "psnr_from_mse",
     "ssim",
 ]

@@ -63,10 +63,12 @@ def psnr(pred, gt) -> float:
     rounding.
     """
     p, g = _pair(pred, gt)
-    mse = float(np.mean((p - g) ** 2))
-    if mse == 0.0:
-        return math.inf
-    return -10.0 * math.log10(mse)
+    return psnr_from_mse(float(np.mean((p - g) ** 2)))
+
+
+def psnr_from_mse(mse: float, data_range: float = 1.0) -> float:
+    """10·log10(data_range² / mse) in dB; ``math.inf`` for a zero error."""
+    return math.inf if mse == 0.0 else 10.0 * math.log10(data_range**2 / mse)
 
 
 def ssim(pred, gt) -> float:

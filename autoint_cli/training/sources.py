@@ -61,7 +61,8 @@ class SceneRaySource:
         self.scene = scene
         self.box = None if box is None else torch.as_tensor(np.asarray(box), dtype=torch.float32)
         self.background = torch.ones(3) if scene.background == "white" else None
-        self.batcher = RayBatcher.from_scene(scene, "train")
+        # ndc=False: make_rays applies NDC itself, after the orientation code is taken
+        self.batcher = RayBatcher.from_scene(scene, "train", ndc=False)
         self.focal = scene.intrinsics[0].focal_x
 
     def num_views(self, split: str) -> int:
@@ -69,7 +70,6 @@ class SceneRaySource:
 
     def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
         self.batcher.generator = generator  # one generator: checkpointed with the trainer
-        self.batcher.ndc = False  # NDC is applied by make_rays, after the orientation code
         b = self.batcher.sample(n)
         rays = make_rays(
             b.origins,

@@ -5,7 +5,6 @@ The loop is independent of file formats: it draws rays from a `RaySource` (see `
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ import torch
 
 from ..config import to_dict
 from ..engine.ops import set_compiled_kernels
+from ..metrics.quality import psnr_from_mse
 from ..render.field import RadianceField, Rays
 from ..render.nerf import Nerf
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
@@ -33,10 +33,6 @@ class RaySource(Protocol):
         """All rays of one view (row-major) and its image [H, W, 3]."""
 
     def num_views(self, split: str) -> int: ...
-
-
-def psnr(mse: float) -> float:
-    return -10.0 * math.log10(mse) if mse > 0 else float("inf")
 
 
 @dataclass
@@ -173,7 +169,7 @@ class Trainer:
         return StepLog(
             self.step,
             total / len(rays),
-            psnr(fine / len(rays)),
+            psnr_from_mse(fine / len(rays)),
             len(rays) / (time.perf_counter() - t0),
             self.sched.get_last_lr()[0],
         )
@@ -198,7 +194,7 @@ class Trainer:
             mses.append((pred - image).pow(2).mean().item())
         self.model.train()
         mse = sum(mses) / max(len(mses), 1)
-        record = {"step": self.step, "val_psnr": psnr(mse), "val_views": len(mses)}
+        record = {"step": self.step, "val_psnr": psnr_from_mse(mse), "val_views": len(mses)}
         self.history.append(record)
         return record
 
