@@ -89,6 +89,20 @@ def test_eval_reuses_renders_of_the_same_checkpoint(trained, tmp_path):
     assert abs(a[0].psnr - b[0].psnr) < 0.05  # second from 8-bit PNGs of the same renders
 
 
+def test_eval_keeps_runs_of_the_same_method_apart(trained, written, tmp_path):
+    """Two AutoInt N=4 runs on one scene (e.g. two learning rates) get a row each, named by
+    their folders, instead of being averaged into one row."""
+    other = tmp_path / "lr1e-2"
+    sets = [f"data.path={written['root'] / 'blender'}", *TINY, "train.steps=2", "train.lr=1e-2"]
+    assert main(["train", "--run-dir", str(other), *[x for s in sets for x in ("--set", s)]]) == 0
+    out = tmp_path / "eval"
+    assert main(["eval", str(trained), str(other), "--lpips", "none", "--out", str(out)]) == 0
+    scenes = read_json(out / "metrics.json")[1]
+    assert [s.method for s in scenes] == ["AutoInt [run]", "AutoInt [lr1e-2]"]
+    assert scenes[0].psnr != scenes[1].psnr
+    assert "AutoInt [lr1e-2] N=4" in (out / "tables.md").read_text()
+
+
 def test_eval_errors(tmp_path, capsys):
     assert main(["eval", str(tmp_path)]) == 2
     assert "not a run folder" in capsys.readouterr().err

@@ -29,6 +29,7 @@ from ..training.evaluate import (
     protocol_for,
     render_or_reuse,
     speed_point,
+    variants,
     view_metrics,
 )
 
@@ -82,8 +83,8 @@ def run(args) -> int:
     )
     lpips_model, lpips_text = make_lpips(args.lpips, device)
     views, points, protocol = [], [], None
-    for folder in args.runs:
-        r = open_run(folder, device)
+    for folder, variant in zip(args.runs, variants(args.runs), strict=True):
+        r = open_run(folder, device, variant)
         trained_n = r.cfg.field.n_sections
         sections = (
             _ints(args.sections)

@@ -15,11 +15,12 @@ import imageio.v3 as iio
 import numpy as np
 import torch
 
+from ..config import load_config
 from ..engine.blocks import Linear as JetLinear
 from ..evaluation import EvalProtocol, SpeedPoint, ViewMetrics
 from ..metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
 from .config import RunConfig
-from .run import load_run, scene_source
+from .run import CONFIG_NAME, load_run, scene_source
 from .views import RenderResult, build_model, render_split
 
 DATASET_NAMES = {"blender": "Blender", "llff": "LLFF", "deepvoxels": "DeepVoxels"}
@@ -32,22 +33,43 @@ class LoadedRun:
     step: int
     model: torch.nn.Module
     source: object  # SceneRaySource
+    variant: str = ""  # told apart from other runs of the same method, N and scene (the folder)
 
     @property
     def method(self) -> str:
-        return "NeRF" if self.cfg.model == "nerf" else "AutoInt"
+        name = "NeRF" if self.cfg.model == "nerf" else "AutoInt"
+        return f"{name} [{self.variant}]" if self.variant else name
 
     @property
     def scene_name(self) -> str:
-        path = self.cfg.data.path
-        return "builtin" if path.startswith("builtin") else Path(path).name
+        return run_key(self.cfg)[2]
 
 
-def open_run(folder: str | Path, device: torch.device) -> LoadedRun:
+def open_run(folder: str | Path, device: torch.device, variant: str = "") -> LoadedRun:
     cfg, state = load_run(str(folder))
-    return LoadedRun(
-        Path(folder), cfg, state["step"], build_model(cfg, state, device), scene_source(cfg)
-    )
+    model = build_model(cfg, state, device)
+    return LoadedRun(Path(folder), cfg, state["step"], model, scene_source(cfg), variant)
+
+
+def run_key(cfg: RunConfig) -> tuple[str, int | None, str]:
+    """(model, N or None, scene): runs sharing a key would share a table row."""
+    path = cfg.data.path
+    scene = "builtin" if path.startswith("builtin") else Path(path).name
+    return cfg.model, cfg.field.n_sections if cfg.model == "autoint" else None, scene
+
+
+def variants(folders: list[str]) -> list[str]:
+    """A name per run folder: "" when its (model, N, scene) is unique among ``folders``, else
+    the folder's name, so that e.g. two AutoInt N=32 runs on lego get a row each instead of
+    being averaged into one. Folders that are not runs get "" (`open_run` says what is wrong)."""
+    keys = []
+    for folder in folders:
+        config = Path(folder) / CONFIG_NAME
+        keys.append(run_key(load_config(RunConfig, config)) if config.is_file() else None)
+    return [
+        Path(f).resolve().name if k is not None and keys.count(k) > 1 else ""
+        for f, k in zip(folders, keys, strict=True)
+    ]
 
 
 @contextlib.contextmanager
