@@ -11,7 +11,7 @@ data:
   aabb: estimate  # carved from the training alpha: misses get the background at no cost
 field:
   n_sections: 32
-  samples_per_section: 2
+  samples_per_section: 1  # K=1: twice the steps of K=2 in the same wall-clock, same PSNR per step
   width: 128
   layers: 6
   activation: swish
@@ -34,7 +34,7 @@ train:
   max_minutes: 60
   rays_per_step: 1024
   chunk: 1024
-  lr: 1.0e-3
+  lr: 3.0e-3  # better than 1e-3 for both AutoInt and NeRF in short CPU budgets
   lr_decay_gamma: 0.1
   lr_decay_steps: 20000
   threads: 2
