@@ -9,7 +9,7 @@ views), ms/frame, network evaluations per ray (nominal and actual: box misses an
 termination), training wall-clock and steps, and the speed ratios against NeRF with the
 issue's targets (N=8 ≥ 15× faster per frame, N=32 ≥ 4×, N=32 within 2 dB of NeRF).
 
-    python scripts/compare_lego.py --minutes 20 --parallel 2 --threads 1 --every 8
+    python scripts/compare_lego.py --minutes 30 --parallel 2 --threads 1 --every 8
     python scripts/compare_lego.py --scene builtin --minutes 0.1 --every 2   # plumbing smoke
 
 Writes ``OUT/results.json`` and ``OUT/table.md`` (OUT: ``runs/compare_<scene>``).
@@ -177,7 +177,7 @@ def targets(rows: dict[str, dict]) -> list[str]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--minutes", type=float, default=20.0, help="training wall-clock per method")
+    p.add_argument("--minutes", type=float, default=30.0, help="training wall-clock per method")
     p.add_argument("--scene", choices=("lego", "builtin"), default="lego")
     p.add_argument("--data", type=Path, default=LEGO, help="the lego folder (scene lego)")
     p.add_argument("--config", type=Path, help="default: configs/blender/lego_cpu.yaml")

@@ -109,8 +109,11 @@ def run(args) -> int:
             if r.cfg.model == "nerf" or as_trained or (len(args.runs) == 1 and n != trained_n):
                 views += vm
             points.append(speed_point(r, res, n, sampler, float(np.mean([v.psnr for v in vm]))))
+            setting = (
+                "NeRF" if r.cfg.model == "nerf" else f"N={n} sampler {'on' if sampler else 'off'}"
+            )
             console.print(
-                f"{folder}: N={n} sampler {'on' if sampler else 'off'}: PSNR "
+                f"{folder}: {setting}: PSNR "
                 f"{points[-1].psnr:.2f} dB, {points[-1].ms_per_frame:.1f} ms/frame, "
                 f"{points[-1].evals_per_ray:g} evaluations/ray"
             )
