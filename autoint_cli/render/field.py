@@ -149,18 +149,6 @@ class RadianceField(nn.Module):
         the scene's box) render the background with no network call."""
         return render_hits(self.render_grad, rays, background, generator)
 
-    def render(
-        self,
-        rays: Rays,
-        background=None,
-        n_sections: int | None = None,
-        dtype: torch.dtype | None = None,
-        early_stop: float = 0.0,
-        stop_group: int = STOP_GROUP,
-    ) -> dict[str, Tensor]:
-        """Evaluation render (integral mode), see `render_integral`."""
-        return self.render_integral(rays, background, n_sections, dtype, early_stop, stop_group)
-
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
         self,
@@ -229,6 +217,8 @@ class RadianceField(nn.Module):
             + self._uses_sampler(n_sections)
         )
         return out
+
+    render = render_integral  # the evaluation render of the model protocol: integral mode
 
     def _uses_sampler(self, n_sections: int | None) -> bool:
         return self.sampler is not None and n_sections in (None, self.cfg.n_sections)

@@ -17,7 +17,7 @@ from torch import Tensor, nn
 from ..config import ConfigValueError
 from .aabb import render_hits
 from .compositing import composite, weights_from_optical_depth
-from .field import Rays
+from .field import STOP_GROUP, Rays
 from .sampling import encode, stratified_samples, uniform_posts
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
@@ -192,7 +192,7 @@ class Nerf(nn.Module):
         n_sections: int | None = None,
         dtype: torch.dtype | None = None,
         early_stop: float = 0.0,
-        stop_group: int = 8,
+        stop_group: int = STOP_GROUP,
     ) -> dict[str, Tensor]:
         """Evaluation render (sample midpoints, no jitter): rgb [n, 3], depth [n], acc [n],
         ``negative_sections`` (always 0), ``evals_per_ray`` (nominal: Nc + Nc + Nf) and
