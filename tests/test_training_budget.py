@@ -3,30 +3,18 @@ budget counts over resumes."""
 
 import torch
 
-from autoint_cli.config import load_config
 from autoint_cli.training.checkpoint import latest_checkpoint, load_checkpoint
-from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
 from autoint_cli.training.trainer import Trainer
 
-TINY = [
-    "field.n_sections=4",
-    "field.samples_per_section=2",
-    "field.width=16",
-    "field.layers=3",
-    "field.position_bands=3",
-    "field.sampler_width=16",
-    "field.sampler_layers=2",
-    "train.rays_per_step=32",
-    "train.chunk=32",
-    "train.val_every=0",
-    "train.steps=1000000",
-]
+from .test_training import tiny_cfg
+
+BUDGET = ["train.rays_per_step=32", "train.steps=1000000"]
 
 
 def test_max_minutes_stops_saves_and_counts_over_resumes(written, tmp_path):
     root = written["root"] / "blender"
-    cfg = load_config(RunConfig, None, [f"data.path={root}", *TINY, "train.max_minutes=0.01"])
+    cfg = tiny_cfg(root, *BUDGET, "train.max_minutes=0.01")
     source = scene_source(cfg)
     trainer = Trainer(cfg, tmp_path, source, torch.device("cpu"))
     trainer.fit()
@@ -38,7 +26,7 @@ def test_max_minutes_stops_saves_and_counts_over_resumes(written, tmp_path):
     again = Trainer(cfg, tmp_path, source, torch.device("cpu"))  # resume: the budget is spent
     again.fit()
     assert again.step == trainer.step
-    more = load_config(RunConfig, None, [f"data.path={root}", *TINY, "train.max_minutes=0.02"])
+    more = tiny_cfg(root, *BUDGET, "train.max_minutes=0.02")
     longer = Trainer(more, tmp_path, source, torch.device("cpu"))
     longer.fit()
     assert longer.step > trainer.step and longer.train_seconds >= 1.2
