@@ -31,7 +31,7 @@ import difflib
 import inspect
 import io
 import os
-import tempfile
+import textwrap
 import tokenize
 import types
 import typing
@@ -87,43 +87,29 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def dump_config(obj: Any) -> str:
+def dump_config(obj: Any, header: str = "") -> str:
     """YAML text of a config instance, each field followed by its doc comment; `load_config`
-    reads it back to an equal instance."""
-    lines: list[str] = []
+    reads it back to an equal instance. ``header`` (e.g. the run's stamps) is written first as
+    ``#`` comment lines. Writing the text is the caller's (`autoint_cli.fileio.write_text`)."""
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
     _dump(obj, 0, lines)
     return "\n".join(lines) + "\n"
 
 
-def save_config(obj: Any, path: str | os.PathLike) -> None:
-    """Write `dump_config(obj)` to ``path`` atomically (temp file in the same folder + replace)."""
-    atomic_write_text(path, dump_config(obj))
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` so that readers see the old file or the new one, never half of it."""
-    write_atomic(path, text.encode())
-
-
-def write_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Atomic byte write: temp file in the target folder, fsync, ``os.replace``."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def field_docs(cls: type) -> dict[str, str]:
-    """The trailing ``# comment`` of each field declaration of the dataclass ``cls``."""
+    """The trailing ``# comment`` of each field declaration of the dataclass ``cls`` (comment
+    lines above a field are notes for the reader, not its one-line doc).
+
+    Example (the class must live in a source file)::
+
+        @dataclass
+        class Train:
+            lr: float = 1e-3  # learning rate
+            # a note on steps for the reader
+            steps: int = 10  # optimisation steps
+
+        field_docs(Train)  # {'lr': 'learning rate', 'steps': 'optimisation steps'}
+    """
     try:
         source = inspect.getsource(cls)
     except (OSError, TypeError):
@@ -131,14 +117,21 @@ def field_docs(cls: type) -> dict[str, str]:
     names = {f.name for f in dataclasses.fields(cls)}
     docs: dict[str, str] = {}
     current = None  # the field whose declaration (possibly spanning lines) is being read
-    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    depth = 0  # bracket nesting: a name inside brackets is never a declaration
+    line_start = (tokenize.INDENT, tokenize.DEDENT, tokenize.NEWLINE, tokenize.NL)
+    tokens = list(tokenize.generate_tokens(io.StringIO(textwrap.dedent(source)).readline))
     for i, tok in enumerate(tokens):
-        if (
+        if tok.type == tokenize.OP and tok.string in "([{":
+            depth += 1
+        elif tok.type == tokenize.OP and tok.string in ")]}":
+            depth -= 1
+        elif (
             tok.type == tokenize.NAME
+            and depth == 0
             and tok.string in names
             and i + 1 < len(tokens)
             and tokens[i + 1].string == ":"
-            and tokens[i - 1].type in (tokenize.INDENT, tokenize.NEWLINE, tokenize.DEDENT)
+            and tokens[i - 1].type in line_start
         ):
             current = tok.string
         elif tok.type == tokenize.COMMENT and current is not None:

@@ -12,9 +12,9 @@ from autoint_cli.config import (
     dump_config,
     field_docs,
     load_config,
-    save_config,
 )
 from autoint_cli.errors import UserError
+from autoint_cli.fileio import write_text
 
 
 @dataclass
@@ -104,7 +104,8 @@ def test_dump_round_trip_with_docs(tmp_path):
     assert "lr: 1.0e-05  # Adam learning rate" in text
     assert "train:  # optimisation" in text
     path = tmp_path / "out" / "resolved.yaml"
-    save_config(cfg, path)
+    write_text(path, dump_config(cfg, header="autoint 1.0\ncommit: abc"))
+    assert path.read_text().startswith("# autoint 1.0\n# commit: abc\nname: ")
     assert load_config(Cfg, str(path), []) == cfg
     assert not [p for p in path.parent.iterdir() if p.name.startswith(".tmp-")]
     assert field_docs(Train)["steps"] == "optimisation steps"
@@ -115,3 +116,24 @@ def test_override_into_missing_section_blames_set(tmp_path):
     with pytest.raises(UserError, match=r"^--set: key 'name': expected str, got a mapping$"):
         load_config(Cfg, path, ["name.x=1"])
     assert load_config(Cfg, path, ["train.lr=0.1"]).train.lr == 0.1
+
+
+@dataclass
+class Noted:
+    lr: float = 1e-3  # learning rate
+    # A note for the reader about the next field, over
+    # two lines: not the field's one-line doc.
+    box: list[list[float]] | None = None  # the clipping box
+    sizes: dict[str, int] = field(
+        default_factory=lambda: {
+            "x": 1,
+        }
+    )  # sizes by name
+
+
+def test_field_docs_reads_fields_after_comment_lines():
+    assert field_docs(Noted) == {
+        "lr": "learning rate",
+        "box": "the clipping box",
+        "sizes": "sizes by name",
+    }

@@ -9,8 +9,8 @@ import pytest
 
 from autoint_cli.cli.main import main
 from autoint_cli.data import load_scene
-from autoint_cli.data.images import write_png
 from autoint_cli.errors import UserError
+from autoint_cli.fileio import write_png
 
 
 def fails(path, *words, **kwargs):

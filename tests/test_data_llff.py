@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from autoint_cli.data import load_scene
-from autoint_cli.data.images import write_png
 from autoint_cli.errors import UserError
+from autoint_cli.fileio import write_png
 
 
 def rot_y(deg):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,8 @@ from ..evaluation import (
     write_json,
     write_speed_csv,
 )
-from ..evaluation.records import atomic_write_text
+from ..fileio import write_text
+from ..stamps import stamp_sentence, stamps
 from ..training.evaluate import (
     make_lpips,
     open_run,
@@ -118,6 +120,7 @@ def run(args) -> int:
                 f"{points[-1].evals_per_ray:g} evaluations/ray"
             )
         protocol = protocol or protocol_for(r, args.split, len(res.views), lpips_text)
+    protocol = dataclasses.replace(protocol, stamps=stamps(device))
     scenes = aggregate(views, lpips_text if lpips_model is None else "")
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
     tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
@@ -125,8 +128,8 @@ def run(args) -> int:
     write_csv(out / "views.csv", views)
     write_csv(out / "scenes.csv", scenes)
     markdown = to_markdown(tables, protocol)
-    atomic_write_text(out / "tables.md", markdown)
-    atomic_write_text(out / "tables.tex", to_latex(tables, protocol))
+    write_text(out / "tables.md", markdown)
+    write_text(out / "tables.tex", to_latex(tables, protocol))
     print_rich(tables, protocol, Console())
     if args.speed:
         width = r.cfg.field.width
@@ -155,7 +158,7 @@ def write_speed(out: Path, points, protocol, device, shape: tuple[int, int, int]
             f"[{m}×{k}]·[{k}×{n}] {ref.dtype} matmul on {ref.device} "
             f"({100 * achieved / ref.gflops:.0f} %).\n"
         )
-    atomic_write_text(out / "speed.md", text)
+    write_text(out / "speed.md", f"{text}\n{stamp_sentence(protocol.stamps)}\n")
     write_speed_csv(out / "speed.csv", points)
     plot_speed(
         points, out / "speed.png", title="PSNR against time per frame", protocol=protocol.summary()

@@ -8,7 +8,6 @@ holds the same values, documented).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -19,10 +18,11 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from ..config import atomic_write_text, load_config, save_config
+from ..config import dump_config, load_config
 from ..device import pick_device
 from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
+from ..fileio import write_json, write_text
 
 
 def register(sub) -> None:
@@ -102,10 +102,8 @@ def run(args) -> int:
     os.makedirs(out, exist_ok=True)
     metrics = {k: v for k, v in result.items() if k != "arrays"}
     metrics.update(experiment=args.name, device=str(device), seconds=seconds, config=asdict(cfg))
-    atomic_write_text(
-        os.path.join(out, "metrics.json"), json.dumps(_json_safe(metrics), indent=2) + "\n"
-    )
-    save_config(cfg, os.path.join(out, "config.yaml"))
+    write_json(os.path.join(out, "metrics.json"), _json_safe(metrics))
+    write_text(os.path.join(out, "config.yaml"), dump_config(cfg))
     module.plot(result, os.path.join(out, "figure.png"))
     console.print(f"done in {seconds:.1f} s; wrote metrics.json, figure.png, config.yaml to {out}")
     return 0

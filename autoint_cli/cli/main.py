@@ -12,6 +12,7 @@ import sys
 
 from .. import __version__
 from ..errors import UserError
+from ..stamps import set_command
 
 # Subcommand modules, in the order ``autoint --help`` lists them.
 COMMANDS = [
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    set_command(["autoint", *(sys.argv[1:] if argv is None else argv)])
     if not getattr(args, "func", None):
         parser.print_help()
         return 0

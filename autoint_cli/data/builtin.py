@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..fileio import to_uint8, write_png
 from . import images as imgs
 from .procedural import CAMERA_ANGLE_X, ProceduralScene
 from .scene import Intrinsics
@@ -139,12 +140,12 @@ def write_blender(
             (rgb - (1 - alpha[..., None])) / np.maximum(alpha, 1e-8)[..., None],
             0,
         )
-        rgba = imgs.to_uint8(np.concatenate([np.clip(straight, 0, 1), alpha[..., None]], -1))
+        rgba = to_uint8(np.concatenate([np.clip(straight, 0, 1), alpha[..., None]], -1))
         _clear_images(out / split)
         frames, files = [], []
         for i, (c2w, im) in enumerate(zip(poses, rgba, strict=True)):
             path = out / split / f"r_{i}.png"
-            imgs.write_png(path, im)
+            write_png(path, im)
             files.append(path)
             frames.append(
                 {"file_path": f"./{split}/r_{i}", "rotation": 0.0, "transform_matrix": c2w.tolist()}
@@ -200,19 +201,19 @@ def write_llff(
     k = Intrinsics(f, f, w / 2, h / 2, h, w)
     poses = forward_cameras(views, rng)
     rgb, alpha = _render(scene, poses, k, 0.0, math.inf, n_samples)
-    stored = imgs.to_uint8(rgb)
+    stored = to_uint8(rgb)
     _clear_images(out / "images")
     files = []
     for i, im in enumerate(stored):
         files.append(out / "images" / f"image{i:03d}.png")
-        imgs.write_png(files[-1], im)
+        write_png(files[-1], im)
     for fac in factors:
         if fac == 1 or h % fac or w % fac:
             continue
         _clear_images(out / f"images_{fac}")
         for i, im in enumerate(stored):
             small = imgs.downscale(im.astype(np.float32) / 255.0, fac)
-            imgs.write_png(out / f"images_{fac}" / f"image{i:03d}.png", small)
+            write_png(out / f"images_{fac}" / f"image{i:03d}.png", small)
     rows = llff_rows(poses, k, box_depths(poses, scene.bounding_box))
     np.save(out / "poses_bounds.npy", rows)
     info = {
@@ -240,7 +241,7 @@ def write_deepvoxels(
     k = Intrinsics(f, f, size / 2, size / 2, size, size)
     poses = sphere_cameras(views, rng)
     rgb, alpha = _render(scene, poses, k, 2.0, 6.0, n_samples)
-    stored = imgs.to_uint8(rgb)
+    stored = to_uint8(rgb)
     _clear_images(out / "rgb")
     (out / "pose").mkdir(parents=True, exist_ok=True)
     for old in (out / "pose").glob("*.txt"):
@@ -249,7 +250,7 @@ def write_deepvoxels(
     flip = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL → OpenCV camera axes (its own inverse)
     for i, (c2w, im) in enumerate(zip(poses, stored, strict=True)):
         files.append(out / "rgb" / f"{i:06d}.png")
-        imgs.write_png(files[-1], im)
+        write_png(files[-1], im)
         cv = c2w @ flip
         (out / "pose" / f"{i:06d}.txt").write_text(" ".join(f"{v:.17g}" for v in cv.ravel()) + "\n")
     (out / "intrinsics.txt").write_text(

@@ -170,13 +170,10 @@ def load_stack(
     return out
 
 
-def to_uint8(img: np.ndarray) -> np.ndarray:
-    """float [0, 1] → uint8 with rounding (what the PNG writers store)."""
-    return np.clip(np.rint(np.asarray(img) * 255.0), 0, 255).astype(np.uint8)
+def colorize_depth(depth: np.ndarray, acc: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Depth [H, W] → RGB [H, W, 3] in [0, 1] (turbo colormap; empty pixels white)."""
+    from matplotlib import colormaps
 
-
-def write_png(path: Path, img: np.ndarray) -> None:
-    """Write float [H, W, C] in [0, 1] (or uint8) as an 8-bit PNG."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = img if img.dtype == np.uint8 else to_uint8(img)
-    iio.imwrite(path, data, extension=".png")
+    x = np.clip((depth - near) / max(far - near, 1e-8), 0, 1)
+    rgba = np.concatenate([colormaps["turbo"](x)[..., :3], np.clip(acc, 0, 1)[..., None]], -1)
+    return composite(rgba, 1.0)

@@ -19,11 +19,11 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+
+from ..fileio import write_text
 
 
 def row_label(method: str, sections: int | None) -> str:
@@ -96,28 +96,6 @@ def _mean(xs: Sequence[float]) -> float:
 # --------------------------------------------------------------------------- files
 
 
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path``, then ``os.replace`` it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.chmod(tmp, _default_mode())  # mkstemp makes 0600; give the usual umask'd mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _default_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
 def _encode(x):
     if isinstance(x, float) and not math.isfinite(x):
         return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
@@ -143,7 +121,8 @@ def write_json(
         "scenes": [{k: _encode(v) for k, v in asdict(s).items()} for s in scenes],
         "views": [{k: _encode(v) for k, v in asdict(v).items()} for v in views],
     }
-    return atomic_write_text(path, json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False))
+    write_text(path, json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False))
+    return Path(path)
 
 
 def read_json(path: Path) -> tuple[list[ViewMetrics], list[SceneMetrics], dict]:
@@ -181,7 +160,8 @@ def write_csv(path: Path, records: Sequence[ViewMetrics] | Sequence[SceneMetrics
     w.writeheader()
     for r in records:
         w.writerow({k: "" if v is None else _encode(v) for k, v in asdict(r).items()})
-    return atomic_write_text(path, buf.getvalue())
+    write_text(path, buf.getvalue())
+    return Path(path)
 
 
 def read_csv(path: Path) -> list[ViewMetrics] | list[SceneMetrics]:

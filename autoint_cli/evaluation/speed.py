@@ -22,7 +22,8 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from .records import atomic_write_text, row_label
+from ..fileio import write_text
+from .records import row_label
 
 
 @dataclass
@@ -76,7 +77,8 @@ def write_speed_csv(path: Path, points: list[SpeedPoint]) -> Path:
     for i, p in enumerate(points):
         row = {k: "" if v is None else v for k, v in asdict(p).items()}
         w.writerow({**row, "pareto": int(i in front)})
-    return atomic_write_text(path, buf.getvalue())
+    write_text(path, buf.getvalue())
+    return Path(path)
 
 
 def read_speed_csv(path: Path) -> list[SpeedPoint]:

@@ -24,6 +24,7 @@ from importlib import resources
 
 from ..metrics.lpips_metric import lpips_protocol
 from ..metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
+from ..stamps import stamp_sentence
 from .records import SceneMetrics, row_label
 
 METRICS = ("psnr", "ssim", "lpips")
@@ -65,6 +66,7 @@ class EvalProtocol:
     lpips: str  # lpips_protocol(net) or "LPIPS unavailable: <reason>"
     psnr: str = PSNR_PROTOCOL
     ssim: str = SSIM_PROTOCOL
+    stamps: dict = field(default_factory=dict)  # what produced the table (autoint_cli.stamps)
 
     @classmethod
     def blender(
@@ -79,7 +81,8 @@ class EvalProtocol:
         )
 
     def lines(self) -> list[str]:
-        return [f"Protocol: {self.summary()}.", f"{self.psnr}.", f"{self.ssim}.", f"{self.lpips}."]
+        out = [f"Protocol: {self.summary()}.", f"{self.psnr}.", f"{self.ssim}.", f"{self.lpips}."]
+        return out + ([stamp_sentence(self.stamps)] if self.stamps else [])
 
     def as_dict(self) -> dict:
         return asdict(self)

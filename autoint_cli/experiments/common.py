@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import io
-import os
 from collections.abc import Callable
 
 import numpy as np
 import torch
 
-from ..config import write_atomic
+from ..fileio import save_figure  # noqa: F401  (re-exported for the experiments)
 from ..metrics.quality import psnr_from_mse
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
@@ -28,16 +26,6 @@ def psnr(estimate: np.ndarray, target: np.ndarray, data_range: float) -> float:
     """Peak signal-to-noise ratio in dB (``data_range``: the target's peak-to-peak range)."""
     mse = float(np.mean((np.asarray(estimate) - np.asarray(target)) ** 2))
     return psnr_from_mse(mse, data_range)
-
-
-def save_figure(fig, path: str | os.PathLike) -> None:
-    """Render a matplotlib figure to PNG and write it atomically; closes the figure."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
 
 
 def pyplot():

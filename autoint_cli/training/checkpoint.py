@@ -10,8 +10,8 @@ from pathlib import Path
 
 import torch
 
-from ..config import write_atomic
 from ..errors import UserError
+from ..fileio import write_atomic
 
 _NAME = re.compile(r"^step-(\d+)\.pt$")
 

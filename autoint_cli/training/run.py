@@ -7,11 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_config, save_config
+from ..config import dump_config, load_config
 from ..data import detect_format, load_scene
 from ..data.builtin import FORMATS, builtin_path
 from ..data.carve import estimate_box
+from ..device import pick_device
 from ..errors import UserError
+from ..fileio import write_text
+from ..stamps import stamp_lines, stamps
 from .checkpoint import latest_checkpoint, load_checkpoint
 from .config import RunConfig
 from .sources import SceneRaySource
@@ -37,7 +40,8 @@ def resolve_run(
         saved = load_config(RunConfig, folder / CONFIG_NAME, overrides)
         return saved, folder, True
     folder.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, folder / CONFIG_NAME)
+    header = stamp_lines(stamps(pick_device(cfg.device), cfg.train.seed))
+    write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
     return cfg, folder, False
 
 

@@ -17,6 +17,7 @@ from ..engine.ops import set_compiled_kernels
 from ..metrics.quality import psnr_from_mse
 from ..render.field import RadianceField, Rays
 from ..render.nerf import Nerf
+from ..stamps import stamps
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .config import RunConfig
 
@@ -128,6 +129,7 @@ class Trainer:
             "config": to_dict(self.cfg),
             "history": self.history,
             "train_seconds": self.train_seconds,
+            "stamps": stamps(self.device, self.cfg.train.seed),
         }
 
     def _restore(self, state: dict) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import atomic_write_text
+from ..data.images import colorize_depth
 from ..device import synchronize
 from ..errors import UserError
-from ..outputs import colorize_depth, write_exr, write_png, write_video
+from ..fileio import write_exr, write_json, write_png, write_video
+from ..stamps import stamps
 from .config import RunConfig
 from .sources import SceneRaySource
 from .trainer import build_field, render_rays
@@ -127,9 +127,10 @@ def render_split(
         "ms_per_frame": [round(float(t), 3) for t in ms],
         "device": str(device),
         "step": step,  # the checkpoint rendered, when known (renders are reused by eval)
+        "stamps": stamps(device, cfg.train.seed),
     }
     if write:
         if split == "path":
             write_video(result.folder / "video.mp4", frames, cfg.render.fps)
-        atomic_write_text(result.folder / "stats.json", json.dumps(result.stats, indent=2))
+        write_json(result.folder / "stats.json", result.stats)
     return result

@@ -1,0 +1,147 @@
+"""Every file autoint writes goes through here: atomically, and with the usual permissions.
+
+A write goes to a temporary name in the target folder, is flushed and fsync'ed, then renamed
+over the target (``os.replace``), so a reader — or a run resumed after a crash or kill -9 — sees
+the old file or the new one, never half of one. Temporary files are created with mode 0o666
+and the kernel applies the umask, so results come out ``-rw-r--r--`` under the usual 022
+(``tempfile.mkstemp`` would make them 0600).
+
+Example::
+
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> write_text(folder / "a.txt", "hello")
+    >>> (folder / "a.txt").read_text()
+    'hello'
+    >>> write_json(folder / "b.json", {"x": 1.5})
+    >>> sorted(p.name for p in folder.iterdir())  # no temporary left behind
+    ['a.txt', 'b.json']
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+
+def write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
+    """Write ``data`` (str: UTF-8) to ``path`` atomically; creates the folder if needed."""
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8, newlines as given) to ``path`` atomically."""
+    write_atomic(path, text)
+
+
+def write_json(path: str | os.PathLike, obj, **dumps) -> None:
+    """``json.dumps(obj, indent=2, **dumps)`` written atomically, with a final newline."""
+    write_atomic(path, json.dumps(obj, **{"indent": 2, **dumps}) + "\n")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path beside ``path`` (same extension) for writers that want a file name
+    (OpenImageIO, ffmpeg); on a clean exit it is fsync'ed and renamed over ``path``, on an
+    exception removed, leaving any old ``path`` untouched.
+
+    The temporary exists (empty, mode 0o666 minus the umask) when the block starts, so a writer
+    that truncates it keeps that mode."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{secrets.token_hex(4)}-{path.name}")
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the rename itself durable (POSIX); some file systems refuse, which is harmless."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------- images, video
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """float [0, 1] → uint8 with rounding (what the PNG writers store).
+
+    >>> to_uint8(np.array([0.0, 0.5, 1.2]))
+    array([  0, 128, 255], dtype=uint8)
+    """
+    return np.clip(np.rint(np.asarray(img) * 255.0), 0, 255).astype(np.uint8)
+
+
+def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
+    """float [H, W, C] in [0, 1] (or uint8), C ∈ {1, 3, 4} → 8-bit PNG (imageio)."""
+    import imageio.v3 as iio
+
+    buf = io.BytesIO()
+    iio.imwrite(buf, img if img.dtype == np.uint8 else to_uint8(img), extension=".png")
+    write_atomic(path, buf.getvalue())
+
+
+def write_exr(path: str | os.PathLike, depth: np.ndarray) -> None:
+    """float depth [H, W] → single-channel float32 OpenEXR ('Z'), through OpenImageIO."""
+    import OpenImageIO as oiio
+
+    with atomic_path(path) as tmp:
+        spec = oiio.ImageSpec(depth.shape[1], depth.shape[0], 1, "float")
+        spec.channelnames = ("Z",)
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise OSError(f"{path}: cannot write EXR ({oiio.geterror()})")
+        out.write_image(np.ascontiguousarray(depth, dtype=np.float32))
+        out.close()
+
+
+def write_video(path: str | os.PathLike, frames: list[np.ndarray], fps: int) -> None:
+    """float frames [H, W, 3] in [0, 1] → H.264 MP4 through imageio-ffmpeg (its bundled
+    ffmpeg). Odd sizes are padded by one edge pixel (yuv420p needs even sizes)."""
+    import imageio.v3 as iio
+
+    data = np.stack([to_uint8(f) for f in frames])
+    h, w = data.shape[1:3]
+    if h % 2 or w % 2:
+        data = np.pad(data, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, data, extension=".mp4", fps=fps, codec="libx264", macro_block_size=1)
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
+    """Render a matplotlib figure to PNG and write it atomically; closes the figure."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
