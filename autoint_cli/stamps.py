@@ -76,7 +76,7 @@ def stamps(device=None, seed: int | None = None) -> dict:
     return {
         "autoint": __version__,
         "git_commit": git_commit(),
-        "torch": torch.__version__,
+        "torch": str(torch.__version__),  # TorchVersion would not load with weights_only
         "python": platform.python_version(),
         "device": None if device is None else str(device),
         "device_name": None if device is None else device_name(device),

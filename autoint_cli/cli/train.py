@@ -7,6 +7,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..device import keep_freed_memory, pick_device
+from ..training.logs import TrainLog
 from ..training.run import resolve_run, scene_source
 from ..training.trainer import Trainer
 
@@ -44,7 +45,8 @@ def model_summary(cfg, n_sections: int | None = None) -> str:
 
 def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Trainer:
     """Train the run in ``folder`` to ``cfg.train.steps`` with a progress bar (or plain log
-    lines when not on a terminal); Ctrl-C saves a checkpoint and re-raises."""
+    lines when not on a terminal), logging to ``log.csv`` (+ TensorBoard) and plotting
+    ``loss.png``; Ctrl-C saves a checkpoint and re-raises."""
     device = pick_device(cfg.device)
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
@@ -53,6 +55,7 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
     source = scene_source(cfg)
     trainer = Trainer(cfg, folder, source, device)
     scene = source.scene
+    train_log = TrainLog(folder, trainer.step)
     console.print(
         f"[bold]{'resuming' if resuming else 'training'}[/] {folder} at step "
         f"{trainer.step}/{cfg.train.steps} on {device}: {scene.format} scene "
@@ -74,11 +77,13 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
                 f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}  "
                 f"{log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}"
             )
+            train_log.step(log, trainer.train_seconds)
             bar.update(task, completed=log.step, info=info)
             if not console.is_terminal:  # logs and batch jobs get plain lines
                 bar.console.print(f"step {log.step}/{cfg.train.steps}: {info}")
 
         def on_val(rec):
+            train_log.validation(rec)
             bar.console.print(
                 f"step {rec['step']}: validation PSNR (integral renderer) "
                 f"{rec['val_psnr']:.2f} dB on {rec['val_views']} view(s)"
@@ -93,6 +98,8 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
                 "command to resume"
             )
             raise
+        finally:
+            train_log.close()
     if trainer.step < cfg.train.steps and trainer.out_of_time():
         console.print(
             f"stopped {folder} at step {trainer.step}: train.max_minutes="

@@ -58,7 +58,7 @@ class TrainConfig:
     precision: str = "fp32"  # fp32 or bf16 (autocast for the grad networks)
     fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
     threads: int = 0  # CPU threads for torch (0: torch's default; 1 is fastest on a busy CPU)
-    log_every: int = 25  # steps between progress updates
+    log_every: int = 25  # steps between progress updates and log.csv rows
     val_every: int = 500  # steps between validation renders (integral mode); 0: never
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)
     keep_checkpoints: int = 3  # newest checkpoints kept
