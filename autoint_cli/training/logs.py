@@ -48,7 +48,8 @@ class TrainLog:
         writer.writeheader()
         writer.writerows(kept)
         write_text(self.path, buf.getvalue())  # atomic: a crash here keeps the old log
-        self._file = open(self.path, "a", encoding="utf-8", newline="")
+        # Kept open for the whole run (appended per row); closed by close().
+        self._file = open(self.path, "a", encoding="utf-8", newline="")  # noqa: SIM115
         self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, lineterminator="\n")
         self.board = (
             _summary_writer(self.run_dir / "tensorboard", resume_step) if tensorboard else None
