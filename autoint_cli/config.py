@@ -141,6 +141,29 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def describe_fields(cls: type, width: int = 100) -> str:
+    """Every field of the config dataclass ``cls`` — sections as headings — with its type,
+    default and one-line doc: the text ``autoint train --help`` shows."""
+    lines: list[str] = []
+    _describe(cls, "", lines, width)
+    return "\n".join(lines)
+
+
+def _describe(cls: type, prefix: str, lines: list[str], width: int) -> None:
+    docs, hints = field_docs(cls), typing.get_type_hints(cls)
+    defaults = cls()
+    for f in dataclasses.fields(cls):
+        key, doc = _join(prefix, f.name), docs.get(f.name, "")
+        if dataclasses.is_dataclass(hints[f.name]):
+            lines += ["", f"{key}:" + (f"  {doc}" if doc else "")]
+            _describe(hints[f.name], key, lines, width)
+            continue
+        default = _scalar(getattr(defaults, f.name))
+        head = f"  {key} ({_type_name(hints[f.name])}, default {default})"
+        text = f"{head}: {doc}" if doc else head
+        lines += textwrap.wrap(text, width, subsequent_indent="      ", break_on_hyphens=False)
+
+
 # ---------------------------------------------------------------------------------------------
 
 

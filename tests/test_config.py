@@ -137,3 +137,30 @@ def test_field_docs_reads_fields_after_comment_lines():
         "box": "the clipping box",
         "sizes": "sizes by name",
     }
+
+
+def test_train_help_lists_every_config_field_with_its_doc(capsys):
+    import dataclasses
+
+    from autoint_cli.cli.main import main
+    from autoint_cli.training.config import RunConfig
+
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # undo the line wrapping
+
+    def walk(cls, prefix=""):
+        docs = field_docs(cls)
+        for f in dataclasses.fields(cls):
+            key = f"{prefix}{f.name}"
+            assert docs.get(f.name), f"{key} has no one-line doc"
+            value = getattr(cls(), f.name)
+            if dataclasses.is_dataclass(value):  # a section: its heading, then its fields
+                assert f"{key}: {docs[f.name]}" in text
+                walk(type(value), key + ".")
+            else:
+                assert f"{key} (" in text and f"): {docs[f.name]}" in text, key
+
+    walk(RunConfig)
+    assert "data.aabb (" in text and "test_every" not in text

@@ -2,18 +2,28 @@
 
 from __future__ import annotations
 
+import argparse
+
 import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from ..config import describe_fields
 from ..device import keep_freed_memory, pick_device
+from ..training.config import RunConfig
 from ..training.logs import TrainLog
 from ..training.run import resolve_run, scene_source
 from ..training.trainer import Trainer
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train an AutoInt radiance field from a YAML config")
+    p = sub.add_parser(
+        "train",
+        help="train an AutoInt radiance field from a YAML config",
+        description="Train a radiance field; re-running the command resumes the run folder.",
+        epilog="config fields (in CONFIG or as --set KEY=VALUE):\n" + describe_fields(RunConfig),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("config", nargs="?", help="YAML config (default: built-in scene defaults)")
     p.add_argument(
         "--set",

@@ -19,7 +19,6 @@ class DataConfig:
     format: str = "auto"  # auto, blender, llff or deepvoxels
     factor: int = 1  # image downscale factor (Blender 800 → 100 is 8; LLFF 8 is 504×378)
     background: str = "white"  # Blender compositing: white, black or none
-    test_every: int = 1  # evaluate on every k-th test view
     val_views: int = 1  # validation views rendered at each validation step
     builtin_size: int = 48  # built-in scene: image size in pixels
     builtin_views: int = 24  # built-in scene: number of training views
@@ -33,8 +32,6 @@ class DataConfig:
             raise ConfigValueError("factor", "must be ≥ 1")
         if self.background not in ("white", "black", "none"):
             raise ConfigValueError("background", "must be white, black or none")
-        if self.test_every < 1:
-            raise ConfigValueError("test_every", "must be ≥ 1")
         if isinstance(self.aabb, str) and self.aabb not in AABB_MODES:
             raise ConfigValueError(
                 "aabb", "must be a box [[x, y, z], [x, y, z]], scene or estimate"
