@@ -6,7 +6,7 @@ import pytest
 
 from autoint_cli.cli import demo
 from autoint_cli.cli.main import main
-from autoint_cli.config import load_config, to_dict
+from autoint_cli.config import load_config
 from autoint_cli.training.config import RunConfig
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -23,12 +23,33 @@ def test_demo_trains_renders_and_reports(tmp_path, monkeypatch, capsys):
     assert (run / "config.yaml").is_file()
 
 
-def test_builtin_config_is_the_demo():
-    from_file = load_config(RunConfig, CONFIGS / "builtin.yaml")
-    from_demo = load_config(RunConfig, None, demo.DEMO)
-    a, b = to_dict(from_file), to_dict(from_demo)
-    a.pop("name"), b.pop("name")
-    assert a == b
+def test_demo_and_train_read_presets_by_name(written, tmp_path, monkeypatch, capsys):
+    # The demo trains the builtin preset (only name and steps overridden).
+    run = tmp_path / "demo"
+
+    class Trained(Exception):
+        pass
+
+    def stop(*args):
+        raise Trained  # the config is what this test checks; test_demo_… trains it
+
+    monkeypatch.setattr(demo, "train_with_progress", stop)
+    preset = load_config(RunConfig, CONFIGS / "builtin.yaml", ["name=demo", "train.steps=5"])
+    with pytest.raises(Trained):
+        main(["demo", "--steps", "5", "--run-dir", str(run)])
+    assert load_config(RunConfig, run / "config.yaml") == preset
+    # `autoint train blender/lego_cpu` resolves the preset; `configs` lists it.
+    items = [f"data.path={written['root'] / 'blender'}", "data.factor=1", "train.steps=1"]
+    items += ["train.max_minutes=0", "train.threads=1", "field.width=16", "field.layers=2"]
+    overrides = [x for item in items for x in ("--set", item)]
+    assert main(["train", "blender/lego_cpu", "--run-dir", str(tmp_path / "t"), *overrides]) == 0
+    cfg = load_config(RunConfig, tmp_path / "t" / "config.yaml")
+    assert (cfg.name, cfg.field.samples_per_section, cfg.train.lr) == ("lego_cpu", 1, 3e-3)
+    assert main(["train", "blender/leggo", "--run-dir", str(tmp_path / "u")]) == 2
+    assert "did you mean blender/lego" in capsys.readouterr().err
+    assert main(["configs"]) == 0
+    listed = capsys.readouterr().out
+    assert "blender/lego_cpu" in listed and "llff/fern" in listed and "experiments/ct" in listed
 
 
 RUN_CONFIGS = sorted(

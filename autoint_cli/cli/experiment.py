@@ -23,6 +23,7 @@ from ..device import pick_device
 from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
 from ..fileio import write_json, write_text
+from ..presets import resolve_config
 
 
 def register(sub) -> None:
@@ -32,7 +33,9 @@ def register(sub) -> None:
         description=__doc__.split("\n\n")[1],
     )
     p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
-    p.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
+    p.add_argument(
+        "config", nargs="?", help="YAML config or preset, e.g. experiments/1d (default: built-in)"
+    )
     p.add_argument(
         "--set",
         dest="overrides",
@@ -67,7 +70,7 @@ def _json_safe(obj):
 def run(args) -> int:
     console = Console(width=max(Console().width, 110))  # metric tables are wide
     module = load(args.name)
-    cfg = load_config(module.Config, args.config, args.overrides)
+    cfg = load_config(module.Config, resolve_config(args.config), args.overrides)
     device = pick_device(args.device)
     if args.threads < 0:
         raise UserError(f"--threads: expected a count >= 0, got {args.threads}")

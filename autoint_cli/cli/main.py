@@ -18,6 +18,7 @@ from ..stamps import set_command
 COMMANDS = [
     "demo",
     "train",
+    "configs",
     "render",
     "eval",
     "experiment",

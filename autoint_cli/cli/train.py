@@ -10,6 +10,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..config import describe_fields
 from ..device import keep_freed_memory, pick_device
+from ..presets import resolve_config
 from ..training.config import RunConfig
 from ..training.logs import TrainLog
 from ..training.run import resolve_run, scene_source
@@ -24,7 +25,12 @@ def register(sub) -> None:
         epilog="config fields (in CONFIG or as --set KEY=VALUE):\n" + describe_fields(RunConfig),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("config", nargs="?", help="YAML config (default: built-in scene defaults)")
+    p.add_argument(
+        "config",
+        nargs="?",
+        help="YAML config file or preset name, e.g. blender/lego (`autoint configs` lists them;"
+        " default: built-in scene defaults)",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
@@ -41,7 +47,7 @@ def register(sub) -> None:
 def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
-    cfg, folder, resuming = resolve_run(args.config, overrides, args.run_dir)
+    cfg, folder, resuming = resolve_run(resolve_config(args.config), overrides, args.run_dir)
     train_with_progress(cfg, folder, resuming, console)
     return 0
 
