@@ -64,8 +64,13 @@ def definite_integral(
 
     Example::
 
+        >>> from autoint_cli.engine import IntegralNetwork, mlp
+        >>> net = IntegralNetwork(mlp(2, 1, width=32, layers=3), in_features=2)
         >>> area = definite_integral(net, torch.tensor([[0., 0.]]), torch.tensor([[1., 2.]]),
         ...                          dims=(0, 1))  # ∫_0^1 ∫_0^2 ∂²Φ/∂x∂y dy dx
+        >>> phi = net(torch.tensor([[1., 2.], [0., 2.], [1., 0.], [0., 0.]]))  # the corners
+        >>> torch.allclose(area, phi[0] - phi[1] - phi[2] + phi[3], atol=1e-6)
+        True
     """
     dims = (dims,) if isinstance(dims, int) else tuple(dims)
     if a.shape != b.shape:

@@ -8,10 +8,14 @@
 
 Example::
 
+    >>> from autoint_cli.engine import IntegralNetwork, mlp
     >>> net = IntegralNetwork(mlp(1, 1, width=64, layers=4), in_features=1)
-    >>> x = torch.linspace(-1, 2, 100)[:, None]
+    >>> x = torch.linspace(-1, 2, 100)[:, None].requires_grad_()
     >>> f_hat = net.grad(x, dims=(0,))      # [100, 1], fit this to f(x)
     >>> F_hat = net(x)                      # [100, 1], an antiderivative of f_hat
+    >>> (dF_dx,) = torch.autograd.grad(F_hat.sum(), x)  # the same derivative by autograd
+    >>> torch.allclose(f_hat, dF_dx, atol=1e-6)
+    True
 """
 
 from __future__ import annotations
