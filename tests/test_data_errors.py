@@ -135,3 +135,15 @@ def test_cli_scene_info_prints_summary(written, capsys):
     assert main(["scene-info", str(written["root"] / "llff"), "--factor", "2"]) == 0
     out = capsys.readouterr().out
     assert "10 × 12×16×3" in out and "train 8" in out
+
+
+def test_unknown_builtin_format_is_one_error_naming_every_format():
+    from autoint_cli.config import load_config
+    from autoint_cli.training.config import RunConfig
+    from autoint_cli.training.run import scene_source
+
+    message = r"^builtin:exr: unknown built-in format 'exr' \(blender, llff, deepvoxels\)$"
+    with pytest.raises(UserError, match=message):
+        load_scene("builtin:exr")
+    with pytest.raises(UserError, match=message):
+        scene_source(load_config(RunConfig, None, ["data.path=builtin:exr"]))

@@ -59,13 +59,10 @@ def load_scene(
         scene = load_scene("nerf_synthetic/lego", factor=2)
         scene.images.shape, scene.splits["test"].size  # (400, 400, 400, 3), 200
     """
-    text = str(path)
-    if text == "builtin" or text.startswith("builtin:"):
-        from .builtin import builtin_path
+    from .builtin import builtin_format, builtin_path
 
-        fmt = text.partition(":")[2] or (format if format != "auto" else "blender")
-        if fmt not in FORMATS:
-            raise UserError(f"{text}: unknown built-in format {fmt!r} (blender, llff, deepvoxels)")
+    fmt = builtin_format(path, format)
+    if fmt is not None:
         path, format = builtin_path(fmt), fmt
         factor = 1 if factor is None else factor  # the built-in scene is already small
     root = Path(path)

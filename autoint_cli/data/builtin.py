@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..errors import UserError
 from ..fileio import to_uint8, write_png
 from . import images as imgs
 from .procedural import CAMERA_ANGLE_X, ProceduralScene
@@ -291,6 +292,22 @@ def cache_dir() -> Path:
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "autoint"
     )
     return Path(base)
+
+
+def builtin_format(path: str | os.PathLike, format: str = "auto") -> str | None:
+    """The format of the built-in scene that ``path`` names — ``"builtin"`` (``format``, or
+    Blender for ``"auto"``) or ``"builtin:<format>"`` — or None when ``path`` is a folder.
+
+    >>> builtin_format("builtin:llff"), builtin_format("builtin"), builtin_format("scenes/lego")
+    ('llff', 'blender', None)
+    """
+    text = str(path)
+    if text != "builtin" and not text.startswith("builtin:"):
+        return None
+    fmt = text.partition(":")[2] or (format if format != "auto" else "blender")
+    if fmt not in FORMATS:
+        raise UserError(f"{text}: unknown built-in format {fmt!r} ({', '.join(FORMATS)})")
+    return fmt
 
 
 def builtin_path(

@@ -17,6 +17,7 @@ from .blocks import (
     Sequential,
     Sum,
     mlp,
+    positional_encoding,
 )
 from .functions import ACTIVATIONS, ElementwiseFunction, make_activation
 from .integrate import box_corners, definite_integral, evaluate
@@ -38,6 +39,7 @@ __all__ = [
     "Select",
     "Sequential",
     "Sum",
+    "positional_encoding",
     "box_corners",
     "definite_integral",
     "evaluate",

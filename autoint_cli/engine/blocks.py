@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from .functions import Cosine, ElementwiseFunction, Sine, make_activation
 from .jet import Jet, faa_di_bruno_terms, leibniz_terms, union_masks
@@ -112,6 +112,40 @@ def map_elementwise(fn: ElementwiseFunction, jet: Jet) -> Jet:
     return Jet(out, tuple(s for s, _ in faa_di_bruno_terms(jet.masks)))
 
 
+def positional_encoding(
+    x: Tensor,
+    bands: int,
+    normalize: bool = True,
+    include_input: bool = True,
+    interleave: bool = True,
+) -> Tensor:
+    """The encoding of `PositionalEncoding` on a plain tensor (no derivative streams).
+
+    x: Tensor  # [..., d]
+    Returns [..., d·(include_input + 2·bands)]: ``x`` (if ``include_input``), then
+    ``sin(2^k x)``, ``cos(2^k x)`` (divided by ``2^k`` if ``normalize``) in NeRF's interleaved
+    order ``sin f0 x, cos f0 x, sin f1 x, …`` — or, ``interleave=False``, all sines then all
+    cosines (the order the sampling network and the NeRF baseline were trained with).
+
+    >>> positional_encoding(torch.tensor([[0.5]]), bands=2, normalize=False)
+    tensor([[0.5000, 0.4794, 0.8776, 0.8415, 0.5403]])
+    """
+    freqs = 2.0 ** torch.arange(bands, device=x.device, dtype=x.dtype)
+    scaled = x.unsqueeze(-2) * freqs[:, None]  # [..., bands, d]
+    return _arrange(
+        x, torch.sin(scaled), torch.cos(scaled), freqs, normalize, include_input, interleave
+    )
+
+
+def _arrange(x, sin, cos, freqs, normalize: bool, include_input: bool, interleave: bool):
+    """The encoding's layout, shared by the plain and the jet path: sin/cos [..., bands, d]."""
+    parts = torch.stack([sin, cos], dim=-2 if interleave else -3)  # [..., bands, 2, d] or 2, bands
+    if normalize:
+        parts = parts / (freqs[:, None, None] if interleave else freqs[:, None])
+    parts = parts.flatten(-3)
+    return torch.cat([x, parts], dim=-1) if include_input else parts
+
+
 class PositionalEncoding(Block):
     """``[x, sin(2^k x)/2^k, cos(2^k x)/2^k for k < bands]`` (``normalize=True``, the paper's
     grad-mode encoding, whose derivative ``cos(2^k x)·ẋ`` stays bounded) or without the ``/2^k``.
@@ -139,14 +173,9 @@ class PositionalEncoding(Block):
         unit = Sine(1.0)
         enc = [map_elementwise(unit, scaled), map_elementwise(Cosine(1.0), scaled)]
         masks = union_masks(*(e.masks for e in enc))
-        parts = torch.stack([e.with_masks(masks).data for e in enc], dim=-2)  # [s,*b,bands,2,d]
-        if self.normalize:
-            parts = parts / f[:, None, None]
-        parts = parts.flatten(-3)
-        if self.include_input:
-            x = jet.with_masks(masks) if jet.masks != masks else jet
-            parts = torch.cat([x.data, parts], dim=-1)
-        return Jet(parts, masks)
+        sin, cos = (e.with_masks(masks).data for e in enc)  # [s, *b, bands, d]
+        x = jet.with_masks(masks).data if self.include_input else None
+        return Jet(_arrange(x, sin, cos, f, self.normalize, self.include_input, True), masks)
 
     def extra_repr(self) -> str:
         return f"{self.in_features}, bands={self.bands}, normalize={self.normalize}"

@@ -12,6 +12,8 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from .compositing import add_background
+
 
 def ray_box(
     origins: Tensor, directions: Tensor, box: Tensor, near: Tensor, far: Tensor
@@ -72,8 +74,8 @@ def render_hits(
             full[key] = value * (n_hit / n) if n_hit else torch.zeros_like(value)
         elif torch.is_tensor(value) and value.dim() >= 1 and value.shape[0] == n_hit:
             fill = value.new_zeros(n, *value.shape[1:])
-            if key.startswith("rgb") and background is not None:
-                fill = fill + torch.as_tensor(background, dtype=value.dtype, device=value.device)
+            if key.startswith("rgb"):  # a miss: all light reaches the background
+                fill = add_background(fill, value.new_ones(n), background)
             full[key] = fill.index_put((idx,), value)
         else:
             full[key] = value

@@ -51,14 +51,24 @@ def composite(
     Returns ``rgb`` [n_rays, 3], ``acc`` [n_rays] (opacity Σw) and ``depth`` [n_rays] when
     ``t_mid`` is given (expected termination distance, normalised by the opacity).
     """
-    color = (w.unsqueeze(-1) * rgb).sum(-2)
-    if background is not None:
-        bg = torch.as_tensor(background, dtype=color.dtype, device=color.device)
-        color = color + t_end.unsqueeze(-1) * bg
+    color = add_background((w.unsqueeze(-1) * rgb).sum(-2), t_end, background)
     out = {"rgb": color, "acc": w.sum(-1)}
     if t_mid is not None:
         out["depth"] = (w * t_mid).sum(-1) / out["acc"].clamp_min(1e-10)
     return out
+
+
+def add_background(color: Tensor, transmittance: Tensor, background) -> Tensor:
+    """What the background adds behind the volume: ``color + T·background``.
+
+    color: Tensor  # [n_rays, 3] composited section colours
+    transmittance: Tensor  # [n_rays] light left after the last section
+    background: a colour [3] / [n_rays, 3], a scalar, or None (black: nothing added)
+    """
+    if background is None:
+        return color
+    bg = torch.as_tensor(background, dtype=color.dtype, device=color.device)
+    return color + transmittance.unsqueeze(-1) * bg
 
 
 def safe_divide(num: Tensor, den: Tensor, eps: float = 1e-10) -> Tensor:

@@ -26,7 +26,7 @@ from ..engine import (
     mlp,
 )
 from .aabb import render_hits
-from .compositing import composite, safe_divide, weights_from_optical_depth
+from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 
 IN_FEATURES = 13  # t, o, d, ω
@@ -268,11 +268,8 @@ class RadianceField(nn.Module):
             active, phi_prev = active[keep], phi[keep, -1]
             if not len(active):
                 break
-        if background is not None:
-            bg = torch.as_tensor(background, dtype=color.dtype, device=color.device)
-            color = color + torch.exp(log_t).unsqueeze(-1) * bg
         return {
-            "rgb": color,
+            "rgb": add_background(color, torch.exp(log_t), background),
             "acc": acc,
             "depth": depth_sum / acc.clamp_min(1e-10),
             "posts": posts,

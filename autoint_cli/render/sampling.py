@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from ..engine import positional_encoding
+
 
 def posts_from_fractions(frac: Tensor, near: Tensor, far: Tensor, min_width: float) -> Tensor:
     """Monotone posts spanning exactly [near, far].
@@ -58,10 +60,10 @@ def stratified_samples(
 
 
 def encode(x: Tensor, bands: int) -> Tensor:
-    """Unnormalised positional encoding [x, sin(2^k x), cos(2^k x)]: [..., d] → [..., d(1+2L)]."""
-    freqs = 2.0 ** torch.arange(bands, device=x.device, dtype=x.dtype)
-    scaled = (x.unsqueeze(-2) * freqs[:, None]).flatten(-2)
-    return torch.cat([x, torch.sin(scaled), torch.cos(scaled)], -1)
+    """The ray-feature encoding of the sampling network and the NeRF baseline: the engine's
+    `positional_encoding`, unnormalised, sines before cosines ``[x, sin(2^k x)…, cos(2^k x)…]``:
+    [..., d] → [..., d(1+2L)]."""
+    return positional_encoding(x, bands, normalize=False, interleave=False)
 
 
 class SamplingNetwork(nn.Module):

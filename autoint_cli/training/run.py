@@ -9,7 +9,7 @@ import numpy as np
 
 from ..config import dump_config, load_config
 from ..data import detect_format, load_scene
-from ..data.builtin import FORMATS, builtin_path
+from ..data.builtin import builtin_format, builtin_path
 from ..data.carve import estimate_box
 from ..device import pick_device
 from ..errors import UserError
@@ -84,11 +84,8 @@ def scene_source(cfg: RunConfig) -> SceneRaySource:
     """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``)."""
     d = cfg.data
     path, fmt = d.path, d.format
-    if path == "builtin" or path.startswith("builtin:"):
-        fmt = path.partition(":")[2] or (fmt if fmt != "auto" else "blender")
-        if fmt not in FORMATS:
-            raise UserError(f"data.path {path!r}: unknown built-in format (blender, llff)")
-        path = builtin_path(fmt, size=d.builtin_size, views=d.builtin_views)
+    if (builtin := builtin_format(path, fmt)) is not None:
+        fmt, path = builtin, builtin_path(builtin, size=d.builtin_size, views=d.builtin_views)
     folder = Path(path)
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
