@@ -1,4 +1,5 @@
-"""Typed configs: dataclasses loaded from YAML, overridden from the command line, saved back.
+"""Typed configs: dataclasses loaded from YAML, overridden from the command line, dumped back
+as documented YAML text (written by the caller, through `autoint_cli.fileio`).
 
 Convention (nerfstudio style): a config is a dataclass whose fields carry defaults and a one-line
 doc as a trailing comment; sections are nested dataclasses::

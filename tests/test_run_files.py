@@ -116,3 +116,15 @@ def test_stamps_in_config_checkpoint_stats_and_eval(run):
     check_stamps(protocol["stamps"], seed=None)
     for table in ("tables.md", "tables.tex"):
         assert f"Made by autoint {__version__}" in (run / "eval" / table).read_text()
+
+
+def test_tensorboard_events_when_installed(run):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tensorboard"))
+    events.Reload()
+    loss = events.Scalars("train/loss")
+    assert [e.step for e in loss] == [2, 4, 6]
+    rows = read_log(run / "log.csv")
+    assert [e.value for e in loss] == pytest.approx([r["loss"] for r in rows], rel=1e-6)
