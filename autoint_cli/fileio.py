@@ -137,11 +137,12 @@ def write_video(path: str | os.PathLike, frames: list[np.ndarray], fps: int) -> 
         iio.imwrite(tmp, data, extension=".mp4", fps=fps, codec="libx264", macro_block_size=1)
 
 
-def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
-    """Render a matplotlib figure to PNG and write it atomically; closes the figure."""
+def save_figure(fig, path: str | os.PathLike, **savefig) -> None:
+    """Render a matplotlib figure to PNG and write it atomically; closes the figure.
+    ``savefig``: options of ``Figure.savefig`` (default ``dpi=110, bbox_inches="tight"``)."""
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    fig.savefig(buf, format="png", **{"dpi": 110, "bbox_inches": "tight", **savefig})
     plt.close(fig)
     write_atomic(path, buf.getvalue())

@@ -22,7 +22,7 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from ..fileio import write_text
+from ..fileio import save_figure, write_text
 from .records import row_label
 
 
@@ -150,16 +150,8 @@ def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: 
     if protocol:
         fig.text(0.01, 0.01, protocol, fontsize=6, ha="left", va="bottom", wrap=True)
         fig.subplots_adjust(bottom=0.18)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    try:
-        fig.savefig(tmp, format="png")
-        tmp.replace(path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path
+    save_figure(fig, path, dpi="figure", bbox_inches=None)
+    return Path(path)
 
 
 @dataclass(frozen=True)

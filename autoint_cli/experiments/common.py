@@ -7,7 +7,6 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ..fileio import save_figure  # noqa: F401  (re-exported for the experiments)
 from ..metrics.quality import psnr_from_mse
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.

@@ -48,7 +48,8 @@ from ..engine import (
     definite_integral,
     mlp,
 )
-from .common import Progress, Table, adam_cosine, positive, psnr, pyplot, save_figure
+from ..fileio import save_figure
+from .common import Progress, Table, adam_cosine, positive, psnr, pyplot
 from .integral_1d import Activation
 
 

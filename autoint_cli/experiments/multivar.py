@@ -29,7 +29,8 @@ import torch
 
 from ..config import ConfigValueError
 from ..engine import IntegralNetwork, PositionalEncoding, Sequential, definite_integral, mlp
-from .common import Progress, Table, adam_cosine, e, positive, pyplot, save_figure
+from ..fileio import save_figure
+from .common import Progress, Table, adam_cosine, e, positive, pyplot
 from .integral_1d import Activation
 
 TargetName = Literal["gauss2d", "image2d", "gauss3d"]
