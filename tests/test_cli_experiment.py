@@ -14,12 +14,13 @@ from autoint_cli.experiments import EXPERIMENTS, load
 def test_experiment_writes_metrics_and_figure(tmp_path, capsys):
     out = tmp_path / "run"
     rc = main(
-        ["experiment", "1d", "configs/experiments/1d.yaml", "--set", "steps=30",
+        ["experiment", "1d", "experiments/1d", "--set", "steps=30",  # a preset name
          "--set", "intervals=50", "--out", str(out), "--threads", "1"]
     )  # fmt: skip
     assert rc == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["experiment"] == "1d" and metrics["config"]["steps"] == 30
+    assert metrics["stamps"]["seed"] == 0 and metrics["stamps"]["command"].startswith("autoint ")
     assert metrics["trained"]["integral_mae"] < metrics["untrained"]["integral_mae"]
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "steps: 30" in (out / "config.yaml").read_text()

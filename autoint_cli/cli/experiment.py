@@ -24,6 +24,7 @@ from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
 from ..fileio import write_json, write_text
 from ..presets import resolve_config
+from ..stamps import stamps
 
 
 def register(sub) -> None:
@@ -105,6 +106,7 @@ def run(args) -> int:
     os.makedirs(out, exist_ok=True)
     metrics = {k: v for k, v in result.items() if k != "arrays"}
     metrics.update(experiment=args.name, device=str(device), seconds=seconds, config=asdict(cfg))
+    metrics["stamps"] = stamps(device, cfg.seed)
     write_json(os.path.join(out, "metrics.json"), _json_safe(metrics))
     write_text(os.path.join(out, "config.yaml"), dump_config(cfg))
     module.plot(result, os.path.join(out, "figure.png"))
