@@ -16,6 +16,8 @@ class BuildWithPresets(build_py):
     def run(self):
         super().run()
         target = Path(self.build_lib) / "autoint_cli" / "presets"
+        for stale in target.rglob("*.yaml"):  # a reused build folder: presets since deleted
+            stale.unlink()
         for src in sorted(CONFIGS.rglob("*.yaml")):
             dst = target / src.relative_to(CONFIGS)
             dst.parent.mkdir(parents=True, exist_ok=True)
