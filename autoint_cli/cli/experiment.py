@@ -8,7 +8,6 @@ holds the same values, documented).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -19,10 +18,13 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from ..config import atomic_write_text, load_config, save_config
+from ..config import dump_config, load_config
 from ..device import pick_device
 from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
+from ..fileio import write_json, write_text
+from ..presets import resolve_config
+from ..stamps import stamps
 
 
 def register(sub) -> None:
@@ -32,7 +34,9 @@ def register(sub) -> None:
         description=__doc__.split("\n\n")[1],
     )
     p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
-    p.add_argument("config", nargs="?", help="YAML config (default: built-in defaults)")
+    p.add_argument(
+        "config", nargs="?", help="YAML config or preset, e.g. experiments/1d (default: built-in)"
+    )
     p.add_argument(
         "--set",
         dest="overrides",
@@ -67,7 +71,7 @@ def _json_safe(obj):
 def run(args) -> int:
     console = Console(width=max(Console().width, 110))  # metric tables are wide
     module = load(args.name)
-    cfg = load_config(module.Config, args.config, args.overrides)
+    cfg = load_config(module.Config, resolve_config(args.config), args.overrides)
     device = pick_device(args.device)
     if args.threads < 0:
         raise UserError(f"--threads: expected a count >= 0, got {args.threads}")
@@ -102,10 +106,9 @@ def run(args) -> int:
     os.makedirs(out, exist_ok=True)
     metrics = {k: v for k, v in result.items() if k != "arrays"}
     metrics.update(experiment=args.name, device=str(device), seconds=seconds, config=asdict(cfg))
-    atomic_write_text(
-        os.path.join(out, "metrics.json"), json.dumps(_json_safe(metrics), indent=2) + "\n"
-    )
-    save_config(cfg, os.path.join(out, "config.yaml"))
+    metrics["stamps"] = stamps(device, cfg.seed)
+    write_json(os.path.join(out, "metrics.json"), _json_safe(metrics))
+    write_text(os.path.join(out, "config.yaml"), dump_config(cfg))
     module.plot(result, os.path.join(out, "figure.png"))
     console.print(f"done in {seconds:.1f} s; wrote metrics.json, figure.png, config.yaml to {out}")
     return 0

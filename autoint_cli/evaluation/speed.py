@@ -22,7 +22,8 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from .records import atomic_write_text, row_label
+from ..fileio import save_figure, write_text
+from .records import row_label
 
 
 @dataclass
@@ -76,7 +77,8 @@ def write_speed_csv(path: Path, points: list[SpeedPoint]) -> Path:
     for i, p in enumerate(points):
         row = {k: "" if v is None else v for k, v in asdict(p).items()}
         w.writerow({**row, "pareto": int(i in front)})
-    return atomic_write_text(path, buf.getvalue())
+    write_text(path, buf.getvalue())
+    return Path(path)
 
 
 def read_speed_csv(path: Path) -> list[SpeedPoint]:
@@ -148,16 +150,8 @@ def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: 
     if protocol:
         fig.text(0.01, 0.01, protocol, fontsize=6, ha="left", va="bottom", wrap=True)
         fig.subplots_adjust(bottom=0.18)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    try:
-        fig.savefig(tmp, format="png")
-        tmp.replace(path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return path
+    save_figure(fig, path, dpi="figure", bbox_inches=None)
+    return Path(path)
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_config, save_config
+from ..config import dump_config, load_config
 from ..data import detect_format, load_scene
-from ..data.builtin import FORMATS, builtin_path
+from ..data.builtin import builtin_format, builtin_path
 from ..data.carve import estimate_box
+from ..device import pick_device
 from ..errors import UserError
+from ..fileio import write_text
+from ..stamps import stamp_lines, stamps
 from .checkpoint import latest_checkpoint, load_checkpoint
 from .config import RunConfig
 from .sources import SceneRaySource
@@ -37,7 +40,8 @@ def resolve_run(
         saved = load_config(RunConfig, folder / CONFIG_NAME, overrides)
         return saved, folder, True
     folder.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, folder / CONFIG_NAME)
+    header = stamp_lines(stamps(pick_device(cfg.device), cfg.train.seed))
+    write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
     return cfg, folder, False
 
 
@@ -80,11 +84,8 @@ def scene_source(cfg: RunConfig) -> SceneRaySource:
     """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``)."""
     d = cfg.data
     path, fmt = d.path, d.format
-    if path == "builtin" or path.startswith("builtin:"):
-        fmt = path.partition(":")[2] or (fmt if fmt != "auto" else "blender")
-        if fmt not in FORMATS:
-            raise UserError(f"data.path {path!r}: unknown built-in format (blender, llff)")
-        path = builtin_path(fmt, size=d.builtin_size, views=d.builtin_views)
+    if (builtin := builtin_format(path, fmt)) is not None:
+        fmt, path = builtin, builtin_path(builtin, size=d.builtin_size, views=d.builtin_views)
     folder = Path(path)
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
