@@ -26,10 +26,12 @@ Optional[T] / T | None, Literal[...], and nested dataclasses.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import inspect
 import io
+import math
 import os
 import tempfile
 import tokenize
@@ -151,16 +153,36 @@ def field_docs(cls: type) -> dict[str, str]:
 # ---------------------------------------------------------------------------------------------
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """`yaml.SafeLoader` that rejects a key given twice in one mapping (PyYAML keeps the last
+    silently, so a typo'd copy of a section would override the real one)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def _read_yaml(path) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
     except FileNotFoundError:
         raise UserError(f"{path}: config file not found") from None
+    except IsADirectoryError:
+        raise UserError(f"{path}: is a folder, not a config file") from None
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: not UTF-8 text (byte {e.start}); save it as UTF-8") from None
     except OSError as e:
         raise UserError(f"{path}: cannot read config ({e.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
@@ -293,15 +315,18 @@ class _Builder:
                 return int(v)
             self.fail(key, f"expected int, got {_kind(v)}")
         if tp is float:
+            number = None
             if isinstance(v, int | float) and not isinstance(v, bool):
-                return float(v)
-            if isinstance(v, str):
+                number = float(v)
+            elif isinstance(v, str):
                 # PyYAML (YAML 1.1) reads 1e-3 as a string; accept what float() accepts.
-                try:
-                    return float(v)
-                except ValueError:
-                    pass
-            self.fail(key, f"expected float, got {_kind(v)}")
+                with contextlib.suppress(ValueError):
+                    number = float(v)
+            if number is None:
+                self.fail(key, f"expected float, got {_kind(v)}")
+            if not math.isfinite(number):
+                self.fail(key, f"expected a finite float, got {v!r}")
+            return number
         if tp is str:
             if isinstance(v, str):
                 return v

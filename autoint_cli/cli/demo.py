@@ -8,7 +8,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..metrics import psnr, ssim
-from ..training.run import resolve_run
+from ..training.run import training_run
 from ..training.views import build_model, render_split
 from .train import train_with_progress
 
@@ -48,8 +48,8 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = DEMO + ([f"train.steps={args.steps}"] if args.steps else [])
     overrides += [f"device={args.device}"] if args.device else []
-    cfg, folder, resuming = resolve_run(None, overrides, args.run_dir)
-    trainer = train_with_progress(cfg, folder, resuming, console)
+    with training_run(None, overrides, args.run_dir) as (cfg, folder, resuming):
+        trainer = train_with_progress(cfg, folder, resuming, console)
     model = build_model(cfg, {"model": trainer.model.state_dict()}, trainer.device)
     test = render_split(
         model, cfg, trainer.source, "test", folder / "renders" / "test", trainer.device

@@ -32,6 +32,7 @@ from ..training.evaluate import (
     variants,
     view_metrics,
 )
+from .render import MAX_SECTIONS, check_out, check_range
 
 SPEED_SECTIONS = "2,4,8,16,32,64"
 
@@ -41,8 +42,8 @@ def _ints(text: str) -> list[int]:
         values = [int(x) for x in text.split(",") if x]
     except ValueError:
         raise UserError(f"--sections {text!r}: expected comma-separated integers") from None
-    if not values or min(values) < 1:
-        raise UserError(f"--sections {text!r}: sections must be ≥ 1")
+    if not values or min(values) < 1 or max(values) > MAX_SECTIONS:
+        raise UserError(f"--sections {text!r}: sections must be in 1..{MAX_SECTIONS}")
     return values
 
 
@@ -75,6 +76,10 @@ def register(sub) -> None:
 
 def run(args) -> int:
     console = Console(stderr=True)
+    check_range("--every", args.every, 1)
+    check_out(args.out)
+    if args.sections:
+        _ints(args.sections)  # before any run is opened
     device = pick_device(args.device or "auto")
     out = (
         Path(args.out)

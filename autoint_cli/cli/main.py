@@ -7,7 +7,9 @@ Each subcommand lives in its own module under ``autoint_cli.cli`` and exposes
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import signal
 import sys
 
 from .. import __version__
@@ -38,16 +40,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Write failures that are the machine's state, not a bug: one line, not a traceback.
+WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         return int(args.func(args) or 0)
     except UserError as e:
         print(f"autoint: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        if e.errno not in WRITE_ERRORS:
+            raise
+        print(f"autoint: error: {e.filename or 'write'}: {e.strerror}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("autoint: interrupted", file=sys.stderr)

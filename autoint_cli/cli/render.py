@@ -7,6 +7,7 @@ from pathlib import Path
 from rich.console import Console
 
 from ..device import pick_device
+from ..errors import UserError
 from ..training.run import load_run, scene_source
 from ..training.views import SPLITS, build_model, render_split
 from .train import model_summary
@@ -28,8 +29,27 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+MAX_SECTIONS = 256  # as field.n_sections
+
+
+def check_range(flag: str, value: int | None, low: int, high: int | None = None) -> None:
+    """A `UserError` unless the integer option is None or in low..high."""
+    if value is not None and (value < low or (high is not None and value > high)):
+        bound = f"in {low}..{high}" if high is not None else f"≥ {low}"
+        raise UserError(f"{flag} {value}: must be {bound}")
+
+
+def check_out(out: str | None) -> None:
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise UserError(f"--out {out}: is a file, not a folder")
+
+
 def run(args) -> int:
     console = Console(stderr=True)
+    check_range("--sections", args.sections, 1, MAX_SECTIONS)
+    check_range("--every", args.every, 1)
+    check_range("--limit", args.limit, 1)
+    check_out(args.out)
     cfg, state = load_run(args.run)
     device = pick_device(args.device or cfg.device)
     model = build_model(cfg, state, device)

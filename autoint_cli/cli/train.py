@@ -7,8 +7,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..device import keep_freed_memory, pick_device
-from ..training.run import resolve_run, scene_source
-from ..training.trainer import Trainer
+from ..training.run import RESUMABLE_KEYS, note, scene_source, training_run
+from ..training.trainer import Interrupted, Trainer
 
 
 def register(sub) -> None:
@@ -22,7 +22,18 @@ def register(sub) -> None:
         metavar="KEY=VALUE",
         help="override a config value, e.g. --set train.steps=500 (repeatable)",
     )
-    p.add_argument("--run-dir", help="run folder (default: runs/<name>); resumed if it exists")
+    p.add_argument(
+        "--run-dir",
+        help="run folder (default: runs/<name>); one with checkpoints is resumed when the "
+        "config equals its saved config.yaml (changes allowed on resume: "
+        f"{', '.join(RESUMABLE_KEYS)}); another config is an error",
+    )
+    p.add_argument(
+        "--restart",
+        action="store_true",
+        help="delete the run folder's checkpoints, renders and eval results and train it "
+        "anew from step 0 with the given config",
+    )
     p.add_argument("--device", help="override the config's device (auto, cpu, cuda, mps)")
     p.set_defaults(func=run)
 
@@ -30,8 +41,11 @@ def register(sub) -> None:
 def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
-    cfg, folder, resuming = resolve_run(args.config, overrides, args.run_dir)
-    train_with_progress(cfg, folder, resuming, console)
+    with training_run(args.config, overrides, args.run_dir, args.restart) as run_:
+        try:
+            train_with_progress(*run_, console)
+        except Interrupted as stop:
+            return 128 + stop.signum  # the shell's code for death by that signal
     return 0
 
 
@@ -44,7 +58,8 @@ def model_summary(cfg, n_sections: int | None = None) -> str:
 
 def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Trainer:
     """Train the run in ``folder`` to ``cfg.train.steps`` with a progress bar (or plain log
-    lines when not on a terminal); Ctrl-C saves a checkpoint and re-raises."""
+    lines when not on a terminal). SIGINT/SIGTERM save the step boundary and re-raise
+    `Interrupted`."""
     device = pick_device(cfg.device)
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
@@ -52,6 +67,8 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
         keep_freed_memory()  # reuse activation buffers instead of page-faulting them anew
     source = scene_source(cfg)
     trainer = Trainer(cfg, folder, source, device)
+    for text in trainer.notes:
+        note(text)
     scene = source.scene
     console.print(
         f"[bold]{'resuming' if resuming else 'training'}[/] {folder} at step "
@@ -86,10 +103,10 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
 
         try:
             trainer.fit(on_log, on_val)
-        except KeyboardInterrupt:
+        except Interrupted as stop:
             bar.stop()
             console.print(
-                f"saved checkpoint at step {trainer.step} in {folder}; run the same "
+                f"{stop}: saved checkpoint at step {trainer.step} in {folder}; run the same "
                 "command to resume"
             )
             raise

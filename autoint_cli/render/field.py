@@ -52,8 +52,14 @@ class FieldConfig:
     def validate(self) -> None:
         if not 1 <= self.n_sections <= 256:
             raise ConfigValueError("n_sections", "must be in 1..256")
-        if self.samples_per_section < 1:
-            raise ConfigValueError("samples_per_section", "must be ≥ 1")
+        if not 1 <= self.samples_per_section <= 64:
+            raise ConfigValueError("samples_per_section", "must be in 1..64")
+        for key in ("width", "layers", "sampler_width", "sampler_layers"):
+            if getattr(self, key) < 1:
+                raise ConfigValueError(key, "must be ≥ 1")
+        for key in ("position_bands", "orientation_bands"):
+            if getattr(self, key) < 0:
+                raise ConfigValueError(key, "must be ≥ 0")
         if not 0.0 <= self.min_section_width < 1.0:
             raise ConfigValueError("min_section_width", "must be in [0, 1)")
         if self.density_activation not in ("relu", "softplus"):

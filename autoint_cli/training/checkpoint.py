@@ -1,11 +1,17 @@
 """One-file checkpoints (model, optimiser, scheduler, step, RNG states, config), written
-atomically so a crash or kill -9 mid-write never leaves a corrupt "latest" behind."""
+atomically so a crash or kill -9 mid-write never leaves a corrupt "latest" behind.
+
+Checkpoints hold only tensors and plain data (dicts, lists, numbers, strings) and are read with
+``torch.load(..., weights_only=True)``: a planted file cannot run code when a run is resumed,
+rendered or evaluated."""
 
 from __future__ import annotations
 
 import io
 import os
+import pickle
 import re
+import zipfile
 from pathlib import Path
 
 import torch
@@ -14,6 +20,11 @@ from ..config import write_atomic
 from ..errors import UserError
 
 _NAME = re.compile(r"^step-(\d+)\.pt$")
+TEMP_PREFIX = ".tmp-"  # `write_atomic` temp files; a kill -9 mid-write leaves one behind
+
+#: Config keys that decide what the weights mean: a checkpoint only loads into a config that
+#: agrees with the one it was saved with on these.
+MODEL_KEYS = ("model", "field.", "nerf.")
 
 
 def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
@@ -21,12 +32,17 @@ def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
 
 
 def save_checkpoint(run_dir, step: int, state: dict, keep: int = 3) -> Path:
-    """Write ``checkpoints/step-<step>.pt`` atomically and keep the newest ``keep`` files."""
+    """Write ``checkpoints/step-<step>.pt`` atomically and keep the newest ``keep`` (≥ 1)."""
+    if keep < 1:
+        raise ValueError(f"keep must be ≥ 1, got {keep}")
     folder = checkpoint_dir(run_dir)
     path = folder / f"step-{step:08d}.pt"
     buf = io.BytesIO()
     torch.save({**state, "step": step}, buf)
-    write_atomic(path, buf.getvalue())
+    try:
+        write_atomic(path, buf.getvalue())
+    except OSError as e:  # disk full, file size limit, read-only folder
+        raise UserError(f"{path}: cannot write checkpoint ({e.strerror or e})") from None
     for old in list_checkpoints(run_dir)[:-keep]:
         old.unlink(missing_ok=True)
     return path
@@ -41,19 +57,129 @@ def list_checkpoints(run_dir) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
+def remove_temporaries(run_dir) -> list[Path]:
+    """Delete the temp files an interrupted atomic write left in the run folder (call only
+    while holding the run's lock: another writer's temp file is in use)."""
+    removed = []
+    for folder in (Path(run_dir), checkpoint_dir(run_dir)):
+        if folder.is_dir():
+            for p in folder.glob(TEMP_PREFIX + "*"):
+                p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed
+
+
+class CorruptCheckpoint(UserError):
+    """A checkpoint file that cannot be read back (truncated, empty, not a torch file)."""
+
+
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
-    """Load a checkpoint; a truncated or foreign file is a `UserError` naming it."""
+    """Load a checkpoint safely (tensors and plain data only). Raises `CorruptCheckpoint` for
+    a truncated or unreadable file and `UserError` for a foreign or unsafe one."""
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
+        state = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise UserError(f"{path}: no such checkpoint") from None
-    except Exception as e:  # pickle/zip errors: a corrupt file
-        raise UserError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+    except pickle.UnpicklingError:
+        # weights_only refused a Python object: never ours, possibly a planted pickle.
+        raise UserError(
+            f"{path}: refused to load: holds Python objects, not only tensors and plain "
+            "data (not an autoint checkpoint; it could run code)"
+        ) from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as e:
+        reason = str(e).splitlines()[0][:80] if str(e) else type(e).__name__
+        raise CorruptCheckpoint(f"{path}: not a readable checkpoint ({reason})") from None
     if not isinstance(state, dict) or "model" not in state or "step" not in state:
         raise UserError(f"{path}: not an autoint checkpoint (no model/step)")
     return state
 
 
+def load_latest(run_dir, map_location="cpu") -> tuple[Path | None, dict | None, list[str]]:
+    """(path, state, notes) of the newest readable checkpoint of a run, (None, None, []) when
+    there is none. Truncated newer files are skipped with a note each; if no file is
+    readable, the newest one's error is raised."""
+    found = list_checkpoints(run_dir)
+    notes: list[str] = []
+    first_error = None
+    for path in reversed(found):
+        try:
+            state = load_checkpoint(path, map_location)
+        except CorruptCheckpoint as e:
+            first_error = first_error or e
+            notes.append(f"skipped {e}")
+            continue
+        if notes:
+            notes.append(f"using {path.name} (the newest readable checkpoint)")
+        return path, state, notes
+    if first_error is not None:
+        raise UserError(f"{first_error} (and no older readable checkpoint)")
+    return None, None, []
+
+
 def latest_checkpoint(run_dir) -> Path | None:
     found = list_checkpoints(run_dir)
     return found[-1] if found else None
+
+
+def flatten(data: dict, prefix: str = "") -> dict:
+    """A nested config dict as {dotted key: value}."""
+    flat = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            flat.update(flatten(v, key + "."))
+        else:
+            flat[key] = v
+    return flat
+
+
+def config_differences(old: dict, new: dict, keys=None) -> list[str]:
+    """Dotted keys whose values differ between two nested config dicts, each as
+    ``key (old → new)``; ``keys``: only keys starting with one of these prefixes."""
+    a, b = flatten(old), flatten(new)
+    out = []
+    for key in sorted(a.keys() | b.keys()):
+        if keys is not None and not any(key == k or key.startswith(k) for k in keys):
+            continue
+        if a.get(key) != b.get(key):
+            out.append(f"{key} ({a.get(key)!r} → {b.get(key)!r})")
+    return out
+
+
+def check_fits(path, state: dict, config: dict) -> None:
+    """Refuse a checkpoint saved by a model config other than ``config`` (e.g. a foreign run's
+    file, or ``--set field.width=32`` on a width-16 run): one line naming the keys."""
+    saved = state.get("config")
+    if not isinstance(saved, dict):
+        raise UserError(f"{path}: not an autoint checkpoint (no config)")
+    diff = config_differences(saved, config, MODEL_KEYS)
+    if diff:
+        raise UserError(f"{path}: saved with another model config: {', '.join(diff)}")
+
+
+def load_weights(module: torch.nn.Module, weights: dict, path, what: str = "model") -> None:
+    """``module.load_state_dict(weights)`` with a mismatch as a one-line `UserError`."""
+    try:
+        module.load_state_dict(weights)
+    except (RuntimeError, ValueError, KeyError, TypeError) as e:
+        first = next((ln.strip() for ln in str(e).splitlines()[1:] if ln.strip()), str(e))
+        raise UserError(f"{path}: {what} state does not fit this config ({first[:120]})") from None
+
+
+def non_finite(weights: dict) -> list[str]:
+    """Names of the floating-point tensors in a state dict that hold NaN or ±inf."""
+    return [
+        k
+        for k, t in weights.items()
+        if torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all())
+    ]
+
+
+def require_finite(path, weights: dict) -> None:
+    bad = non_finite(weights)
+    if bad:
+        raise UserError(
+            f"{path}: weights are not finite (NaN/inf in {bad[0]}"
+            + (f" and {len(bad) - 1} more" if len(bad) > 1 else "")
+            + "): the run diverged; retrain with a lower train.lr"
+        )

@@ -10,6 +10,7 @@ from ..render.field import STOP_GROUP, FieldConfig
 from ..render.nerf import NerfConfig
 
 MODELS = ("autoint", "nerf")
+ZERO_MEANS = {"threads": "torch's default", "val_every": "never", "lr_decay_steps": "the whole run"}
 AABB_MODES = ("scene", "estimate")
 
 
@@ -33,8 +34,11 @@ class DataConfig:
             raise ConfigValueError("factor", "must be ≥ 1")
         if self.background not in ("white", "black", "none"):
             raise ConfigValueError("background", "must be white, black or none")
-        if self.test_every < 1:
-            raise ConfigValueError("test_every", "must be ≥ 1")
+        for key in ("test_every", "val_views", "builtin_views"):
+            if getattr(self, key) < 1:
+                raise ConfigValueError(key, "must be ≥ 1")
+        if self.builtin_size < 8:
+            raise ConfigValueError("builtin_size", "must be ≥ 8 pixels")
         if isinstance(self.aabb, str) and self.aabb not in AABB_MODES:
             raise ConfigValueError(
                 "aabb", "must be a box [[x, y, z], [x, y, z]], scene or estimate"
@@ -65,9 +69,14 @@ class TrainConfig:
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training wall-clock; 0: off
 
     def validate(self) -> None:
-        for key in ("steps", "rays_per_step", "chunk"):
+        for key in ("steps", "rays_per_step", "chunk", "log_every", "ckpt_every"):
             if getattr(self, key) < 1:
                 raise ConfigValueError(key, "must be ≥ 1")
+        if self.keep_checkpoints < 1:
+            raise ConfigValueError("keep_checkpoints", "must be ≥ 1 (the newest is always kept)")
+        for key in ("threads", "val_every", "lr_decay_steps"):
+            if getattr(self, key) < 0:
+                raise ConfigValueError(key, "must be ≥ 0 (0: " + ZERO_MEANS[key] + ")")
         if self.lr <= 0:
             raise ConfigValueError("lr", "must be > 0")
         if not 0 < self.lr_decay_gamma <= 1:
@@ -87,6 +96,9 @@ class RenderConfig:
     stop_group: int = STOP_GROUP  # AutoInt: sections evaluated between early-stop checks
 
     def validate(self) -> None:
+        for key in ("chunk", "fps"):
+            if getattr(self, key) < 1:
+                raise ConfigValueError(key, "must be ≥ 1")
         if self.precision not in ("fp32", "fp64"):
             raise ConfigValueError("precision", "must be fp32 or fp64")
         if not 0.0 <= self.early_stop < 1.0:

@@ -3,56 +3,145 @@ Shared by `autoint train`, `render` and `eval`."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import os
+import shutil
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from ..config import load_config, save_config
+from ..config import load_config, save_config, to_dict
 from ..data import detect_format, load_scene
 from ..data.builtin import FORMATS, builtin_path
 from ..data.carve import estimate_box
 from ..errors import UserError
-from .checkpoint import latest_checkpoint, load_checkpoint
+from .checkpoint import (
+    check_fits,
+    config_differences,
+    list_checkpoints,
+    load_latest,
+    remove_temporaries,
+    require_finite,
+)
 from .config import RunConfig
 from .sources import SceneRaySource
 
 CONFIG_NAME = "config.yaml"
+LOCK_NAME = ".lock"  # holds the pid of the `autoint train` writing the folder
+
+#: Keys that may change when a run is resumed: they extend the run or change how it is run,
+#: not what it computes (train.steps with lr_decay_steps=0 stretches the decay horizon).
+RESUMABLE_KEYS = (
+    "train.steps",
+    "train.max_minutes",
+    "train.threads",
+    "train.log_every",
+    "train.ckpt_every",
+    "train.keep_checkpoints",
+    "device",
+)
+#: What ``--restart`` deletes: everything a run derives from its config.
+DERIVED = ("checkpoints", "renders", "eval")
 
 
-def resolve_run(
-    config: str | None, overrides: list[str], run_dir: str | None
-) -> tuple[RunConfig, Path, bool]:
-    """The config and folder of a run to train. An existing run folder with checkpoints is
-    resumed with its saved config (plus ``overrides``); returns (cfg, folder, resuming)."""
-    if (
-        run_dir is not None
-        and (Path(run_dir) / CONFIG_NAME).is_file()
-        and latest_checkpoint(run_dir) is not None
-    ):
-        cfg = load_config(RunConfig, Path(run_dir) / CONFIG_NAME, overrides)
-        return cfg, Path(run_dir), True
-    cfg = load_config(RunConfig, config, overrides)
+class RunLock:
+    """An advisory ``flock`` on ``RUN/.lock``: one `autoint train` per run folder. The kernel
+    drops the lock when the process ends however it ends (kill -9 too), so it is never stale."""
+
+    def __init__(self, folder: Path):
+        self.folder, self.fd = Path(folder), None
+
+    def __enter__(self) -> RunLock:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise UserError(f"{self.folder}: cannot write the run folder ({e.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise UserError(f"{self.folder}: in use by autoint train (pid {holder})") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        os.close(self.fd)  # releases the flock; the file stays (deleting it would race)
+
+
+def _requested(config, overrides: list[str], run_dir) -> RunConfig:
+    saved = Path(run_dir) / CONFIG_NAME if run_dir is not None else None
+    if config is None and saved is not None and saved.is_file():
+        return load_config(RunConfig, saved, overrides)  # `train --run-dir RUN`: as saved
+    return load_config(RunConfig, config, overrides)
+
+
+@contextlib.contextmanager
+def training_run(
+    config: str | None, overrides: list[str], run_dir: str | None, restart: bool = False
+) -> Iterator[tuple[RunConfig, Path, bool]]:
+    """Lock the run folder and yield (cfg, folder, resuming) for `autoint train`.
+
+    A folder with checkpoints resumes when the requested config (``config`` or, without one,
+    the saved config; plus ``overrides``) equals the saved one up to `RESUMABLE_KEYS`; any other
+    difference is a `UserError` listing the keys. ``restart`` deletes the run's checkpoints,
+    renders and eval results and trains from step 0."""
+    cfg = _requested(config, overrides, run_dir)
     folder = Path(run_dir) if run_dir else Path("runs") / cfg.name
-    if latest_checkpoint(folder) is not None:
-        saved = load_config(RunConfig, folder / CONFIG_NAME, overrides)
-        return saved, folder, True
-    folder.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, folder / CONFIG_NAME)
-    return cfg, folder, False
+    with RunLock(folder):
+        remove_temporaries(folder)
+        resuming = bool(list_checkpoints(folder))
+        if resuming and restart:
+            for name in DERIVED:
+                shutil.rmtree(folder / name, ignore_errors=True)
+            resuming = False
+        changed = []
+        if resuming:
+            if not (folder / CONFIG_NAME).is_file():
+                raise UserError(f"{folder}: has checkpoints but no {CONFIG_NAME}")
+            saved = load_config(RunConfig, folder / CONFIG_NAME)
+            changed = config_differences(to_dict(saved), to_dict(cfg))
+            fixed = [d for d in changed if d.split(" ")[0] not in RESUMABLE_KEYS]
+            if fixed:
+                raise UserError(
+                    f"{folder}: the requested config differs from its {CONFIG_NAME} in "
+                    f"{', '.join(fixed)}; pass --restart to train it anew from step 0, or "
+                    "use another --run-dir"
+                )
+        if not resuming or changed:
+            save_config(cfg, folder / CONFIG_NAME)
+        yield cfg, folder, resuming
+
+
+def note(text: str) -> None:
+    """Tell the user something that is not an error (stderr, one line)."""
+    print(f"autoint: note: {text}", file=sys.stderr)
 
 
 def load_run(run_dir: str, overrides: list[str] = ()) -> tuple[RunConfig, dict]:
-    """The saved config and latest checkpoint of a trained run."""
+    """The saved config and latest readable checkpoint (checked to fit the config and to hold
+    finite weights; skipped truncated files are noted) of a trained run. Takes no lock:
+    checkpoints are replaced atomically, so a run may be read while it trains."""
     folder = Path(run_dir)
     if not (folder / CONFIG_NAME).is_file():
         raise UserError(
             f"{folder}: not a run folder (no {CONFIG_NAME}; train one with `autoint train`)"
         )
     cfg = load_config(RunConfig, folder / CONFIG_NAME, list(overrides))
-    ckpt = latest_checkpoint(folder)
-    if ckpt is None:
+    path, state, notes = load_latest(folder)
+    if state is None:
         raise UserError(f"{folder}: no checkpoint yet (train it first)")
-    return cfg, load_checkpoint(ckpt)
+    check_fits(path, state, to_dict(cfg))
+    require_finite(path, state["model"])
+    for text in notes:
+        note(text)
+    return cfg, state
 
 
 def scene_box(cfg: RunConfig, scene) -> np.ndarray | None:

@@ -5,8 +5,12 @@ The loop is independent of file formats: it draws rays from a `RaySource` (see `
 
 from __future__ import annotations
 
+import contextlib
+import math
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -14,10 +18,19 @@ import torch
 
 from ..config import to_dict
 from ..engine.ops import set_compiled_kernels
+from ..errors import UserError
 from ..metrics.quality import psnr_from_mse
 from ..render.field import RadianceField, Rays
 from ..render.nerf import Nerf
-from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    check_fits,
+    latest_checkpoint,
+    load_latest,
+    load_weights,
+    non_finite,
+    require_finite,
+    save_checkpoint,
+)
 from .config import RunConfig
 
 
@@ -113,9 +126,11 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
-        ckpt = latest_checkpoint(run_dir)
-        if ckpt is not None:
-            self._restore(load_checkpoint(ckpt, map_location=device))
+        # On the CPU: load_state_dict moves model and optimiser state to the model's device;
+        # RNG states stay CPU tensors.
+        path, state, self.notes = load_latest(run_dir, map_location="cpu")
+        if state is not None:
+            self._restore(path, state)
 
     # -- state --------------------------------------------------------------------------------
     def state(self) -> dict:
@@ -130,10 +145,12 @@ class Trainer:
             "train_seconds": self.train_seconds,
         }
 
-    def _restore(self, state: dict) -> None:
-        self.model.load_state_dict(state["model"])
-        self.opt.load_state_dict(state["optimizer"])
-        self.sched.load_state_dict(state["scheduler"])
+    def _restore(self, path, state: dict) -> None:
+        check_fits(path, state, to_dict(self.cfg))
+        require_finite(path, state["model"])
+        load_weights(self.model, state["model"], path)
+        load_weights(self.opt, state["optimizer"], path, "optimiser")
+        load_weights(self.sched, state["scheduler"], path, "scheduler")
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
@@ -141,6 +158,10 @@ class Trainer:
         self.step = state["step"]
 
     def save(self) -> None:
+        """Checkpoint the current step; diverged (non-finite) weights are never saved."""
+        bad = non_finite(self.model.state_dict())
+        if bad:
+            raise self.diverged(f"non-finite parameters in {bad[0]}")
         save_checkpoint(self.run_dir, self.step, self.state(), self.cfg.train.keep_checkpoints)
 
     # -- one step -----------------------------------------------------------------------------
@@ -198,6 +219,13 @@ class Trainer:
         self.history.append(record)
         return record
 
+    def diverged(self, what: str) -> UserError:
+        kept = latest_checkpoint(self.run_dir)
+        return UserError(
+            f"{self.run_dir}: training diverged at step {self.step} ({what}); not saved, "
+            f"kept {kept.name if kept else 'no checkpoint'}; try a lower train.lr"
+        )
+
     def out_of_time(self) -> bool:
         """True once ``train.max_minutes`` of training wall-clock (over all resumes) is spent."""
         limit = self.cfg.train.max_minutes
@@ -210,7 +238,9 @@ class Trainer:
     ) -> None:
         """Train to ``train.steps``, or until ``train.max_minutes`` of wall-clock is spent (then
         the run stops cleanly: final validation and checkpoint as at the last step). Checkpoints
-        periodically and on Ctrl-C (then re-raises)."""
+        periodically. SIGINT/SIGTERM stop at the next step boundary with a checkpoint and raise
+        `Interrupted` (resuming is then bit-identical to not stopping); a non-finite loss or
+        non-finite weights at a checkpoint raise a `UserError` and save nothing."""
         tc = self.cfg.train
         clock = time.perf_counter()
 
@@ -220,10 +250,12 @@ class Trainer:
             self.train_seconds += now - clock
             clock = now
 
-        try:
-            while self.step < tc.steps and not self.out_of_time():
+        with stop_requests() as stop:
+            while self.step < tc.steps and not self.out_of_time() and not stop:
                 log = self.train_step()
                 tick()
+                if not math.isfinite(log.loss):
+                    raise self.diverged(f"loss {log.loss}")
                 last = log.step == tc.steps or self.out_of_time()
                 if on_log and (log.step % tc.log_every == 0 or last):
                     on_log(log)
@@ -234,11 +266,10 @@ class Trainer:
                 if self.step % tc.ckpt_every == 0 and not last:
                     tick()
                     self.save()
-        except KeyboardInterrupt:
             tick()
-            self.save()
-            raise
-        tick()
+            if stop:
+                self.save()
+                raise Interrupted(stop[0])
         stopped = {"step": self.step, "stopped": "max_minutes"}
         if self.step < tc.steps and self.history[-1:] != [stopped]:
             self.history.append(stopped)
@@ -246,3 +277,33 @@ class Trainer:
         if on_val and record:
             on_val(record)
         self.save()
+
+
+class Interrupted(KeyboardInterrupt):
+    """`Trainer.fit` stopped on a signal (``signum``) after checkpointing a step boundary."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_requests() -> Iterator[list[int]]:
+    """Yield a list that SIGINT and SIGTERM append their number to instead of interrupting (the
+    training loop polls it between steps); a second signal raises KeyboardInterrupt at once."""
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received  # signal handlers can only be set from the main thread
+        return
+
+    def request(signum, frame) -> None:
+        if received:
+            raise KeyboardInterrupt
+        received.append(signum)
+
+    previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
