@@ -28,8 +28,16 @@ COMMANDS = [
 ]
 
 
+class Parser(argparse.ArgumentParser):
+    """Command-line mistakes in the one-line ``autoint: error:`` form (exit 2), like every
+    other bad input; ``--help`` still shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"autoint: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="autoint",
         description="Fast neural volume rendering by automatic integration (AutoInt).",
     )
@@ -62,9 +70,13 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"autoint: error: {e.filename or 'write'}: {e.strerror}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("autoint: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        for s in (signal.SIGINT, signal.SIGTERM):  # exiting: another Ctrl-C must stay quiet
+            signal.signal(s, signal.SIG_IGN)
+        signum = getattr(e, "signum", None)  # `Interrupted`: stopped and saved on a signal
+        if signum is None:
+            print("autoint: interrupted", file=sys.stderr)
+        return 128 + (signum or signal.SIGINT)  # the shell's code for death by that signal
 
 
 if __name__ == "__main__":

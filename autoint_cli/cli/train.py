@@ -42,10 +42,7 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
     with training_run(args.config, overrides, args.run_dir, args.restart) as run_:
-        try:
-            train_with_progress(*run_, console)
-        except Interrupted as stop:
-            return 128 + stop.signum  # the shell's code for death by that signal
+        train_with_progress(*run_, console)
     return 0
 
 

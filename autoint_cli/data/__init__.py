@@ -10,7 +10,7 @@ from ..errors import UserError
 from .blender import load_blender
 from .deepvoxels import load_deepvoxels
 from .llff import load_llff
-from .scene import Intrinsics, SceneData
+from .scene import Intrinsics, SceneData, require_folder
 
 __all__ = ["Intrinsics", "SceneData", "detect_format", "load_scene"]
 
@@ -69,8 +69,7 @@ def load_scene(
         path, format = builtin_path(fmt), fmt
         factor = 1 if factor is None else factor  # the built-in scene is already small
     root = Path(path)
-    if not root.is_dir():
-        raise UserError(f"{root}: dataset folder not found")
+    require_folder(root)
     if format == "auto":
         format = detect_format(root)
     if format not in FORMATS:

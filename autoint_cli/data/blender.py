@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import UserError
 from . import images as imgs
-from .scene import Intrinsics, SceneData, require_finite
+from .scene import Intrinsics, SceneData, require_finite, require_folder
 
 SPLITS = ("train", "val", "test")
 
@@ -73,17 +73,30 @@ def _intrinsics(js: Path, meta: dict, frame: dict, h: int, w: int) -> Intrinsics
     get = lambda k: frame.get(k, meta.get(k))  # noqa: E731 — frame keys override the file's
     fw, fh = float(get("w") or w), float(get("h") or h)
     sx, sy = w / fw, h / fh  # rescale when the file describes another resolution
+
+    def number(key: str) -> float:
+        value = get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise UserError(f"{js}: '{key}' must be a number, got {value!r}")
+        return float(value)
+
+    def angle(key: str) -> float:
+        a = number(key)
+        if not 0 < a < math.pi:
+            raise UserError(f"{js}: '{key}' must be a field of view in (0, π) radians, got {a:g}")
+        return a
+
     if get("fl_x") is not None:
-        fx = float(get("fl_x")) * sx
-        fy = float(get("fl_y")) * sy if get("fl_y") is not None else fx * sy / sx
+        fx = number("fl_x") * sx
+        fy = number("fl_y") * sy if get("fl_y") is not None else fx * sy / sx
     elif get("camera_angle_x") is not None:
-        fx = 0.5 * w / math.tan(0.5 * float(get("camera_angle_x")))
+        fx = 0.5 * w / math.tan(0.5 * angle("camera_angle_x"))
         ay = get("camera_angle_y")
-        fy = 0.5 * h / math.tan(0.5 * float(ay)) if ay is not None else fx
+        fy = 0.5 * h / math.tan(0.5 * angle("camera_angle_y")) if ay is not None else fx
     else:
         raise UserError(f"{js}: missing 'camera_angle_x' (or 'fl_x') — the focal length is unknown")
-    cx = float(get("cx")) * sx if get("cx") is not None else 0.5 * w
-    cy = float(get("cy")) * sy if get("cy") is not None else 0.5 * h
+    cx = number("cx") * sx if get("cx") is not None else 0.5 * w
+    cy = number("cy") * sy if get("cy") is not None else 0.5 * h
     vals = (fx, fy, cx, cy)
     if not all(math.isfinite(v) for v in vals) or fx <= 0 or fy <= 0:
         raise UserError(f"{js}: camera intrinsics {vals} are not finite positive numbers")
@@ -143,8 +156,7 @@ def load_blender(
         scene.images.shape  # (400, 100, 100, 3)
     """
     root = Path(path)
-    if not root.is_dir():
-        raise UserError(f"{root}: dataset folder not found")
+    require_folder(root)
     if background not in imgs.BACKGROUNDS:
         raise UserError(f"{root}: unknown background {background!r} (white, black or none)")
     if eval_every < 1:

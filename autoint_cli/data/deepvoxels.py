@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import UserError
 from . import images as imgs
-from .scene import Intrinsics, SceneData, require_finite
+from .scene import Intrinsics, SceneData, require_finite, require_folder
 
 OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -113,8 +113,7 @@ def load_deepvoxels(
         scene.splits["train"].size  # half of the views
     """
     root = Path(path)
-    if not root.is_dir():
-        raise UserError(f"{root}: dataset folder not found")
+    require_folder(root)
     if background not in imgs.BACKGROUNDS:
         raise UserError(f"{root}: unknown background {background!r} (white, black or none)")
     if (root / "intrinsics.txt").is_file():

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import UserError
 from . import images as imgs
-from .scene import Intrinsics, SceneData, require_finite
+from .scene import Intrinsics, SceneData, require_finite, require_folder
 
 
 def normalize(x: np.ndarray) -> np.ndarray:
@@ -125,6 +125,10 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Raw (poses [n, 3, 5] in LLFF [down, right, back] axes, bounds [n, 2]) from the file."""
     if not path.is_file():
         raise UserError(f"{path}: file not found (an LLFF scene needs poses_bounds.npy)")
+    with open(path, "rb") as f:
+        magic = f.read(6)
+    if magic != b"\x93NUMPY":  # np.load would call a text file "pickled data"
+        raise UserError(f"{path}: not a NumPy .npy file (no .npy header)")
     try:
         arr = np.load(path, allow_pickle=False)
     except Exception as e:
@@ -208,8 +212,7 @@ def load_llff(
         scene.images.shape, scene.intrinsics[0].focal_x  # (20, 378, 504, 3), 407.56...
     """
     root = Path(path)
-    if not root.is_dir():
-        raise UserError(f"{root}: dataset folder not found")
+    require_folder(root)
     info = _scene_info(root)
     if background is None:
         background = info.get("background", "black")

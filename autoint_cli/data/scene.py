@@ -130,5 +130,15 @@ def require_finite(path: Path, array: np.ndarray, what: str) -> None:
 
     bad = ~np.isfinite(np.asarray(array, dtype=np.float64))
     if bad.any():
-        where = np.argwhere(bad)[0]
-        raise UserError(f"{path}: {what} is not finite (NaN or inf at index {tuple(where)})")
+        where = tuple(int(i) for i in np.argwhere(bad)[0])  # plain ints: "(0, 3)" in the message
+        raise UserError(f"{path}: {what} is not finite (NaN or inf at index {where})")
+
+
+def require_folder(root: Path) -> None:
+    """``UserError`` unless ``root`` is a folder (naming a file as such)."""
+    from ..errors import UserError
+
+    if root.is_file():
+        raise UserError(f"{root}: is a file, not a dataset folder")
+    if not root.is_dir():
+        raise UserError(f"{root}: dataset folder not found")

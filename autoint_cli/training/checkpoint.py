@@ -11,7 +11,7 @@ import io
 import os
 import pickle
 import re
-import zipfile
+import warnings
 from pathlib import Path
 
 import torch
@@ -20,6 +20,7 @@ from ..config import write_atomic
 from ..errors import UserError
 
 _NAME = re.compile(r"^step-(\d+)\.pt$")
+_GLOBAL = re.compile(r"GLOBAL (\S+)")  # the callable a refused pickle names
 TEMP_PREFIX = ".tmp-"  # `write_atomic` temp files; a kill -9 mid-write leaves one behind
 
 #: Config keys that decide what the weights mean: a checkpoint only loads into a config that
@@ -77,18 +78,24 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
     """Load a checkpoint safely (tensors and plain data only). Raises `CorruptCheckpoint` for
     a truncated or unreadable file and `UserError` for a foreign or unsafe one."""
     try:
-        state = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # e.g. "pickle protocol 4": the error says enough
+            warnings.simplefilter("ignore")
+            state = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise UserError(f"{path}: no such checkpoint") from None
-    except pickle.UnpicklingError:
-        # weights_only refused a Python object: never ours, possibly a planted pickle.
-        raise UserError(
-            f"{path}: refused to load: holds Python objects, not only tensors and plain "
-            "data (not an autoint checkpoint; it could run code)"
+    except IsADirectoryError:
+        raise UserError(f"{path}: is a folder, not a checkpoint") from None
+    except pickle.UnpicklingError as e:
+        # The weights-only unpickler met something other than tensors and plain data: never
+        # an autoint file (we write zip archives), possibly a planted one. Refuse, never skip.
+        found = _GLOBAL.search(str(e))
+        what = f"it asks to call {found.group(1)}" if found else "not tensors and plain data"
+        raise UserError(f"{path}: refused to load: {what} (not an autoint checkpoint)") from None
+    except Exception as e:  # noqa: BLE001 — truncated zip, empty file, ...
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0][:60]
+        raise CorruptCheckpoint(
+            f"{path}: not a readable checkpoint (truncated or corrupt: {reason})"
         ) from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as e:
-        reason = str(e).splitlines()[0][:80] if str(e) else type(e).__name__
-        raise CorruptCheckpoint(f"{path}: not a readable checkpoint ({reason})") from None
     if not isinstance(state, dict) or "model" not in state or "step" not in state:
         raise UserError(f"{path}: not an autoint checkpoint (no model/step)")
     return state

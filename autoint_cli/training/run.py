@@ -91,9 +91,11 @@ def training_run(
     A folder with checkpoints resumes when the requested config (``config`` or, without one,
     the saved config; plus ``overrides``) equals the saved one up to `RESUMABLE_KEYS`; any other
     difference is a `UserError` listing the keys. ``restart`` deletes the run's checkpoints,
-    renders and eval results and trains from step 0."""
+    renders and eval results and trains from step 0. A folder this call created is removed
+    again if the run fails before its first checkpoint."""
     cfg = _requested(config, overrides, run_dir)
     folder = Path(run_dir) if run_dir else Path("runs") / cfg.name
+    created = not folder.exists()
     with RunLock(folder):
         remove_temporaries(folder)
         resuming = bool(list_checkpoints(folder))
@@ -116,7 +118,12 @@ def training_run(
                 )
         if not resuming or changed:
             save_config(cfg, folder / CONFIG_NAME)
-        yield cfg, folder, resuming
+        try:
+            yield cfg, folder, resuming
+        except BaseException:
+            if created and not list_checkpoints(folder):  # e.g. a bad dataset: leave no trace
+                shutil.rmtree(folder, ignore_errors=True)
+            raise
 
 
 def note(text: str) -> None:
