@@ -645,16 +645,20 @@ def test_read_only_run_folder(scene, run):
     prefix = without_root_powers()
     before = snapshot(run)
     folders = [run, *(p for p in run.rglob("*") if p.is_dir())]
-    for p in folders:
-        p.chmod(0o555)
+    train = ["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")]
+    cases = [  # (folders made read-only, argv, what the line names)
+        (folders[1:], train, "checkpoints: cannot write checkpoints"),
+        (folders, train, f"{run}: cannot write the run folder"),
+        (folders, ["render", str(run), "--limit", "1"], str(run / "renders")),
+    ]
     try:
-        for argv in (
-            ["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")],
-            ["render", str(run), "--limit", "1"],
-        ):
+        for read_only, argv, name in cases:
+            (run / ".lock").unlink(missing_ok=True)  # else its owner may still open it
+            for p in read_only:
+                p.chmod(0o555)
             done = subprocess.run([*prefix, *CLI, *argv], capture_output=True, text=True, env=ENV)
             assert done.returncode == 2, done.stderr
-            assert_one_error(done.stderr, str(run), "Permission denied")
+            assert_one_error(done.stderr, name, "Permission denied")
             assert "step 1/" not in done.stderr  # train refused before training any step
     finally:
         for p in folders:

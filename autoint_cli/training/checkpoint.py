@@ -7,6 +7,7 @@ rendered or evaluated."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pickle
@@ -65,8 +66,9 @@ def remove_temporaries(run_dir) -> list[Path]:
     for folder in (Path(run_dir), checkpoint_dir(run_dir)):
         if folder.is_dir():
             for p in folder.glob(TEMP_PREFIX + "*"):
-                p.unlink(missing_ok=True)
-                removed.append(p)
+                with contextlib.suppress(OSError):  # best effort: a read-only folder keeps them
+                    p.unlink(missing_ok=True)
+                    removed.append(p)
     return removed
 
 

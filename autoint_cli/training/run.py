@@ -8,6 +8,7 @@ import fcntl
 import os
 import shutil
 import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,7 +20,9 @@ from ..data.builtin import FORMATS, builtin_path
 from ..data.carve import estimate_box
 from ..errors import UserError
 from .checkpoint import (
+    TEMP_PREFIX,
     check_fits,
+    checkpoint_dir,
     config_differences,
     list_checkpoints,
     load_latest,
@@ -75,6 +78,15 @@ class RunLock:
         os.close(self.fd)  # releases the flock; the file stays (deleting it would race)
 
 
+def _require_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder, prefix=TEMP_PREFIX):
+            pass
+    except OSError as e:
+        raise UserError(f"{folder}: cannot write checkpoints ({e.strerror})") from None
+
+
 def _requested(config, overrides: list[str], run_dir) -> RunConfig:
     saved = Path(run_dir) / CONFIG_NAME if run_dir is not None else None
     if config is None and saved is not None and saved.is_file():
@@ -98,6 +110,7 @@ def training_run(
     created = not folder.exists()
     with RunLock(folder):
         remove_temporaries(folder)
+        _require_writable(checkpoint_dir(folder))  # fail now, not after an hour of steps
         resuming = bool(list_checkpoints(folder))
         if resuming and restart:
             for name in DERIVED:
