@@ -499,6 +499,17 @@ def test_divergence_keeps_the_last_finite_checkpoint(scene, tmp_path):
     assert all(torch.isfinite(t).all() for t in state["model"].values())
 
 
+def test_diverging_cli_run_stops_in_one_line_and_keeps_finite_checkpoints(scene, tmp_path, capsys):
+    run = tmp_path / "run"
+    extra = ("train.lr=1e30", "train.ckpt_every=1", "train.steps=30")
+    assert main(["train", "--run-dir", str(run), *tiny_args(scene, *extra)]) == 2
+    assert_one_error(capsys.readouterr().err, str(run), "diverged", "kept step-", "train.lr")
+    assert list_checkpoints(run)  # the finite ones before the divergence
+    for path in list_checkpoints(run):
+        state = load_checkpoint(path)
+        assert all(torch.isfinite(t).all() for t in state["model"].values()), path
+
+
 # -- signals: stop at a step boundary -----------------------------------------------------------
 
 

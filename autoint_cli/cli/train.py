@@ -13,7 +13,11 @@ from ..training.trainer import Interrupted, Trainer
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train an AutoInt radiance field from a YAML config")
-    p.add_argument("config", nargs="?", help="YAML config (default: built-in scene defaults)")
+    p.add_argument(
+        "config",
+        nargs="?",
+        help="YAML config (default: the run folder's saved config.yaml, else built-in defaults)",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
