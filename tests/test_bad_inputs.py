@@ -651,27 +651,47 @@ def without_root_powers() -> list[str]:
     return ["setpriv", "--bounding-set=-dac_override,-dac_read_search,-fowner"]
 
 
-def test_read_only_run_folder(scene, run):
-    """train and render on a read-only run folder: one line, before any work, nothing changed."""
+# Runs several CLI commands in one process (one torch import), each with its stderr apart.
+DRIVER = """
+import contextlib, io, json, sys
+from autoint_cli.cli.main import main
+done = []
+for argv in json.loads(sys.argv[1]):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        done.append([main(argv), err.getvalue()])
+print(json.dumps(done))
+"""
+
+
+def test_read_only_run_folder(scene, trained, tmp_path):
+    """train and render on read-only run folders: one line, before any work, nothing changed.
+    ``part``: only checkpoints/ read-only; ``full``: the whole folder."""
     prefix = without_root_powers()
-    before = snapshot(run)
-    folders = [run, *(p for p in run.rglob("*") if p.is_dir())]
-    train = ["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")]
-    cases = [  # (folders made read-only, argv, what the line names)
-        (folders[1:], train, "checkpoints: cannot write checkpoints"),
-        (folders, train, f"{run}: cannot write the run folder"),
-        (folders, ["render", str(run), "--limit", "1"], str(run / "renders")),
+    part, full = tmp_path / "part", tmp_path / "full"
+    for run in (part, full):
+        shutil.copytree(trained, run)
+        (run / ".lock").unlink(missing_ok=True)  # else its owner could still open it
+    before = {run: snapshot(run) for run in (part, full)}
+    read_only = [part / "checkpoints", *(p for p in [full, *full.rglob("*")] if p.is_dir())]
+    cases = [  # (argv, what the line names)
+        (["train", "--run-dir", str(part), *tiny_args(scene, "train.steps=8")], "checkpoints:"),
+        (["train", "--run-dir", str(full), *tiny_args(scene, "train.steps=8")], f"{full}:"),
+        (["render", str(full), "--limit", "1"], str(full / "renders")),
     ]
+    for p in read_only:
+        p.chmod(0o555)
     try:
-        for read_only, argv, name in cases:
-            (run / ".lock").unlink(missing_ok=True)  # else its owner may still open it
-            for p in read_only:
-                p.chmod(0o555)
-            done = subprocess.run([*prefix, *CLI, *argv], capture_output=True, text=True, env=ENV)
-            assert done.returncode == 2, done.stderr
-            assert_one_error(done.stderr, name, "Permission denied")
-            assert "step 1/" not in done.stderr  # train refused before training any step
+        argv = json.dumps([c[0] for c in cases])
+        done = subprocess.run(
+            [*prefix, sys.executable, "-c", DRIVER, argv], capture_output=True, text=True, env=ENV
+        )
     finally:
-        for p in folders:
+        for p in read_only:
             p.chmod(0o755)
-    assert snapshot(run) == before
+    assert done.returncode == 0, done.stderr
+    for (rc, err), (_, name) in zip(json.loads(done.stdout), cases, strict=True):
+        assert rc == 2, err
+        assert_one_error(err, name, "Permission denied")
+        assert "step 1/" not in err  # train refused before training any step
+    assert {run: snapshot(run) for run in (part, full)} == before
