@@ -59,17 +59,14 @@ def list_checkpoints(run_dir) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
-def remove_temporaries(run_dir) -> list[Path]:
-    """Delete the temp files an interrupted atomic write left in the run folder (call only
-    while holding the run's lock: another writer's temp file is in use)."""
-    removed = []
+def remove_temporaries(run_dir) -> None:
+    """Delete the temp files an interrupted atomic write left in the run folder and its
+    checkpoints (call only while holding the run's lock: another writer's temp file is live)."""
     for folder in (Path(run_dir), checkpoint_dir(run_dir)):
         if folder.is_dir():
             for p in folder.glob(TEMP_PREFIX + "*"):
                 with contextlib.suppress(OSError):  # best effort: a read-only folder keeps them
                     p.unlink(missing_ok=True)
-                    removed.append(p)
-    return removed
 
 
 class CorruptCheckpoint(UserError):
@@ -142,17 +139,20 @@ def flatten(data: dict, prefix: str = "") -> dict:
     return flat
 
 
-def config_differences(old: dict, new: dict, keys=None) -> list[str]:
-    """Dotted keys whose values differ between two nested config dicts, each as
-    ``key (old → new)``; ``keys``: only keys starting with one of these prefixes."""
+def config_differences(old: dict, new: dict, keys=None) -> dict[str, tuple]:
+    """{dotted key: (old value, new value)} where two nested config dicts differ; ``keys``:
+    only keys starting with one of these prefixes."""
     a, b = flatten(old), flatten(new)
-    out = []
-    for key in sorted(a.keys() | b.keys()):
-        if keys is not None and not any(key == k or key.startswith(k) for k in keys):
-            continue
-        if a.get(key) != b.get(key):
-            out.append(f"{key} ({a.get(key)!r} → {b.get(key)!r})")
-    return out
+    return {
+        key: (a.get(key), b.get(key))
+        for key in sorted(a.keys() | b.keys())
+        if (keys is None or any(key.startswith(k) for k in keys)) and a.get(key) != b.get(key)
+    }
+
+
+def describe(differences: dict[str, tuple]) -> str:
+    """``field.width (16 → 32), train.lr (0.005 → 0.01)``"""
+    return ", ".join(f"{k} ({a!r} → {b!r})" for k, (a, b) in differences.items())
 
 
 def check_fits(path, state: dict, config: dict) -> None:
@@ -163,7 +163,7 @@ def check_fits(path, state: dict, config: dict) -> None:
         raise UserError(f"{path}: not an autoint checkpoint (no config)")
     diff = config_differences(saved, config, MODEL_KEYS)
     if diff:
-        raise UserError(f"{path}: saved with another model config: {', '.join(diff)}")
+        raise UserError(f"{path}: saved with another model config: {describe(diff)}")
 
 
 def load_weights(module: torch.nn.Module, weights: dict, path, what: str = "model") -> None:

@@ -24,6 +24,7 @@ from .checkpoint import (
     check_fits,
     checkpoint_dir,
     config_differences,
+    describe,
     list_checkpoints,
     load_latest,
     remove_temporaries,
@@ -116,17 +117,17 @@ def training_run(
             for name in DERIVED:
                 shutil.rmtree(folder / name, ignore_errors=True)
             resuming = False
-        changed = []
+        changed = {}
         if resuming:
             if not (folder / CONFIG_NAME).is_file():
                 raise UserError(f"{folder}: has checkpoints but no {CONFIG_NAME}")
             saved = load_config(RunConfig, folder / CONFIG_NAME)
             changed = config_differences(to_dict(saved), to_dict(cfg))
-            fixed = [d for d in changed if d.split(" ")[0] not in RESUMABLE_KEYS]
+            fixed = {k: v for k, v in changed.items() if k not in RESUMABLE_KEYS}
             if fixed:
                 raise UserError(
                     f"{folder}: the requested config differs from its {CONFIG_NAME} in "
-                    f"{', '.join(fixed)}; pass --restart to train it anew from step 0, or "
+                    f"{describe(fixed)}; pass --restart to train it anew from step 0, or "
                     "use another --run-dir"
                 )
         if not resuming or changed:

@@ -126,8 +126,8 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
-        # On the CPU: load_state_dict moves model and optimiser state to the model's device;
-        # RNG states stay CPU tensors.
+        # Loaded onto the CPU: load_state_dict moves model and optimiser state to the model's
+        # device; the RNG states stay CPU tensors.
         path, state, self.notes = load_latest(run_dir, map_location="cpu")
         if state is not None:
             self._restore(path, state)
