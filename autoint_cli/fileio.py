@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+TEMP_PREFIX = ".tmp-"  # temporaries of atomic writes; a kill -9 mid-write can leave one
+
 
 def write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
     """Write ``data`` (str: UTF-8) to ``path`` atomically; creates the folder if needed."""
@@ -59,7 +61,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     that truncates it keeps that mode."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{secrets.token_hex(4)}-{path.name}")
+    tmp = path.with_name(f"{TEMP_PREFIX}{secrets.token_hex(4)}-{path.name}")
     os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     try:
         yield tmp
@@ -69,6 +71,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         finally:
             os.close(fd)
         os.replace(tmp, path)
+    except OSError as e:  # name the file the caller asked for, not the temporary
+        tmp.unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror, str(path)) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

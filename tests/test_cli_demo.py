@@ -30,14 +30,17 @@ def test_demo_and_train_read_presets_by_name(written, tmp_path, monkeypatch, cap
     class Trained(Exception):
         pass
 
-    def stop(*args):
-        raise Trained  # the config is what this test checks; test_demo_… trains it
+    trained = []
+
+    def stop(cfg, *args):
+        trained.append(cfg)  # the config is what this test checks; test_demo_… trains it
+        raise Trained  # (a run that fails before its first checkpoint leaves no folder)
 
     monkeypatch.setattr(demo, "train_with_progress", stop)
     preset = load_config(RunConfig, CONFIGS / "builtin.yaml", ["name=demo", "train.steps=5"])
     with pytest.raises(Trained):
         main(["demo", "--steps", "5", "--run-dir", str(run)])
-    assert load_config(RunConfig, run / "config.yaml") == preset
+    assert trained == [preset]
     # `autoint train blender/lego_cpu` resolves the preset; `configs` lists it.
     items = [f"data.path={written['root'] / 'blender'}", "data.factor=1", "train.steps=1"]
     items += ["train.max_minutes=0", "train.threads=1", "field.width=16", "field.layers=2"]

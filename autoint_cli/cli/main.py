@@ -7,7 +7,9 @@ Each subcommand lives in its own module under ``autoint_cli.cli`` and exposes
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import signal
 import sys
 
 from .. import __version__
@@ -28,8 +30,16 @@ COMMANDS = [
 ]
 
 
+class Parser(argparse.ArgumentParser):
+    """Command-line mistakes in the one-line ``autoint: error:`` form (exit 2), like every
+    other bad input; ``--help`` still shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"autoint: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="autoint",
         description="Fast neural volume rendering by automatic integration (AutoInt).",
     )
@@ -40,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Write failures that are the machine's state, not a bug: one line, not a traceback.
+WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -47,14 +61,25 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         return int(args.func(args) or 0)
     except UserError as e:
         print(f"autoint: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("autoint: interrupted", file=sys.stderr)
-        return 130
+    except OSError as e:
+        if e.errno not in WRITE_ERRORS:
+            raise
+        print(f"autoint: error: {e.filename or 'write'}: {e.strerror}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as e:
+        for s in (signal.SIGINT, signal.SIGTERM):  # exiting: another Ctrl-C must stay quiet
+            signal.signal(s, signal.SIG_IGN)
+        signum = getattr(e, "signum", None)  # `Interrupted`: stopped and saved on a signal
+        if signum is None:
+            print("autoint: interrupted", file=sys.stderr)
+        return 128 + (signum or signal.SIGINT)  # the shell's code for death by that signal
 
 
 if __name__ == "__main__":

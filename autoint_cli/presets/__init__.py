@@ -41,7 +41,7 @@ def resolve_config(name: str | os.PathLike | None) -> Path | None:
     """A config argument as a file: an existing path is itself; otherwise a preset name
     (``blender/lego`` or ``blender/lego.yaml``). None stays None (the defaults). Raises
     `UserError` naming the closest presets when it is neither."""
-    if name is None or Path(name).is_file():
+    if name is None or Path(name).exists():  # a folder is load_config's error to name
         return None if name is None else Path(name)
     text = str(name).removesuffix(".yaml")
     preset = presets_root() / f"{text}.yaml"
