@@ -1,5 +1,5 @@
-"""Camera rays: pixel rays, NeRF's NDC mapping, the paper's 6-D ray orientation, and a random
-ray batcher over training images.
+"""Camera rays: pixel rays, NeRF's NDC mapping and the paper's 6-D ray orientation (random
+training batches: `autoint_cli.ray_batcher`).
 
 Conventions. Cameras are camera-to-world [4, 4] in OpenGL axes (x right, y up, looks along −z).
 A pixel (row, col) has its centre at image coordinates (col + 0.5, row + 0.5) with (0, 0) the
@@ -15,13 +15,11 @@ integrated against t must be multiplied by ``‖d‖`` to get metric optical dep
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import Tensor
 
-from .data.scene import Intrinsics, SceneData
+from .data.scene import Intrinsics
 
 
 def _as_tensor(x, dtype=None, device=None) -> Tensor:
@@ -180,127 +178,3 @@ def ray_orientation(directions: Tensor, up: Tensor, orthonormal: bool = False) -
     up2 = torch.cross(d, side, dim=-1)
     rot = torch.stack([up2, d, side], dim=-2)  # rows
     return rot.transpose(-1, -2).reshape(*rot.shape[:-2], 9)[..., :6]
-
-
-@dataclass
-class RayBatch:
-    """One batch of training rays (all on the batcher's device)."""
-
-    origins: Tensor  # [n_rays, 3] world (or NDC when the batcher maps to NDC)
-    directions: Tensor  # [n_rays, 3] unnormalised (camera z = −1), or NDC
-    viewdirs: Tensor  # [n_rays, 3] unit world-space directions (pre-NDC)
-    up: Tensor  # [n_rays, 3] camera up axis in world space (for ray_orientation)
-    rgb: Tensor  # [n_rays, C] target colour (C = 3, or 4 with alpha)
-    near: Tensor  # [n_rays]
-    far: Tensor  # [n_rays]
-    view: Tensor  # [n_rays] int64 index into the batcher's images
-    row: Tensor  # [n_rays] int64
-    col: Tensor  # [n_rays] int64
-
-
-class RayBatcher:
-    """Random rays across all training images, computed on the fly.
-
-    Only the images themselves live in memory ([n, H, W, C]); each batch draws (view, row, col)
-    indices — uniformly with replacement from a seeded ``torch.Generator``, or from a scrambled
-    Sobol sequence over the (view, row, col) cube — and builds just those rays.
-
-    Args:
-        images: Tensor | ndarray  # [n, H, W, C]
-        poses: Tensor | ndarray  # [n, 4, 4] camera-to-world
-        intrinsics: list[Intrinsics] | Tensor  # n entries, or [n, 4] (fx, fy, cx, cy)
-        near, far: float | Tensor  # scalars or [n]
-        ndc: map rays to NDC with ``ndc_rays(H, W, focal, ndc_near, ...)``; near/far then apply
-            in NDC (LLFF: 0 and 1)
-
-    Example::
-
-        batcher = RayBatcher.from_scene(scene, "train", batch_size=1024, seed=0)
-        batch = batcher.sample()
-        batch.origins.shape, batch.rgb.shape  # (1024, 3), (1024, 3)
-    """
-
-    def __init__(
-        self,
-        images,
-        poses,
-        intrinsics,
-        near,
-        far,
-        batch_size: int = 4096,
-        seed: int = 0,
-        sobol: bool = False,
-        ndc: bool = False,
-        ndc_near: float = 1.0,
-        pixel_center: bool = True,
-        device: str | torch.device = "cpu",
-    ):
-        self.device = torch.device(device)
-        self.images = _as_tensor(images, device=self.device)
-        self.poses = _as_tensor(poses, torch.float32, self.device)
-        n, self.H, self.W = self.images.shape[:3]
-        if not isinstance(intrinsics, Tensor):
-            intrinsics = [[k.focal_x, k.focal_y, k.cx, k.cy] for k in intrinsics]
-        self.intrinsics = _as_tensor(intrinsics, torch.float32, self.device).reshape(n, 4)
-        self.near = _as_tensor(near, torch.float32, self.device).expand(n).contiguous()
-        self.far = _as_tensor(far, torch.float32, self.device).expand(n).contiguous()
-        self.n_views = n
-        self.batch_size = batch_size
-        self.ndc, self.ndc_near, self.pixel_center = ndc, ndc_near, pixel_center
-        self.generator = torch.Generator().manual_seed(seed)
-        self.sobol = torch.quasirandom.SobolEngine(3, scramble=True, seed=seed) if sobol else None
-        if ndc and not torch.allclose(self.intrinsics[:, 0], self.intrinsics[0, 0]):
-            raise ValueError("NDC needs one focal length shared by all views")
-
-    @classmethod
-    def from_scene(cls, scene: SceneData, split: str = "train", **kwargs) -> RayBatcher:
-        """Batcher over one split of a loaded scene (NDC as the scene says)."""
-        idx = scene.splits[split]
-        near = scene.near if np.isscalar(scene.near) else np.asarray(scene.near)[idx]
-        far = scene.far if np.isscalar(scene.far) else np.asarray(scene.far)[idx]
-        kwargs.setdefault("ndc", scene.ndc)
-        kwargs.setdefault("ndc_near", scene.ndc_near)
-        images = scene.images if len(idx) == len(scene) else scene.images[idx]
-        return cls(
-            images, scene.poses[idx], [scene.intrinsics[i] for i in idx], near, far, **kwargs
-        )
-
-    def _indices(self, b: int) -> tuple[Tensor, Tensor, Tensor]:
-        if self.sobol is not None:
-            u = self.sobol.draw(b).to(torch.float64)
-            sizes = torch.tensor([self.n_views, self.H, self.W], dtype=torch.float64)
-            idx = (u * sizes).long().clamp_max((sizes - 1).long())
-            return idx[:, 0], idx[:, 1], idx[:, 2]
-        flat = torch.randint(self.n_views * self.H * self.W, (b,), generator=self.generator)
-        view, rem = flat // (self.H * self.W), flat % (self.H * self.W)
-        return view, rem // self.W, rem % self.W
-
-    def sample(self, batch_size: int | None = None) -> RayBatch:
-        """Draw one batch (``batch_size`` rays, default the batcher's)."""
-        view, row, col = (t.to(self.device) for t in self._indices(batch_size or self.batch_size))
-        c2w = self.poses[view]
-        origins, directions = rays_at(
-            row, col, self.intrinsics[view], c2w, pixel_center=self.pixel_center
-        )
-        viewdirs = directions / directions.norm(dim=-1, keepdim=True)
-        if self.ndc:
-            focal = float(self.intrinsics[0, 0])
-            origins, directions = ndc_rays(
-                self.H, self.W, focal, self.ndc_near, origins, directions
-            )
-        return RayBatch(
-            origins=origins,
-            directions=directions,
-            viewdirs=viewdirs,
-            up=c2w[:, :3, 1],
-            rgb=self.images[view, row, col],
-            near=self.near[view],
-            far=self.far[view],
-            view=view,
-            row=row,
-            col=col,
-        )
-
-    def __iter__(self):
-        while True:
-            yield self.sample()

@@ -175,7 +175,9 @@ def predict_train(net: IntegralNetwork, lo, hi, h, cfg: Config, gen) -> torch.Te
     if cfg.supervision == "integral":
         return (net(hi) - net(lo))[:, 0]
     s = cfg.samples
+    # drawn on the experiment's one seeded CPU stream, then moved to the net's device
     u = (torch.arange(s) + torch.rand(lo.shape[0], s, generator=gen)) / s  # stratified in [0, 1)
+    u = u.to(lo.device)
     x = lo[:, None, :].repeat(1, s, 1)
     x[..., 2] = -h[:, None] + 2 * h[:, None] * u
     return 2 * h * net.grad(x, 2)[..., 0].mean(1)
@@ -193,14 +195,15 @@ def render(net: IntegralNetwork, cfg: Config) -> np.ndarray:
 
 
 def train(net, sino, columns, cfg: Config, gen, progress, done, total, label) -> float:
+    device = next(net.parameters()).device
     geom, index = rays(cfg, columns, cfg.mirror)
-    lo, hi, h = chord_inputs(torch.from_numpy(geom).float())
-    target = torch.from_numpy(sino[index[:, 0], index[:, 1]]).float()
+    lo, hi, h = chord_inputs(torch.from_numpy(geom).float().to(device))
+    target = torch.from_numpy(sino[index[:, 0], index[:, 1]]).float().to(device)
     opt, sched = adam_cosine(net.parameters(), cfg.lr, cfg.steps)
     n = min(cfg.rays, len(target))
     loss = torch.tensor(0.0)
     for step in range(cfg.steps):
-        pick = torch.randperm(len(target), generator=gen)[:n]
+        pick = torch.randperm(len(target), generator=gen)[:n].to(device)
         pred = predict_train(net, lo[pick], hi[pick], h[pick], cfg, gen)
         loss = (pred - target[pick]).pow(2).mean()
         opt.zero_grad(set_to_none=True)

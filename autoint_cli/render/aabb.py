@@ -60,11 +60,12 @@ def render_hits(
     ``evals_per_ray_actual`` (the model's mean over its rays), rescaled to the mean over all
     rays with misses counting 0. Differentiable (training uses it too).
     """
-    hit = rays.far > rays.near
-    n, n_hit = len(rays), int(hit.sum())
+    # The one device→host wait of a call: the hit count sizes what follows (no static-shape
+    # alternative renders fewer rays). len(idx) is then known without a second wait.
+    idx = (rays.far > rays.near).nonzero().squeeze(-1)
+    n, n_hit = len(rays), len(idx)
     if n_hit == n:
         return render(rays, background, *args, **kwargs)
-    idx = hit.nonzero().squeeze(-1)
     out = render(rays[idx], background, *args, **kwargs)
     full: dict[str, Tensor] = {}
     for key, value in out.items():

@@ -55,7 +55,8 @@ class TrainConfig:
     lr_decay_gamma: float = 0.1  # learning rate multiplier reached after lr_decay_steps
     lr_decay_steps: int = 0  # exponential decay horizon (0: the whole run)
     seed: int = 0  # seeds weights, ray sampling and stratified samples
-    precision: str = "fp32"  # fp32 or bf16 (autocast for the grad networks)
+    precision: str = "fp32"  # fp32, bf16 or fp16 (autocast for the grad networks; fp16 adds
+    # loss scaling, for GPUs without bf16)
     fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
     threads: int = 0  # CPU threads for torch (0: torch's default; 1 is fastest on a busy CPU)
     log_every: int = 25  # steps between progress updates
@@ -72,8 +73,8 @@ class TrainConfig:
             raise ConfigValueError("lr", "must be > 0")
         if not 0 < self.lr_decay_gamma <= 1:
             raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigValueError("precision", "must be fp32 or bf16")
+        if self.precision not in ("fp32", "bf16", "fp16"):
+            raise ConfigValueError("precision", "must be fp32, bf16 or fp16")
         if self.max_minutes < 0:
             raise ConfigValueError("max_minutes", "must be ≥ 0")
 

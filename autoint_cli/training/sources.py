@@ -8,7 +8,8 @@ import torch
 
 from ..data.scene import SceneData
 from ..errors import UserError
-from ..rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation
+from ..ray_batcher import RayBatcher
+from ..rays import ndc_rays, pixel_rays, ray_orientation
 from ..render.aabb import ray_box
 from ..render.field import Rays
 
@@ -48,7 +49,11 @@ def make_rays(
 
 class SceneRaySource:
     """Random training rays and whole-view rays of a `SceneData`; with ``box`` [2, 3] (world
-    min/max corner, non-NDC scenes) every ray's [near, far] is clipped to it."""
+    min/max corner, non-NDC scenes) every ray's [near, far] is clipped to it.
+
+    Training rays are built on the source's device (`to`; the CPU until moved), from images
+    kept there; whole-view rays are built on the CPU (callers move them, outside any timing).
+    """
 
     def __init__(self, scene: SceneData, box: np.ndarray | None = None):
         if scene.background == "none" or scene.images.shape[-1] != 3:
@@ -65,11 +70,18 @@ class SceneRaySource:
         self.batcher = RayBatcher.from_scene(scene, "train", ndc=False)
         self.focal = scene.intrinsics[0].focal_x
 
+    def to(self, device: torch.device) -> SceneRaySource:
+        """Keep the training images, the box and the background on ``device``; returns self."""
+        self.batcher.to(device)
+        self.box = None if self.box is None else self.box.to(device)
+        self.background = None if self.background is None else self.background.to(device)
+        return self
+
     def num_views(self, split: str) -> int:
         return int(len(self.scene.splits.get(split, ())))
 
     def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
-        self.batcher.generator = generator  # one generator: checkpointed with the trainer
+        self.batcher.generator = generator  # one generator (on the device): checkpointed
         b = self.batcher.sample(n)
         rays = make_rays(
             b.origins,

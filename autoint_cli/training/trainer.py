@@ -13,6 +13,7 @@ from typing import Protocol
 import torch
 
 from ..config import to_dict
+from ..device import configure_matmul, make_generator, precision_context
 from ..engine.ops import set_compiled_kernels
 from ..metrics.quality import psnr_from_mse
 from ..render.field import RadianceField, Rays
@@ -33,6 +34,9 @@ class RaySource(Protocol):
         """All rays of one view (row-major) and its image [H, W, 3]."""
 
     def num_views(self, split: str) -> int: ...
+
+    def to(self, device: torch.device) -> RaySource:
+        """Build training rays on ``device`` from now on; returns the source."""
 
 
 @dataclass
@@ -103,13 +107,16 @@ class Trainer:
     checkpoint automatically."""
 
     def __init__(self, cfg: RunConfig, run_dir, source: RaySource, device: torch.device):
-        self.cfg, self.run_dir, self.source, self.device = cfg, run_dir, source, device
+        self.cfg, self.run_dir, self.source, self.device = cfg, run_dir, source.to(device), device
         torch.manual_seed(cfg.train.seed)
         set_compiled_kernels(cfg.train.fused_kernels)
+        configure_matmul(device)
         self.model = build_field(cfg).to(device)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _lr_lambda(cfg))
-        self.generator = torch.Generator().manual_seed(cfg.train.seed)
+        # fp16 gradients underflow without loss scaling; disabled it is the identity
+        self.scaler = torch.amp.GradScaler(device.type, enabled=cfg.train.precision == "fp16")
+        self.generator = make_generator(device, cfg.train.seed)  # rays and samples, on device
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
@@ -124,6 +131,7 @@ class Trainer:
             "optimizer": self.opt.state_dict(),
             "scheduler": self.sched.state_dict(),
             "generator": self.generator.get_state(),
+            "scaler": self.scaler.state_dict(),
             "torch_rng": torch.get_rng_state(),
             "config": to_dict(self.cfg),
             "history": self.history,
@@ -135,6 +143,7 @@ class Trainer:
         self.opt.load_state_dict(state["optimizer"])
         self.sched.load_state_dict(state["scheduler"])
         self.generator.set_state(state["generator"])
+        self.scaler.load_state_dict(state.get("scaler", {}))
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
         self.train_seconds = float(state.get("train_seconds", 0.0))
@@ -147,29 +156,28 @@ class Trainer:
     def train_step(self) -> StepLog:
         tc = self.cfg.train
         t0 = time.perf_counter()
-        rays, target = self.source.sample(tc.rays_per_step, self.generator)
-        rays, target = rays.to(self.device), target.to(self.device)
-        bg = None if self.source.background is None else self.source.background.to(self.device)
+        rays, target = self.source.sample(tc.rays_per_step, self.generator)  # on self.device
+        bg = self.source.background
         self.opt.zero_grad(set_to_none=True)
-        total = fine = 0.0  # the loss (sum over LOSS_KEYS) and the MSE of rgb alone
+        sums = 0.0  # [2] float64: Σ loss × rays and Σ MSE(rgb) × rays, accumulated on device
         for i in range(0, len(rays), tc.chunk):
             chunk, tgt = rays[i : i + tc.chunk], target[i : i + tc.chunk]
-            with torch.autocast(
-                self.device.type, dtype=torch.bfloat16, enabled=tc.precision == "bf16"
-            ):
+            with precision_context(self.device, tc.precision):
                 out = self.model.render_train(chunk, bg, self.generator)
             mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
             loss = sum(mses)
-            (loss * len(chunk) / len(rays)).backward()  # gradient accumulation over chunks
-            total += loss.item() * len(chunk)
-            fine += mses[0].item() * len(chunk)
-        self.opt.step()
+            self.scaler.scale(loss * len(chunk) / len(rays)).backward()  # accumulate over chunks
+            sums = sums + torch.stack([loss.detach(), mses[0].detach()]).double() * len(chunk)
+        self.scaler.step(self.opt)
+        self.scaler.update()
         self.sched.step()
         self.step += 1
+        # the step's one device→host wait (float64 sums: the same numbers as Python floats)
+        total, fine = (sums / len(rays)).tolist()
         return StepLog(
             self.step,
-            total / len(rays),
-            psnr_from_mse(fine / len(rays)),
+            total,
+            psnr_from_mse(fine),
             len(rays) / (time.perf_counter() - t0),
             self.sched.get_last_lr()[0],
         )
