@@ -173,7 +173,7 @@ class Trainer:
         self.sched.step()
         self.step += 1
         # the step's one device→host wait (float64 sums: the same numbers as Python floats)
-        total, fine = (sums / len(rays)).tolist()
+        total, fine = (sums / len(rays)).cpu().tolist()
         return StepLog(
             self.step,
             total,
