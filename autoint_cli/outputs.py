@@ -13,7 +13,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from .config import write_atomic
-from .data.images import to_uint8
+from .data.images import openimageio, to_uint8
 
 
 def write_png(path: Path, img: np.ndarray) -> None:
@@ -24,8 +24,8 @@ def write_png(path: Path, img: np.ndarray) -> None:
 
 
 def write_exr(path: Path, depth: np.ndarray) -> None:
-    """float depth [H, W] → single-channel float32 OpenEXR ('Z')."""
-    import OpenImageIO as oiio
+    """float depth [H, W] → single-channel float32 OpenEXR ('Z'); needs OpenImageIO."""
+    oiio = openimageio(f"{path}: writing EXR")
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,8 @@ def run(args) -> int:
         f"{s['evals_per_ray_actual']:.1f} actual) in {s['ms_per_frame_mean']:.1f} ± "
         f"{s['ms_per_frame_std']:.1f} ms/frame on {device} → {out}"
     )
+    if not s["depth_exr"]:
+        console.print("note: depth EXRs skipped (OpenImageIO is not installed)")
     if s["negative_sections"]:
         console.print(f"note: {s['negative_sections']} sections had ΔΦσ < 0 (clamped to 0)")
     return 0

@@ -1,6 +1,9 @@
 """Image files in and out: reading (imageio), integer-factor area downscaling (OpenImageIO's box
 filter), background compositing, and writing PNGs for the built-in scene.
 
+OpenImageIO is imported only where it is needed (downscaling here, EXR output in
+`autoint_cli.outputs`): machines without it (many GPU containers) run everything else.
+
 Every problem with a file becomes a one-line :class:`~autoint_cli.errors.UserError` that names
 the file, so loaders never leak a decoder traceback to the user.
 """
@@ -14,7 +17,6 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
-import OpenImageIO as oiio
 
 from ..errors import UserError
 
@@ -25,6 +27,27 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
 # Background names accepted by the loaders: RGB value composited under the alpha, or None = keep
 # the alpha channel.
 BACKGROUNDS = {"white": 1.0, "black": 0.0, "none": None}
+
+
+def openimageio(purpose: str):
+    """The ``OpenImageIO`` module; a one-line `UserError` naming ``purpose`` when absent."""
+    try:
+        import OpenImageIO
+    except ImportError:
+        raise UserError(
+            f"{purpose} needs OpenImageIO, which is not installed (pip install OpenImageIO)"
+        ) from None
+    return OpenImageIO
+
+
+def has_openimageio() -> bool:
+    """Whether ``OpenImageIO`` can be imported (without importing it)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("OpenImageIO") is not None
+    except ValueError:  # sys.modules["OpenImageIO"] is None (blocked)
+        return False
 
 
 def list_images(folder: Path) -> list[Path]:
@@ -82,6 +105,7 @@ def downscale(img: np.ndarray, factor: int) -> np.ndarray:
     """
     if factor == 1:
         return img
+    oiio = openimageio(f"downscaling by {factor} (data.factor)")
     h, w, c = img.shape
     roi = oiio.ROI(0, w // factor, 0, h // factor, 0, 1, 0, c)
     out = oiio.ImageBufAlgo.resize(oiio.ImageBuf(np.ascontiguousarray(img)), "box", roi=roi)

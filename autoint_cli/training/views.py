@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from ..config import atomic_write_text
+from ..data.images import has_openimageio
 from ..device import synchronize
 from ..errors import UserError
 from ..outputs import colorize_depth, write_exr, write_png, write_video
@@ -52,9 +53,10 @@ def render_split(
     step: int | None = None,
 ) -> RenderResult:
     """Render every ``every``-th view of ``split`` ('path': the scene's render path) and write
-        ``rgb_XXX.png``, ``depth_XXX.exr``, ``depth_XXX.png`` (+ ``video.mp4`` for the path) and
-        ``stats.json``. ms/frame is the render alone (rays already on ``device``; AutoInt and NeRF
-    alike), per frame after one warm-up frame, device synchronised.
+    ``rgb_XXX.png``, ``depth_XXX.exr`` (where OpenImageIO is installed: ``stats["depth_exr"]``),
+    ``depth_XXX.png`` (+ ``video.mp4`` for the path) and ``stats.json``. ms/frame is the render
+    alone (rays already on ``device``; AutoInt and NeRF alike), per frame after one warm-up
+    frame, device synchronised.
     """
     scene = source.scene
     if split == "path":
@@ -77,6 +79,7 @@ def render_split(
     dtype = torch.float64 if cfg.render.precision == "fp64" else None
     k = scene.intrinsics[0]
     result = RenderResult(Path(out_dir))
+    exr = has_openimageio()
 
     def render(rays):
         rc = cfg.render
@@ -105,7 +108,8 @@ def render_split(
         if write:
             near, far = scene.view_near_far(0)
             write_png(result.folder / f"rgb_{i:03d}.png", rgb)
-            write_exr(result.folder / f"depth_{i:03d}.exr", depth)
+            if exr:
+                write_exr(result.folder / f"depth_{i:03d}.exr", depth)
             write_png(result.folder / f"depth_{i:03d}.png", colorize_depth(depth, acc, near, far))
         frames.append(rgb)
     ms = 1e3 * np.array(times)
@@ -128,6 +132,7 @@ def render_split(
         "ms_per_frame_std": float(ms.std()),
         "ms_per_frame": [round(float(t), 3) for t in ms],
         "device": str(device),
+        "depth_exr": exr and write,
         "step": step,  # the checkpoint rendered, when known (renders are reused by eval)
     }
     if write:

@@ -1,0 +1,48 @@
+"""CPU results are bit-identical to the recorded reference: the device-resident generators,
+the on-device loss sums (one host sync per step) and the batcher move changed no CPU number.
+
+The hashes are sha256 (first 16 hex digits) of the model weights after 4 training steps with
+fixed seeds, recorded on main at ff144aa (before the GPU-readiness change) with the CPU build of
+torch 2.13.0. Another torch version or CPU kernel set may legitimately change them: re-record
+then, from a commit known to be right.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+import torch
+
+from autoint_cli.config import load_config
+from autoint_cli.training.config import RunConfig
+from autoint_cli.training.run import scene_source
+from autoint_cli.training.trainer import Trainer
+
+TINY = [
+    "field.n_sections=4", "field.samples_per_section=2", "field.width=16", "field.layers=3",
+    "field.position_bands=3", "field.orientation_bands=1", "field.sampler_width=16",
+    "field.sampler_layers=2", "train.rays_per_step=64", "train.chunk=32", "train.lr=5e-3",
+    "train.val_every=0", "render.chunk=512", "nerf.width=16", "nerf.layers=3",
+    "nerf.coarse_samples=8", "nerf.fine_samples=8", "nerf.position_bands=3",
+    "nerf.direction_bands=1", "nerf.skip=0", "train.steps=4",
+]  # fmt: skip
+BOX = "data.aabb=[[-1,-1,-1],[1,1,1]]"
+CASES = {  # name: (scene, overrides, weights hash, last loss)
+    "autoint": ("blender", [], "bafea4fbd337cc62", 0.05796082504093647),
+    "autoint_aabb": ("blender", [BOX], "3f67a6d5fc30a029", 0.05939215235412121),
+    "nerf_aabb": ("blender", ["model=nerf", BOX], "e44bca2491481d52", 0.0578048974275589),
+    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "ffd245337dbb6cbd", 0.06340152584016323),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_training_steps_match_the_recorded_cpu_reference(written, tmp_path, name):
+    scene, extra, digest, loss = CASES[name]
+    cfg = load_config(RunConfig, None, [*TINY, f"data.path={written['root'] / scene}", *extra])
+    trainer = Trainer(cfg, tmp_path, scene_source(cfg), torch.device("cpu"))
+    logs = [trainer.train_step() for _ in range(4)]
+    h = hashlib.sha256()
+    for _, v in sorted(trainer.model.state_dict().items()):
+        h.update(v.detach().contiguous().numpy().tobytes())
+    assert (h.hexdigest()[:16], logs[-1].loss) == (digest, loss)

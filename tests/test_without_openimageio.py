@@ -1,0 +1,60 @@
+"""Machines without OpenImageIO (many GPU containers): everything but EXR output and
+downscaling works, and those two say what is missing in one line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from autoint_cli.cli.main import main
+from autoint_cli.data.images import downscale, has_openimageio
+from autoint_cli.errors import UserError
+
+BLOCK = "import sys; sys.modules['OpenImageIO'] = None  # import fails as if not installed\n"
+
+
+def test_no_module_imports_openimageio_at_import_time():
+    code = BLOCK + (
+        "import pkgutil, importlib, autoint_cli\n"
+        "for m in pkgutil.walk_packages(autoint_cli.__path__, 'autoint_cli.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "from autoint_cli.cli.main import build_parser; build_parser()\n"
+        "print('ok')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+@pytest.fixture
+def no_openimageio(monkeypatch):
+    monkeypatch.setitem(sys.modules, "OpenImageIO", None)
+    assert not has_openimageio()
+
+
+def test_train_and_render_without_openimageio(written, tmp_path, no_openimageio, capsys):
+    run = tmp_path / "run"
+    sets = [f"data.path={written['root'] / 'blender'}", "train.steps=2", "train.val_every=0",
+            "field.width=16", "field.layers=3", "field.n_sections=4", "train.rays_per_step=64",
+            "field.sampler_width=16", "field.sampler_layers=2"]  # fmt: skip
+    assert main(["train", "--run-dir", str(run), *[x for s in sets for x in ("--set", s)]]) == 0
+    assert main(["render", str(run), "--split", "test", "--limit", "1"]) == 0
+    assert "depth EXRs skipped (OpenImageIO is not installed)" in capsys.readouterr().err
+    folder = run / "renders" / "test"
+    assert json.loads((folder / "stats.json").read_text())["depth_exr"] is False
+    assert (folder / "depth_000.png").is_file() and not list(folder.glob("*.exr"))
+
+
+def test_downscale_without_openimageio_is_one_line(no_openimageio):
+    img = np.zeros((4, 4, 3), np.float32)
+    assert downscale(img, 1) is img  # factor 1 needs nothing
+    with pytest.raises(UserError) as e:
+        downscale(img, 2)
+    assert str(e.value) == (
+        "downscaling by 2 (data.factor) needs OpenImageIO, which is not installed "
+        "(pip install OpenImageIO)"
+    )
