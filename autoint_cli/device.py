@@ -18,16 +18,19 @@ def pick_device(name: str = "auto") -> torch.device:
     """
     if name == "auto":
         if torch.cuda.is_available():
-            return _cuda(int(os.environ.get("LOCAL_RANK", "0") or 0), "auto")
+            rank = os.environ.get("LOCAL_RANK", "0")
+            if not rank.isdigit():
+                raise UserError(f"LOCAL_RANK={rank!r}: not a CUDA device index")
+            return _cuda(int(rank), "auto")
         if getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
             return torch.device("mps")
         return torch.device("cpu")
     try:
         dev = torch.device(name)
     except RuntimeError:
-        raise UserError(
-            f"device {name!r}: not a device name (use auto, cpu, cuda, cuda:1, mps)"
-        ) from None
+        dev = None
+    if dev is None or dev.type not in ("cpu", "cuda", "mps"):
+        raise UserError(f"device {name!r}: not a device name (use auto, cpu, cuda, cuda:1, mps)")
     if dev.type == "cuda":
         if not torch.cuda.is_available():
             raise UserError(

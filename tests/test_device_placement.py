@@ -111,6 +111,8 @@ def test_pick_device_indexes_cuda_and_rejects_missing_devices(monkeypatch):
     monkeypatch.setenv("LOCAL_RANK", "3")
     assert devices.pick_device("auto") == torch.device("cuda", 3)
     assert main(["experiment", "1d", "--device", "cuda:9", "--set", "steps=1"]) == 2
+    with pytest.raises(UserError, match="not a device name"):
+        devices.pick_device("meta")
 
 
 def test_pick_device_cli_error_is_one_line(monkeypatch, capsys):
