@@ -44,9 +44,9 @@ if [[ "${AUTOINT_KEEP_TORCH:-0}" == 1 ]]; then
     [[ -n "${version:-}" ]] || die "AUTOINT_KEEP_TORCH=1 but .venv/bin/python cannot import torch"
     say "keeping torch $version (CUDA ${cuda/-/none})"
     .venv/bin/pip install -q --no-deps -e ".[dev]"
-    .venv/bin/pip install -q "${PURE_DEPS[@]}" "pytest>=8" "ruff>=0.6"
     .venv/bin/pip install -q "OpenImageIO>=3.0" \
         || say "warning: OpenImageIO not installed: no depth EXRs, no downscaling (data.factor > 1)"
+    .venv/bin/pip install -q "${PURE_DEPS[@]}" "pytest>=8" "ruff>=0.6"
 else
     python3 -m venv .venv
     spec="${TORCH_SPEC:-torch==2.13.0}"

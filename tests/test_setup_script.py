@@ -23,6 +23,7 @@ for tool in pip python autoint; do cp "$FAKE_BIN/venv-$tool" ".venv/bin/$tool"; 
 # and --force-reinstall is absent (pip's "already satisfied")
 PIP = """#!/bin/bash
 echo "pip $*" >> "$FAKE_LOG"
+[[ -n "${FAKE_PIP_FAIL:-}" && "$*" == *"$FAKE_PIP_FAIL"* ]] && exit 1  # e.g. offline, no wheel
 for a in "$@"; do
   if [[ "$a" == torch* ]]; then
     if [[ ! -f .venv/torch || " $* " == *" --force-reinstall "* ]]; then
@@ -132,6 +133,14 @@ def test_keep_torch_never_touches_torch(tmp_path):
     assert pip_calls(calls)[0] == "pip install -q --no-deps -e .[dev]"
     assert not any("torch" in c for c in pip_calls(calls))
     assert (tmp_path / "repo" / ".venv" / "torch").read_text().strip() == "2.11.0+cu126 12.6"
+
+
+def test_keep_torch_without_openimageio_still_succeeds(tmp_path):
+    env = {"AUTOINT_KEEP_TORCH": "1", "FAKE_WHEEL": "x -", "FAKE_PIP_FAIL": "OpenImageIO"}
+    rc, out, calls = setup(tmp_path, env, torch_installed="2.11.0+cu126 12.6")
+    assert rc == 0, out
+    assert "warning: OpenImageIO not installed: no depth EXRs" in out
+    assert calls[-1] == "autoint setup-metrics"
 
 
 def test_keep_torch_makes_a_venv_that_sees_the_system_torch(tmp_path):
