@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import UserError
+
 TEMP_PREFIX = ".tmp-"  # temporaries of atomic writes; a kill -9 mid-write can leave one
 
 
@@ -115,9 +117,30 @@ def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
     write_atomic(path, buf.getvalue())
 
 
+def openimageio(purpose: str):
+    """The ``OpenImageIO`` module; a one-line `UserError` naming ``purpose`` when absent."""
+    try:
+        import OpenImageIO
+    except ImportError:
+        raise UserError(
+            f"{purpose} needs OpenImageIO, which is not installed (pip install OpenImageIO)"
+        ) from None
+    return OpenImageIO
+
+
+def has_openimageio() -> bool:
+    """Whether ``OpenImageIO`` can be imported (without importing it)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("OpenImageIO") is not None
+    except ValueError:  # sys.modules["OpenImageIO"] is None (blocked)
+        return False
+
+
 def write_exr(path: str | os.PathLike, depth: np.ndarray) -> None:
-    """float depth [H, W] → single-channel float32 OpenEXR ('Z'), through OpenImageIO."""
-    import OpenImageIO as oiio
+    """float depth [H, W] → single-channel float32 OpenEXR ('Z'); needs OpenImageIO."""
+    oiio = openimageio(f"{path}: writing EXR")
 
     with atomic_path(path) as tmp:
         spec = oiio.ImageSpec(depth.shape[1], depth.shape[0], 1, "float")

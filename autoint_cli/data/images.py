@@ -1,6 +1,9 @@
 """Image files in and out: reading (imageio), integer-factor area downscaling (OpenImageIO's box
 filter), background compositing, and writing PNGs for the built-in scene.
 
+OpenImageIO is imported only where it is needed (downscaling here, EXR output in
+`autoint_cli.fileio`): machines without it (many GPU containers) run everything else.
+
 Every problem with a file becomes a one-line :class:`~autoint_cli.errors.UserError` that names
 the file, so loaders never leak a decoder traceback to the user.
 """
@@ -14,9 +17,9 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
-import OpenImageIO as oiio
 
 from ..errors import UserError
+from ..fileio import openimageio
 
 #: Extensions accepted as images when a loader lists a folder (case-insensitive), as NeRF's LLFF
 #: loader does (JPG/jpg/png) plus the obvious variants.
@@ -82,6 +85,7 @@ def downscale(img: np.ndarray, factor: int) -> np.ndarray:
     """
     if factor == 1:
         return img
+    oiio = openimageio(f"downscaling by {factor} (data.factor)")
     h, w, c = img.shape
     roi = oiio.ROI(0, w // factor, 0, h // factor, 0, 1, 0, c)
     out = oiio.ImageBufAlgo.resize(oiio.ImageBuf(np.ascontiguousarray(img)), "box", roi=roi)

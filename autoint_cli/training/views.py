@@ -12,7 +12,7 @@ import torch
 from ..data.images import colorize_depth
 from ..device import synchronize
 from ..errors import UserError
-from ..fileio import write_exr, write_json, write_png, write_video
+from ..fileio import has_openimageio, write_exr, write_json, write_png, write_video
 from ..stamps import stamps
 from .config import RunConfig
 from .sources import SceneRaySource
@@ -52,8 +52,10 @@ def render_split(
     step: int | None = None,
 ) -> RenderResult:
     """Render every ``every``-th view of ``split`` ('path': the scene's render path) and write
-    ``rgb_XXX.png``, ``depth_XXX.exr``, ``depth_XXX.png`` (+ ``video.mp4`` for the path) and
-    ``stats.json``. ms/frame is measured per frame after one warm-up frame, device synchronised.
+    ``rgb_XXX.png``, ``depth_XXX.exr`` (where OpenImageIO is installed: ``stats["depth_exr"]``),
+    ``depth_XXX.png`` (+ ``video.mp4`` for the path) and ``stats.json``. ms/frame is the render
+    alone (rays already on ``device``; AutoInt and NeRF alike), per frame after one warm-up
+    frame, device synchronised.
     """
     scene = source.scene
     if split == "path":
@@ -76,16 +78,18 @@ def render_split(
     dtype = torch.float64 if cfg.render.precision == "fp64" else None
     k = scene.intrinsics[0]
     result = RenderResult(Path(out_dir))
+    exr = has_openimageio()
 
     def render(rays):
         rc = cfg.render
         return render_rays(
-            model, rays.to(device), bg, rc.chunk, dtype, n_sections, rc.early_stop, rc.stop_group
+            model, rays, bg, rc.chunk, dtype, n_sections, rc.early_stop, rc.stop_group
         )
 
-    render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)])  # warm-up
+    render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)].to(device))  # warm-up
     times, negatives, frames, evals, actual = [], 0, [], 0, []
     for i, rays, image in items:
+        rays = rays.to(device)  # the host→device copy is not part of ms/frame
         synchronize(device)
         t0 = time.perf_counter()
         out = render(rays)
@@ -103,7 +107,8 @@ def render_split(
         if write:
             near, far = scene.view_near_far(0)
             write_png(result.folder / f"rgb_{i:03d}.png", rgb)
-            write_exr(result.folder / f"depth_{i:03d}.exr", depth)
+            if exr:
+                write_exr(result.folder / f"depth_{i:03d}.exr", depth)
             write_png(result.folder / f"depth_{i:03d}.png", colorize_depth(depth, acc, near, far))
         frames.append(rgb)
     ms = 1e3 * np.array(times)
@@ -126,6 +131,7 @@ def render_split(
         "ms_per_frame_std": float(ms.std()),
         "ms_per_frame": [round(float(t), 3) for t in ms],
         "device": str(device),
+        "depth_exr": exr and write,
         "step": step,  # the checkpoint rendered, when known (renders are reused by eval)
         "stamps": stamps(device, cfg.train.seed),
     }
