@@ -14,6 +14,9 @@ from autoint_cli.data import builtin
 # spin-waiting with 2 threads makes small ops tens of times slower.
 torch.set_num_threads(1)
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+# The suite's scenes live in temporary folders: caching their decoded images would only fill
+# the user's cache (tests/test_scene_cache.py turns it on in a private folder).
+os.environ["AUTOINT_SCENE_CACHE"] = "0"
 
 SIZE = 32  # LLFF: 32 × 24
 

@@ -180,6 +180,7 @@ def load_blender(
         imgs.BACKGROUNDS[background],
         source=root,
         alpha=alpha if keep_alpha else None,
+        cache_tag="blender",
     )
     h, w = images.shape[1] * factor, images.shape[2] * factor
     intr = [_intrinsics(js, meta, fr, h, w).scaled(factor) for js, meta, fr in metas]

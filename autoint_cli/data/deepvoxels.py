@@ -143,7 +143,9 @@ def load_deepvoxels(
         poses = np.concatenate(poses)
         splits.setdefault("val", splits.get("test", splits["train"][:0]))
         splits.setdefault("test", splits["val"])
-    images = imgs.load_stack(files, factor, imgs.BACKGROUNDS[background], source=root)
+    images = imgs.load_stack(
+        files, factor, imgs.BACKGROUNDS[background], source=root, cache_tag="deepvoxels"
+    )
     h, w = images.shape[1] * factor, images.shape[2] * factor
     intrinsics = []
     for k in intrs:

@@ -17,6 +17,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from ..errors import UserError
+from .cache import cached_arrays
 
 #: Extensions accepted as images when a loader lists a folder (case-insensitive), as NeRF's LLFF
 #: loader does (JPG/jpg/png) plus the obvious variants.
@@ -129,11 +130,33 @@ def load_stack(
     source: Path | None = None,
     fix: Callable[[np.ndarray], np.ndarray] | None = None,
     alpha: list | None = None,
+    cache_tag: str | None = None,
 ) -> np.ndarray:
     """Read, composite and downscale ``paths`` into one preallocated float32 array
     [n, H/factor, W/factor, C] (C = 3, or 4 when ``background`` is None), decoding in a few
     threads (the decoders release the GIL). With ``alpha`` (an empty list), it receives the
     area-downscaled alpha [n, H/factor, W/factor] float32 as its one item (ones for RGB files).
+
+    ``cache_tag`` (the loader's name, standing for what ``fix`` does): keep the result in the
+    scene cache (:mod:`autoint_cli.data.cache`) and reuse it while the files are unchanged.
+    """
+    if cache_tag is None:
+        return _decode_stack(paths, factor, background, source, fix, alpha)
+    names = ("images", "alpha") if alpha is not None else ("images",)
+
+    def build() -> dict[str, np.ndarray]:
+        masks: list | None = [] if alpha is not None else None
+        images = _decode_stack(paths, factor, background, source, fix, masks)
+        return dict(zip(names, [images, *(masks or [])]))
+
+    arrays = cached_arrays(paths, names, build, tag=cache_tag, factor=factor, background=background)
+    if alpha is not None:
+        alpha.append(arrays["alpha"])
+    return arrays["images"]
+
+
+def _decode_stack(paths, factor, background, source, fix, alpha) -> np.ndarray:
+    """`load_stack` without the cache.
 
     The array is allocated once from the first image's size, so peak memory is the result plus
     a few full-resolution images in flight. Images whose size differs from the first raise

@@ -219,7 +219,9 @@ def load_llff(
     poses, bds = read_poses_bounds(npy)
     files, resize = _image_files(root, factor, len(poses), npy)
     # LLFF photos have no alpha; like NeRF keep RGB only.
-    images = imgs.load_stack(files, resize, 1.0, source=root, fix=lambda im: im[..., :3])
+    images = imgs.load_stack(
+        files, resize, 1.0, source=root, fix=lambda im: im[..., :3], cache_tag="llff-rgb"
+    )
     h, w = images.shape[1:3]
     poses[:, 0, 4], poses[:, 1, 4] = h, w
     poses[:, 2, 4] /= factor

@@ -17,18 +17,23 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from .functions import Cosine, ElementwiseFunction, Sine, make_activation
 from .jet import Jet, faa_di_bruno_terms, leibniz_terms, union_masks
-from .ops import jet_act_linear, jet_elementwise, jet_linear
+from .ops import jet_act_linear, jet_elementwise, jet_linear, linear_activation
 
 
 class Block(nn.Module):
-    """Base class: ``forward(jet: Jet) -> Jet``."""
+    """Base class: ``forward(jet: Jet) -> Jet``, and ``primal(x) -> Tensor``, the integral-mode
+    value alone on plain tensors (no stream bookkeeping: the inference path of Φ)."""
 
     def forward(self, jet: Jet) -> Jet:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def primal(self, x: Tensor) -> Tensor:
+        """``x`` [*batch, in] → [*batch, out]: the primal stream of ``forward``."""
+        return self(Jet.constant(x)).primal
 
 
 class Linear(Block):
@@ -78,6 +83,14 @@ class Linear(Block):
             return Jet(out.unsqueeze(0), (0,))
         return Jet(jet_linear(jet.data, self.weight, self.bias), jet.masks)
 
+    def primal(self, x: Tensor) -> Tensor:
+        return nn.functional.linear(x, self.weight, self.bias)
+
+    def primal_then(self, fn: ElementwiseFunction, x: Tensor) -> Tensor:
+        """``fn(self.primal(x))``, fused into the matmul where the backend can (see
+        `ops.linear_activation`)."""
+        return linear_activation(x, self.weight, self.bias, fn)
+
     def after_activation(self, fn: ElementwiseFunction, jet: Jet) -> Jet:
         """``self(Activation(fn)(jet))`` in one op that keeps only ``jet`` for the backward."""
         if jet.masks == (0,):
@@ -100,6 +113,9 @@ class Activation(Block):
 
     def forward(self, jet: Jet) -> Jet:
         return map_elementwise(self.fn, jet)
+
+    def primal(self, x: Tensor) -> Tensor:
+        return self.fn(x)
 
     def extra_repr(self) -> str:
         return repr(self.fn)
@@ -148,6 +164,15 @@ class PositionalEncoding(Block):
             parts = torch.cat([x.data, parts], dim=-1)
         return Jet(parts, masks)
 
+    def primal(self, x: Tensor) -> Tensor:  # the same operations as `forward` on stream 0
+        f = self.freqs.to(x.dtype)
+        scaled = x.unsqueeze(-2) * f[:, None]  # [*b, bands, d]
+        parts = torch.stack([Sine(1.0)(scaled), Cosine(1.0)(scaled)], dim=-2)
+        if self.normalize:
+            parts = parts / f[:, None, None]
+        parts = parts.flatten(-3)
+        return torch.cat([x, parts], dim=-1) if self.include_input else parts
+
     def extra_repr(self) -> str:
         return f"{self.in_features}, bands={self.bands}, normalize={self.normalize}"
 
@@ -169,6 +194,12 @@ class Select(Block):
         onehot = tuple(self.indices.index(jet.onehot[i - 1]) for i in keep[1:])
         return Jet(data[keep], tuple(jet.masks[i] for i in keep), onehot=onehot)
 
+    def primal(self, x: Tensor) -> Tensor:
+        i = self.indices
+        if i == list(range(i[0], i[0] + len(i))):  # a contiguous range: a view, no copy
+            return x[..., i[0] : i[0] + len(i)]
+        return x.index_select(-1, self.index.to(x.device))
+
     def extra_repr(self) -> str:
         return str(self.indices)
 
@@ -176,6 +207,9 @@ class Select(Block):
 class Identity(Block):
     def forward(self, jet: Jet) -> Jet:
         return jet
+
+    def primal(self, x: Tensor) -> Tensor:
+        return x
 
 
 class Sequential(Block):
@@ -197,6 +231,19 @@ class Sequential(Block):
                 jet = block(jet)
                 i += 1
         return jet
+
+    def primal(self, x: Tensor) -> Tensor:
+        blocks, i = self.blocks, 0
+        while i < len(blocks):
+            block = blocks[i]
+            following = blocks[i + 1] if i + 1 < len(blocks) else None
+            if isinstance(block, Linear) and isinstance(following, Activation):
+                x = block.primal_then(following.fn, x)  # one pass over the output, not two
+                i += 2
+            else:
+                x = block.primal(x)
+                i += 1
+        return x
 
 
 class _Branches(Block):
@@ -220,6 +267,9 @@ class Concat(_Branches):
         outs, masks = self._aligned(jet)
         return Jet(torch.cat([o.with_masks(masks).data for o in outs], dim=-1), masks)
 
+    def primal(self, x: Tensor) -> Tensor:
+        return torch.cat([b.primal(x) for b in self.branches], dim=-1)
+
 
 class Sum(_Branches):
     """Elementwise sum of the branch outputs (broadcasting features)."""
@@ -231,6 +281,13 @@ class Sum(_Branches):
             total = total + o.with_masks(masks).data
         return Jet(total, masks)
 
+    def primal(self, x: Tensor) -> Tensor:
+        outs = [b.primal(x) for b in self.branches]
+        total = outs[0]
+        for o in outs[1:]:
+            total = total + o
+        return total
+
 
 class Product(_Branches):
     """Elementwise product of the branch outputs (broadcasting features); product rule on the
@@ -241,6 +298,13 @@ class Product(_Branches):
         acc = outs[0]
         for o in outs[1:]:
             acc = _jet_product(acc, o)
+        return acc
+
+    def primal(self, x: Tensor) -> Tensor:
+        outs = [b.primal(x) for b in self.branches]
+        acc = outs[0]
+        for o in outs[1:]:
+            acc = acc * o
         return acc
 
 

@@ -40,7 +40,7 @@ class IntegralNetwork(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Φ(x): ``x`` [*batch, in_features] → [*batch, out_features]."""
         self._check(x, ())
-        return self.body(Jet.constant(x)).primal
+        return self.body.primal(x)  # plain tensors: no jet bookkeeping in integral mode
 
     def jet(self, x: Tensor, dims: tuple[int, ...]) -> Jet:
         """Φ and all its non-zero partials over subsets of ``dims`` (see `Jet`)."""

@@ -15,9 +15,9 @@ from __future__ import annotations
 import os
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
-from .functions import ElementwiseFunction
+from .functions import ElementwiseFunction, ReLU, Sigmoid, Swish, Tanh
 from .jet import faa_di_bruno_terms
 
 
@@ -214,6 +214,40 @@ class _JetActLinear(torch.autograd.Function):
         gw = (g.view(-1, fout).t() @ a.to(w.dtype).reshape(-1, fin)).to(w_dtype)
         gb = g[0].sum(0).to(w_dtype) if has_bias else None
         return gz, gw, gb, None, None
+
+
+def _fused_kernel_available() -> bool:
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+
+
+# oneDNN post-op names of the activations it can fuse (exact classes: a subclass may differ)
+_FUSED = {Swish: "swish", ReLU: "relu", Sigmoid: "sigmoid", Tanh: "tanh"}
+_FUSED_OK = _fused_kernel_available()
+
+
+def linear_activation(
+    x: Tensor, weight: Tensor, bias: Tensor | None, fn: ElementwiseFunction
+) -> Tensor:
+    """``fn(x Wᵀ + b)``: ``x`` [*batch, in] → [*batch, out].
+
+    Inference on CPU in float32 (no autograd graph wanted) uses oneDNN's matmul with the
+    activation as a post-op, so the output is written once instead of read and written again
+    by a separate activation pass; results match the unfused ops to float32 rounding. Anywhere
+    else (autograd, float64, CUDA, autocast) it is the plain ``fn(linear(x))``.
+    """
+    attr = _FUSED.get(type(fn))
+    if (
+        attr
+        and _FUSED_OK
+        and x.device.type == "cpu"
+        and x.dtype == weight.dtype == torch.float32
+        and not torch.is_autocast_enabled("cpu")
+        and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad))
+    ):
+        flat = x.reshape(-1, x.shape[-1])
+        out = torch.ops.mkldnn._linear_pointwise(flat, weight, bias, attr, [], "")
+        return out.view(*x.shape[:-1], weight.shape[0])
+    return fn(nn.functional.linear(x, weight, bias))
 
 
 def jet_linear(data: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:

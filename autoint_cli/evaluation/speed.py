@@ -33,7 +33,7 @@ class SpeedPoint:
     psnr: float  # dB over the test views
     ms_per_frame: float  # after warm-up, device synchronised
     evals_per_ray: float  # network evaluations per ray
-    flops_per_ray: float  # floating-point operations per ray
+    flops_per_ray: float  # matmul FLOPs per ray of the evaluations actually made
 
     @property
     def label(self) -> str:

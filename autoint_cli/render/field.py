@@ -8,6 +8,7 @@ integrated; o, d and ω are conditioning inputs with no derivative streams.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -224,13 +225,19 @@ class RadianceField(nn.Module):
         return self.sampler is not None and n_sections in (None, self.cfg.n_sections)
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
-        """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b)."""
-        x = self._inputs(rays, t)
-        if dtype is None:
-            return self._evaluate(x, grad=False)
+        """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
+
+        Outside autograd this is the inference path: `torch.inference_mode` and the engine's
+        plain-tensor primal pass (fused Linear+activation kernels on CPU).
+        """
         from ..engine import evaluate
 
-        return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
+        ctx = contextlib.nullcontext() if torch.is_grad_enabled() else torch.inference_mode()
+        with ctx:
+            x = self._inputs(rays, t)
+            if dtype is None:
+                return self._evaluate(x, grad=False)
+            return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
 
     def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group):
         posts = self.posts(rays, n_sections)  # [n, N+1]

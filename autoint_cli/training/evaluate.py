@@ -217,5 +217,9 @@ def speed_point(
         mean_psnr,
         res.stats["ms_per_frame_mean"],
         res.stats["evals_per_ray"],
-        flops_per_ray(run, n_sections, sampler),
+        # Nominal FLOPs scaled to the evaluations made (box misses and early termination skip
+        # network calls); exact up to the sampler's small share being scaled alike.
+        flops_per_ray(run, n_sections, sampler)
+        * res.stats.get("evals_per_ray_actual", res.stats["evals_per_ray"])
+        / max(res.stats["evals_per_ray"], 1),
     )
