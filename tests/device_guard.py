@@ -140,11 +140,15 @@ def _cpu_for_meta(query):
 def on_second_device():
     """Within: `DEVICE` is a working second device (see the module docstring)."""
     saved = torch.autocast, torch.is_autocast_enabled, torch.get_autocast_dtype
+    saved_inference = torch.inference_mode
     torch.autocast = _Autocast
     torch.is_autocast_enabled = _cpu_for_meta(saved[1])
     torch.get_autocast_dtype = _cpu_for_meta(saved[2])
+    # Wrapper tensors cannot become inference tensors; no_grad computes the same values.
+    torch.inference_mode = lambda mode=True: torch.no_grad() if mode else torch.enable_grad()
     try:
         with _ListIndices(), _ToDevice():
             yield DEVICE
     finally:
         torch.autocast, torch.is_autocast_enabled, torch.get_autocast_dtype = saved
+        torch.inference_mode = saved_inference
