@@ -23,6 +23,8 @@ COMMANDS = [
     "make_scene",
     "scene_info",
     "setup_metrics",
+    "reproduce",
+    "download",
 ]
 
 

@@ -1,0 +1,15 @@
+"""Reproduce the paper's tables: plan the runs (`plan`), run them here or on SLURM (`launch`)."""
+
+from .launch import SlurmOptions, collect_commands, run_local, write_slurm
+from .plan import PARTS, Run, plan, summary
+
+__all__ = [
+    "PARTS",
+    "Run",
+    "SlurmOptions",
+    "collect_commands",
+    "plan",
+    "run_local",
+    "summary",
+    "write_slurm",
+]

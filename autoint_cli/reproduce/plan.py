@@ -1,0 +1,212 @@
+"""The paper's experiments as a list of independent `autoint train` runs.
+
+Table 1 (LLFF) and Table 2 (Blender) are 8 scenes × 4 methods each (NeRF, AutoInt N=8/16/32):
+64 runs. Figure 6 is lego AutoInt at N ∈ {2, 4, 8, 16, 32, 64} with and without the sampling
+network: 12 settings, of which N = 8/16/32 with the sampler *are* Table 2's lego runs (the
+shipped configs train with the sampler), so Fig. 6 adds 9 runs: 73 in all. A run planned by two
+parts is trained once and listed once, with both parts named.
+
+Each run is the shipped config plus ``--set`` overrides (data path, method, the user's own), in
+its own run folder ``OUT/<dataset>/<scene>/<method>``; `autoint train` resumes that folder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from ..errors import UserError
+from ..evaluation.tables import paper_tables, scene_key
+from ..training.checkpoint import list_checkpoints
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+DATA_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}  # under --data-root
+TABLE_DATASETS = {"table1": "llff", "table2": "blender"}
+PARTS = ("table1", "table2", "fig6")
+PART_TITLES = {"table1": "Table 1 (LLFF)", "table2": "Table 2 (Blender)", "fig6": "Fig. 6 (lego)"}
+FIG6_SECTIONS = (2, 4, 8, 16, 32, 64)
+BUILTIN = "builtin"  # the procedural scene, in both formats, in place of the paper's scenes
+DONE_MARKER = "reproduce.done"  # written when `autoint train` of the run exited 0
+# Files whose presence says a scene folder holds its dataset (checked before anything runs).
+DATA_PROBES = {"blender": "transforms_train.json", "llff": "poses_bounds.npy"}
+# The CPU settings the LLFF paper config borrows from the Blender CPU config when there is no
+# configs/llff/cpu.yaml: everything but the data section (model size, steps, budget, threads).
+CPU_SECTIONS = ("field", "nerf", "train", "render")
+
+
+def autoint(n: int, sampler: bool = True) -> tuple[str, tuple[str, ...]]:
+    """(method name, overrides) of AutoInt with ``n`` sections, with or without the sampler."""
+    name = f"autoint{n}" + ("" if sampler else "-nosampler")
+    sets = ("model=autoint", f"field.n_sections={n}")
+    return name, sets + (() if sampler else ("field.use_sampler=false",))
+
+
+TABLE_METHODS = dict([("nerf", ("model=nerf",)), autoint(8), autoint(16), autoint(32)])
+
+
+def paper_scenes(dataset: str) -> list[str]:
+    """Folder names of a paper table's scenes, in the paper's column order ("T-Rex" → trex)."""
+    return [scene_key(s) for s in paper_tables()["datasets"][dataset]["scenes"]]
+
+
+@dataclass(frozen=True)
+class Run:
+    parts: tuple[str, ...]  # the tables/figure this run is in, e.g. ("table2", "fig6")
+    dataset: str  # blender or llff
+    scene: str  # lego, fern, ... or builtin
+    method: str  # nerf, autoint8, autoint8-nosampler, ...
+    config: Path  # the shipped config it starts from
+    overrides: tuple[str, ...]  # --set KEY=VALUE items, in order
+    folder: Path  # its run folder
+    data: Path | None  # the scene folder it reads (None: the built-in scene)
+
+    def train_args(self) -> list[str]:
+        """Arguments of `autoint train` for this run (after ``train``)."""
+        sets = [a for item in self.overrides for a in ("--set", item)]
+        return [str(self.config), "--run-dir", str(self.folder), *sets]
+
+    def missing_data(self) -> str | None:
+        """Why the run cannot start for lack of data (None: its data is there)."""
+        if self.data is None:
+            return None
+        probe = self.data / DATA_PROBES[self.dataset]
+        return None if probe.is_file() else f"{self.data}: no {probe.name}"
+
+    def state(self) -> str:
+        """done (trained to the end), partial (has checkpoints: will resume) or new."""
+        if (self.folder / DONE_MARKER).is_file():
+            return "done"
+        return "partial" if list_checkpoints(self.folder) else "new"
+
+
+def _shown(path: Path) -> Path:
+    """``path`` relative to the working directory when it lies below it (shorter commands)."""
+    try:
+        return path.relative_to(Path.cwd())
+    except ValueError:
+        return path
+
+
+def _split(text: str | None, allowed: list[str], what: str) -> list[str] | None:
+    if text is None:
+        return None
+    items = [s.strip().lower() for s in text.split(",") if s.strip()]
+    bad = [s for s in items if s not in allowed]
+    if bad or not items:
+        raise UserError(
+            f"--{what} {text!r}: unknown {', '.join(bad) or '(empty)'} "
+            f"(choose from {', '.join(allowed)})"
+        )
+    return items
+
+
+def _flatten(data: dict, prefix: str = "") -> list[str]:
+    """A nested YAML mapping as KEY=VALUE override items (values as YAML scalars)."""
+    out = []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out += _flatten(value, f"{prefix}{key}.")
+        else:
+            text = yaml.safe_dump(value, default_flow_style=True).removesuffix("...\n")
+            out.append(f"{prefix}{key}={text.strip()}")
+    return out
+
+
+def cpu_config(dataset: str, configs: Path, scene_config: Path) -> tuple[Path, tuple[str, ...]]:
+    """The CPU-scale config of ``dataset`` and the overrides it needs: ``<dataset>/cpu.yaml``,
+    else ``<dataset>/lego_cpu.yaml``, else (LLFF) the scene's paper config with the CPU sections
+    of the Blender CPU config laid over it."""
+    for name in ("cpu.yaml", "lego_cpu.yaml"):
+        if (configs / dataset / name).is_file():
+            return configs / dataset / name, ()
+    if dataset == "blender":
+        raise UserError(f"{configs / 'blender'}: no cpu.yaml or lego_cpu.yaml for --scale cpu")
+    base, _ = cpu_config("blender", configs, scene_config)
+    raw = yaml.safe_load(base.read_text()) or {}
+    return scene_config, tuple(_flatten({k: raw[k] for k in CPU_SECTIONS if k in raw}))
+
+
+def plan(
+    scenes: str | None = None,
+    methods: str | None = None,
+    parts: str | None = None,
+    scale: str = "paper",
+    data_root: str = "data",
+    out: str | None = None,
+    overrides: list[str] = (),
+    configs: Path = CONFIGS,
+) -> list[Run]:
+    """The runs of the selected ``parts`` (comma-separated; default all), ``scenes`` (names,
+    ``blender``/``llff`` for a whole table, or ``builtin``) and table ``methods``."""
+    every = paper_scenes("llff") + paper_scenes("blender")
+    scene_list = _split(scenes, [*every, "blender", "llff", BUILTIN], "scenes") or every
+    method_list = _split(methods, list(TABLE_METHODS), "methods") or list(TABLE_METHODS)
+    part_list = _split(parts, list(PARTS), "parts") or list(PARTS)
+    root = Path(out or f"runs/reproduce-{scale}")
+    wanted = {
+        ds: [s for s in paper_scenes(ds) if s in scene_list or ds in scene_list]
+        + ([BUILTIN] if BUILTIN in scene_list else [])
+        for ds in DATA_FOLDERS
+    }
+    settings: dict[tuple[str, str, str], list] = {}  # (dataset, scene, method) -> parts, sets
+    for part in part_list:
+        if part == "fig6":
+            if "lego" in wanted["blender"]:
+                for n in FIG6_SECTIONS:
+                    for sampler in (True, False):
+                        name, sets = autoint(n, sampler)
+                        settings.setdefault(("blender", "lego", name), [[], sets])[0].append(part)
+            continue
+        ds = TABLE_DATASETS[part]
+        for scene in wanted[ds]:
+            for name in method_list:
+                key = (ds, scene, name)
+                settings.setdefault(key, [[], TABLE_METHODS[name]])[0].append(part)
+    runs = []
+    for (ds, scene, name), (in_parts, method_sets) in settings.items():
+        runs.append(
+            _run(
+                ds,
+                scene,
+                name,
+                tuple(in_parts),
+                method_sets,
+                scale,
+                Path(data_root),
+                root,
+                tuple(overrides),
+                configs,
+            )
+        )
+    return runs
+
+
+def _run(ds, scene, name, in_parts, method_sets, scale, data_root, root, user, configs) -> Run:
+    if scene == BUILTIN:
+        config, base, data = configs / "builtin.yaml", (f"data.path=builtin:{ds}",), None
+    else:
+        data = data_root / DATA_FOLDERS[ds] / scene
+        config = configs / ds / f"{scene}.yaml"
+        base = ()
+        if scale == "cpu":
+            config, base = cpu_config(ds, configs, config)
+        base = (*base, f"data.path={data}")
+    if not config.is_file():
+        raise UserError(f"{config}: shipped config not found")
+    folder = root / ds / scene / name
+    return Run(
+        in_parts, ds, scene, name, _shown(config), (*base, *method_sets, *user), folder, data
+    )
+
+
+def summary(runs: list[Run]) -> str:
+    """One line: runs per part, the shared ones, and the total."""
+    counts = []
+    for part in PARTS:
+        n = sum(part in r.parts for r in runs)
+        shared = sum(part in r.parts and r.parts[0] != part for r in runs)
+        if n:
+            counts.append(f"{PART_TITLES[part]}: {n}" + (f" ({shared} shared)" if shared else ""))
+    return f"{len(runs)} runs — " + ", ".join(counts)
