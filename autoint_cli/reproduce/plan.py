@@ -17,9 +17,11 @@ from pathlib import Path
 
 import yaml
 
+from ..config import load_config, to_dict
 from ..errors import UserError
 from ..evaluation.tables import paper_tables, scene_key
 from ..training.checkpoint import list_checkpoints
+from ..training.config import RunConfig
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 DATA_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}  # under --data-root
@@ -123,9 +125,11 @@ def cpu_config(dataset: str, configs: Path, scene_config: Path) -> tuple[Path, t
             return configs / dataset / name, ()
     if dataset == "blender":
         raise UserError(f"{configs / 'blender'}: no cpu.yaml or lego_cpu.yaml for --scale cpu")
-    base, _ = cpu_config("blender", configs, scene_config)
-    raw = yaml.safe_load(base.read_text()) or {}
-    return scene_config, tuple(_flatten({k: raw[k] for k in CPU_SECTIONS if k in raw}))
+    base, sets = cpu_config("blender", configs, scene_config)
+    # Every key of the resolved sections, not just those the file spells out: a key it leaves
+    # at its default (fused_kernels) must not keep the paper config's value.
+    cpu = to_dict(load_config(RunConfig, base, list(sets)))
+    return scene_config, tuple(_flatten({k: cpu[k] for k in CPU_SECTIONS}))
 
 
 def plan(

@@ -1,0 +1,200 @@
+"""`autoint reproduce`: the plan of Tables 1-2 + Fig. 6, missing data, SLURM script, local runs."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import yaml
+
+from autoint_cli.cli.main import main
+from autoint_cli.config import load_config
+from autoint_cli.data import builtin
+from autoint_cli.reproduce import plan
+from autoint_cli.reproduce.launch import run_local
+from autoint_cli.reproduce.plan import CONFIGS, CPU_SECTIONS, DONE_MARKER, cpu_config
+from autoint_cli.training.checkpoint import list_checkpoints
+from autoint_cli.training.config import RunConfig
+
+ROW = re.compile(r"^\s*(\d+)\s+(\S+)\s+(\w+)/(\w+)/(\S+)\s+(\S+)\s+\[(.+)\]$")
+# Tiny runs of the built-in scene: seconds per training on a busy CPU.
+TINY = [
+    f"--set={s}"
+    for s in (
+        "train.steps=3",
+        "train.threads=1",
+        "train.val_every=0",
+        "train.ckpt_every=1",
+        "train.rays_per_step=128",
+        "data.builtin_size=16",
+        "data.builtin_views=8",
+        "field.width=16",
+        "field.layers=2",
+        "field.sampler_width=16",
+        "nerf.width=16",
+        "nerf.layers=2",
+        "nerf.skip=1",
+        "nerf.coarse_samples=8",
+        "nerf.fine_samples=8",
+    )
+]
+
+
+def listing(capsys, *args) -> list[tuple]:
+    assert main(["reproduce", "--dry-run", *args]) == 0
+    return [m.groups() for line in capsys.readouterr().out.splitlines() if (m := ROW.match(line))]
+
+
+def test_full_dry_run_lists_64_table_runs_and_9_more_for_fig6(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rows = listing(capsys)
+    # 16 scenes × 4 methods = 64 for Tables 1-2; Fig. 6's 12 lego settings share N=8/16/32 with
+    # the sampler with Table 2, so 9 runs more: 73 distinct runs, each in its own folder.
+    assert len(rows) == 73
+    assert [int(r[0]) for r in rows] == list(range(73))
+    tables = [r for r in rows if "table" in r[1]]
+    assert len(tables) == 64
+    assert sum(r[1] == "table1" for r in rows) == 32 and {r[2] for r in rows[:32]} == {"llff"}
+    assert sum("table2" in r[1] for r in rows) == 32
+    assert sum("fig6" in r[1] for r in rows) == 12
+    shared = sorted(r[4] for r in rows if r[1] == "table2+fig6")
+    assert shared == ["autoint16", "autoint32", "autoint8"]
+    assert len({r[5] for r in rows}) == 73
+    for _, _, ds, scene, method, folder, state in rows:
+        assert folder == f"runs/reproduce-paper/{ds}/{scene}/{method}"
+        assert state == "no data"  # tmp_path/data holds nothing
+    assert {(r[3], r[4]) for r in rows if r[2] == "blender" and r[3] == "lego"} >= {
+        ("lego", f"autoint{n}{s}") for n in (2, 4, 8, 16, 32, 64) for s in ("", "-nosampler")
+    }
+    assert len(listing(capsys, "--parts", "table1,table2")) == 64
+
+
+def test_runs_are_shipped_configs_with_method_and_data_overrides(tmp_path):
+    runs = plan("lego,fern", "nerf,autoint8", None, "paper", str(tmp_path), str(tmp_path / "o"))
+    by = {(r.scene, r.method): r for r in runs}
+    nerf = by["lego", "nerf"]
+    assert nerf.config.resolve() == CONFIGS / "blender" / "lego.yaml"
+    assert nerf.folder == tmp_path / "o" / "blender" / "lego" / "nerf"
+    cfg = load_config(RunConfig, nerf.config, list(nerf.overrides))
+    assert cfg.model == "nerf" and cfg.data.path == str(tmp_path / "nerf_synthetic" / "lego")
+    cfg = load_config(
+        RunConfig, by["fern", "autoint8"].config, list(by["fern", "autoint8"].overrides)
+    )
+    assert (cfg.model, cfg.field.n_sections, cfg.field.use_sampler) == ("autoint", 8, True)
+    nosampler = by["lego", "autoint2-nosampler"]
+    cfg = load_config(RunConfig, nosampler.config, list(nosampler.overrides))
+    assert (cfg.field.n_sections, cfg.field.use_sampler) == (2, False)
+    assert nosampler.parts == ("fig6",) and by["lego", "autoint8"].parts == ("table2", "fig6")
+
+
+def test_cpu_scale_prefers_cpu_yaml_and_lays_cpu_settings_over_llff(tmp_path):
+    configs = tmp_path / "configs"
+    shutil.copytree(CONFIGS / "blender", configs / "blender")
+    shutil.copytree(CONFIGS / "llff", configs / "llff")
+    (configs / "llff" / "cpu.yaml").unlink(missing_ok=True)
+    (configs / "blender" / "cpu.yaml").unlink(missing_ok=True)
+    config, sets = cpu_config("blender", configs, configs / "blender" / "lego.yaml")
+    assert config == configs / "blender" / "lego_cpu.yaml" and sets == ()
+    # LLFF without cpu.yaml: the fern paper config with the Blender CPU config's model/train.
+    fern = configs / "llff" / "fern.yaml"
+    config, sets = cpu_config("llff", configs, fern)
+    assert config == fern
+    cpu = load_config(RunConfig, configs / "blender" / "lego_cpu.yaml")
+    got = load_config(RunConfig, fern, list(sets))
+    for section in CPU_SECTIONS:
+        assert getattr(got, section) == getattr(cpu, section)
+    assert got.data == load_config(RunConfig, fern).data  # data settings stay LLFF's
+    shutil.copy(configs / "blender" / "lego_cpu.yaml", configs / "blender" / "cpu.yaml")
+    assert cpu_config("blender", configs, fern)[0] == configs / "blender" / "cpu.yaml"
+    (configs / "llff" / "cpu.yaml").write_text(yaml.safe_dump({"name": "llff_cpu"}))
+    assert cpu_config("llff", configs, fern) == (configs / "llff" / "cpu.yaml", ())
+
+
+def test_missing_data_is_reported_up_front_one_line_each(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    builtin.write_blender(tmp_path / "data" / "nerf_synthetic" / "lego", 16, views=4, test_views=1)
+    rc = main(["reproduce", "--parts", "table2", "--scenes", "lego,chair", "--launcher", "slurm"])
+    assert rc == 0
+    err = capsys.readouterr().err.splitlines()
+    missing = [line for line in err if line.startswith("missing data:")]
+    assert missing == [
+        f"missing data: runs/reproduce-paper/blender/chair/{m}: data/nerf_synthetic/chair: "
+        "no transforms_train.json"
+        for m in ("nerf", "autoint8", "autoint16", "autoint32")
+    ]
+    assert any("autoint download blender --scenes chair --data-root data" in line for line in err)
+    lines = (tmp_path / "runs/reproduce-paper/slurm/runs.txt").read_text().splitlines()
+    assert [line.split()[0] for line in lines] == [
+        f"runs/reproduce-paper/blender/lego/{m}"
+        for m in ("nerf", "autoint8", "autoint16", "autoint32")
+    ]
+
+
+def run_task(script: Path, task: int) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SLURM_")}
+    env["SLURM_ARRAY_TASK_ID"] = str(task)  # as sbatch sets it; no SLURM_JOB_ID: no srun
+    return subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+
+
+def test_slurm_script_maps_tasks_to_runs_and_resumes(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ["--scenes", "builtin", "--parts", "table2", "--methods", "nerf,autoint8"]
+    rc = main(["reproduce", *args, "--launcher", "slurm", "--gpus-per-task", "2", *TINY])
+    assert rc == 0
+    out = capsys.readouterr().out
+    script = tmp_path / "runs/reproduce-paper/slurm/reproduce.sbatch"
+    assert f"sbatch {script.relative_to(tmp_path)}" in out
+    assert "autoint eval runs/reproduce-paper/blender/builtin/nerf " in out  # the collect command
+    assert "--compare paper --out runs/reproduce-paper/eval/table2" in out
+    text = script.read_text()
+    assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
+    assert "#SBATCH --array=0-1\n" in text and "#SBATCH --gpus-per-task=2\n" in text
+    runs = plan("builtin", "nerf,autoint8", "table2", "paper", "data", "runs/reproduce-paper", [])
+    target = runs[1].folder  # task 1 → line 2: autoint8
+    # A preempted task: trained to step 2 of 3, then killed (checkpoint, no done marker).
+    assert main(["train", *runs[1].train_args(), *TINY, "--set", "train.steps=2"]) == 0
+    assert [p.name for p in list_checkpoints(target)][-1] == "step-00000002.pt"
+    capsys.readouterr()
+    done = run_task(script, 1)
+    assert done.returncode == 0, done.stderr
+    assert f"task 1: training {target}" in done.stdout
+    assert f"resuming {target} at step 2/3" in done.stderr
+    assert list_checkpoints(target)[-1].name == "step-00000003.pt"
+    assert (target / DONE_MARKER).is_file() and not runs[0].folder.exists()
+    again = run_task(script, 1)  # re-submitted after it finished: nothing to do
+    assert again.returncode == 0 and f"task 1: {target} already trained" in again.stdout
+    beyond = run_task(script, 2)
+    assert beyond.returncode == 2 and "task 2: no line 3" in beyond.stderr
+
+
+def test_local_cpu_reproduction_of_builtin_scene_makes_both_tables(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ["--scenes", "builtin", "--methods", "nerf,autoint8", "--scale", "cpu"]
+    rc = main(
+        ["reproduce", *args, "--launcher", "local", "--parallel", "2", "--lpips", "none", *TINY]
+    )
+    assert rc == 0
+    for part, dataset in (("table1", "LLFF"), ("table2", "Blender")):
+        tables = (tmp_path / "runs/reproduce-cpu/eval" / part / "tables.md").read_text()
+        assert f"Protocol: {dataset}, test split" in tables
+        for row in (
+            "| NeRF |",
+            "| AutoInt N=8 |",
+            "| AutoInt N=8 (paper) |",
+            "| AutoInt N=32 (paper) |",
+        ):
+            assert row in tables
+        psnr = [
+            float(m) for m in re.findall(r"^\| (?:NeRF|AutoInt N=8) \| ([\d.]+) \|", tables, re.M)
+        ]
+        assert len(psnr) == 2 and all(5 < p < 60 for p in psnr)  # measured, not placeholders
+    # A second launch finds every run done and trains nothing.
+    runs = plan("builtin", "nerf,autoint8", None, "cpu", "data", "runs/reproduce-cpu")
+    stamps = [list_checkpoints(r.folder)[-1].stat().st_mtime_ns for r in runs]
+    said = []
+    assert run_local(runs, 2, said.append) == []
+    assert said == [f"skip {r.folder}: already trained" for r in runs]
+    assert [list_checkpoints(r.folder)[-1].stat().st_mtime_ns for r in runs] == stamps
