@@ -31,7 +31,7 @@ from pathlib import Path
 
 from .errors import UserError
 from .evaluation.records import atomic_write_text
-from .reproduce.plan import DATA_FOLDERS, DATA_PROBES, paper_scenes
+from .reproduce.plan import DATA_FOLDERS, paper_scenes, scene_problem
 
 DRIVE = "https://drive.usercontent.google.com/download?export=download&confirm=t&id="
 BASE_URL_ENV = "AUTOINT_DATA_URL"
@@ -176,7 +176,7 @@ def extract_scenes(path: Path, archive: Archive, scenes: list[str], root: Path) 
             members = [n for n in names if n.startswith(prefix) and not n.endswith("/")]
             if not members:
                 raise UserError(f"{path}: no {prefix} in the archive")
-            if (dest / DATA_PROBES[archive.dataset]).is_file():
+            if scene_problem(dest, archive.dataset) is None:  # unpacked before
                 done.append(dest)
                 continue
             tmp = dest.with_name(f".{scene}.partial")

@@ -67,8 +67,8 @@ class Server:
                 if server.cut_once is not None:
                     body, server.cut_once = body[: server.cut_once], None
                     self.close_connection = True
+                server.sent += len(body)  # counted first: the client may finish before we return
                 self.wfile.write(body)
-                server.sent += len(body)
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.url = f"http://127.0.0.1:{self.httpd.server_port}"

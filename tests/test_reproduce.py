@@ -116,21 +116,27 @@ def test_cpu_scale_prefers_cpu_yaml_and_lays_cpu_settings_over_llff(tmp_path):
 def test_missing_data_is_reported_up_front_one_line_each(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     builtin.write_blender(tmp_path / "data" / "nerf_synthetic" / "lego", 16, views=4, test_views=1)
-    rc = main(["reproduce", "--parts", "table2", "--scenes", "lego,chair", "--launcher", "slurm"])
-    assert rc == 0
+    (tmp_path / "data" / "nerf_synthetic" / "ship").mkdir()  # an empty folder is no scene either
+    args = ["--parts", "table2", "--scenes", "lego,chair,ship", "--launcher", "slurm"]
+    assert main(["reproduce", *args]) == 0
     err = capsys.readouterr().err.splitlines()
     missing = [line for line in err if line.startswith("missing data:")]
-    assert missing == [
+    methods = ("nerf", "autoint8", "autoint16", "autoint32")
+    assert missing[:4] == [
         f"missing data: runs/reproduce-paper/blender/chair/{m}: data/nerf_synthetic/chair: "
-        "no transforms_train.json"
-        for m in ("nerf", "autoint8", "autoint16", "autoint32")
+        "no such folder"
+        for m in methods
     ]
-    assert any("autoint download blender --scenes chair --data-root data" in line for line in err)
+    assert len(missing) == 8 and all("ship: not a recognised scene" in x for x in missing[4:])
+    assert any("autoint download blender --scenes chair,ship --data-root data" in x for x in err)
     lines = (tmp_path / "runs/reproduce-paper/slurm/runs.txt").read_text().splitlines()
     assert [line.split()[0] for line in lines] == [
-        f"runs/reproduce-paper/blender/lego/{m}"
-        for m in ("nerf", "autoint8", "autoint16", "autoint32")
+        f"runs/reproduce-paper/blender/lego/{m}" for m in methods
     ]
+    assert (
+        "#SBATCH --array=0-3\n"
+        in (tmp_path / "runs/reproduce-paper/slurm/reproduce.sbatch").read_text()
+    )
 
 
 def run_task(script: Path, task: int) -> subprocess.CompletedProcess:
@@ -187,9 +193,10 @@ def test_local_cpu_reproduction_of_builtin_scene_makes_both_tables(tmp_path, cap
             "| AutoInt N=32 (paper) |",
         ):
             assert row in tables
-        psnr = [
-            float(m) for m in re.findall(r"^\| (?:NeRF|AutoInt N=8) \| ([\d.]+) \|", tables, re.M)
-        ]
+        psnr_block = tables.split("\n\n")[0]
+        assert psnr_block.startswith("| PSNR")
+        row = r"^\| (?:NeRF|AutoInt N=8) \| ([\d.]+) \|"
+        psnr = [float(m) for m in re.findall(row, psnr_block, re.M)]
         assert len(psnr) == 2 and all(5 < p < 60 for p in psnr)  # measured, not placeholders
     # A second launch finds every run done and trains nothing.
     runs = plan("builtin", "nerf,autoint8", None, "cpu", "data", "runs/reproduce-cpu")

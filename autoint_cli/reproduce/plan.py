@@ -18,6 +18,7 @@ from pathlib import Path
 import yaml
 
 from ..config import load_config, to_dict
+from ..data import detect_format
 from ..errors import UserError
 from ..evaluation.tables import paper_tables, scene_key
 from ..training.checkpoint import list_checkpoints
@@ -31,8 +32,6 @@ PART_TITLES = {"table1": "Table 1 (LLFF)", "table2": "Table 2 (Blender)", "fig6"
 FIG6_SECTIONS = (2, 4, 8, 16, 32, 64)
 BUILTIN = "builtin"  # the procedural scene, in both formats, in place of the paper's scenes
 DONE_MARKER = "reproduce.done"  # written when `autoint train` of the run exited 0
-# Files whose presence says a scene folder holds its dataset (checked before anything runs).
-DATA_PROBES = {"blender": "transforms_train.json", "llff": "poses_bounds.npy"}
 # The CPU settings the LLFF paper config borrows from the Blender CPU config when there is no
 # configs/llff/cpu.yaml: everything but the data section (model size, steps, budget, threads).
 CPU_SECTIONS = ("field", "nerf", "train", "render")
@@ -71,16 +70,24 @@ class Run:
 
     def missing_data(self) -> str | None:
         """Why the run cannot start for lack of data (None: its data is there)."""
-        if self.data is None:
-            return None
-        probe = self.data / DATA_PROBES[self.dataset]
-        return None if probe.is_file() else f"{self.data}: no {probe.name}"
+        return None if self.data is None else scene_problem(self.data, self.dataset)
 
     def state(self) -> str:
         """done (trained to the end), partial (has checkpoints: will resume) or new."""
         if (self.folder / DONE_MARKER).is_file():
             return "done"
         return "partial" if list_checkpoints(self.folder) else "new"
+
+
+def scene_problem(folder: Path, dataset: str) -> str | None:
+    """What keeps ``folder`` from being a ``dataset`` scene, as the loaders see it (None: ok)."""
+    if not folder.is_dir():
+        return f"{folder}: no such folder"
+    try:
+        found = detect_format(folder)
+    except UserError as e:
+        return str(e)
+    return None if found == dataset else f"{folder}: a {found} scene, not {dataset}"
 
 
 def _shown(path: Path) -> Path:
