@@ -70,6 +70,9 @@ def test_full_dry_run_lists_64_table_runs_and_9_more_for_fig6(capsys, tmp_path, 
         ("lego", f"autoint{n}{s}") for n in (2, 4, 8, 16, 32, 64) for s in ("", "-nosampler")
     }
     assert len(listing(capsys, "--parts", "table1,table2")) == 64
+    assert main(["reproduce", "--dry-run", "--scenes", "lgo"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("autoint: error: --scenes 'lgo': unknown lgo") and "\n" not in err
 
 
 def test_runs_are_shipped_configs_with_method_and_data_overrides(tmp_path):

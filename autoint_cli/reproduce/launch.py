@@ -98,7 +98,7 @@ def slurm_script(runs_file: Path, n_tasks: int, logs: Path, opts: SlurmOptions) 
         f"--gpus-per-task={opts.gpus_per_task}",
         f"--cpus-per-task={opts.cpus_per_task}",
         f"--time={opts.time}",
-        f"--output={logs}/%A_%a.log",
+        f"--output={logs}/%A_%a.log",  # absolute: sbatch may be called from anywhere
         "--open-mode=append",
         "--signal=TERM@120",  # SIGTERM 2 min before the limit: `autoint train` checkpoints
         *([f"--partition={opts.partition}"] if opts.partition else []),
@@ -141,6 +141,6 @@ def write_slurm(runs: list[Run], folder: Path, opts: SlurmOptions) -> tuple[Path
     runs_file = folder / "runs.txt"
     atomic_write_text(runs_file, "".join(run_line(r) + "\n" for r in runs))
     script = folder / "reproduce.sbatch"
-    atomic_write_text(script, slurm_script(runs_file, len(runs), folder / "logs", opts))
+    atomic_write_text(script, slurm_script(runs_file, len(runs), (folder / "logs").resolve(), opts))
     (folder / "logs").mkdir(parents=True, exist_ok=True)
     return runs_file, script
