@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import UserError
-from .evaluation.records import atomic_write_text
+from .fileio import write_text
 from .reproduce.plan import DATA_FOLDERS, paper_scenes, scene_problem
 
 DRIVE = "https://drive.usercontent.google.com/download?export=download&confirm=t&id="
@@ -127,7 +127,7 @@ class Manifest:
 
     def record(self, name: str, sha: str, url: str) -> None:
         self.entries[name] = {"sha256": sha, "url": url}
-        atomic_write_text(self.path, json.dumps(self.entries, indent=2) + "\n")
+        write_text(self.path, json.dumps(self.entries, indent=2) + "\n")
 
 
 def verified_archive(archive: Archive, root: Path, base_url: str | None, say=print) -> Path:

@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..evaluation.records import atomic_write_text
+from ..fileio import write_text
 from .plan import DONE_MARKER, PARTS, Run
 
 LOG_NAME = "reproduce.log"  # a run's `autoint train` output under the local launcher
@@ -45,7 +45,7 @@ def run_one(run: Run, python: str = sys.executable) -> int:
         log.flush()
         rc = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT).returncode
     if rc == 0:
-        atomic_write_text(run.folder / DONE_MARKER, shlex.join(command) + "\n")
+        write_text(run.folder / DONE_MARKER, shlex.join(command) + "\n")
     return rc
 
 
@@ -139,8 +139,8 @@ def slurm_script(runs_file: Path, n_tasks: int, logs: Path, opts: SlurmOptions) 
 def write_slurm(runs: list[Run], folder: Path, opts: SlurmOptions) -> tuple[Path, Path]:
     """Write ``folder/runs.txt`` (one run a line) and ``folder/reproduce.sbatch``."""
     runs_file = folder / "runs.txt"
-    atomic_write_text(runs_file, "".join(run_line(r) + "\n" for r in runs))
+    write_text(runs_file, "".join(run_line(r) + "\n" for r in runs))
     script = folder / "reproduce.sbatch"
-    atomic_write_text(script, slurm_script(runs_file, len(runs), (folder / "logs").resolve(), opts))
+    write_text(script, slurm_script(runs_file, len(runs), (folder / "logs").resolve(), opts))
     (folder / "logs").mkdir(parents=True, exist_ok=True)
     return runs_file, script
