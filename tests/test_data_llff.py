@@ -79,6 +79,11 @@ def test_images_factor_folder_is_preferred(tmp_path):
         write_png(root / "images_2" / f"IMG_{i:04d}.png", np.full((12, 16, 3), 128 / 255))
     np.testing.assert_allclose(load_scene(root, factor=2).images, 128 / 255, atol=1e-7)
     assert load_scene(root, factor=4).images.shape == (4, 6, 8, 3)  # resized from images/
+    (root / "images").rename(root / "full")  # no images/: factor 4 = images_2 ÷ 2
+    np.testing.assert_allclose(load_scene(root, factor=4).images, 128 / 255, atol=1e-7)
+    assert load_scene(root, factor=4).intrinsics[0].focal_x == pytest.approx(
+        load_scene(root, factor=2).intrinsics[0].focal_x / 2
+    )
 
 
 def test_splits_ndc_and_spiral(tmp_path):

@@ -32,8 +32,7 @@ def test_grad_and_integral_rendering_agree(shared):
     f = field(n_sections=8, shared_trunk=shared, density_activation="softplus").double()
     # A few steps of training, so the density is not the random initialisation's.
     opt = torch.optim.Adam(f.parameters(), lr=1e-2)
-    rays = make_rays()
-    rays = Rays(*(getattr(rays, k).double() for k in rays.__dataclass_fields__))
+    rays = make_rays().to(torch.float64)
     for _ in range(20):
         loss = (f.render_grad(rays, 1.0)["rgb"] - 0.3).pow(2).mean()
         opt.zero_grad()

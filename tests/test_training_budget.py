@@ -1,5 +1,5 @@
-"""train.max_minutes: training stops cleanly on a wall-clock budget (checkpoint saved) and the
-budget counts over resumes."""
+"""train.max_minutes: training stops cleanly on a wall-clock or CPU-time budget (checkpoint
+saved) and the budget counts over resumes."""
 
 import torch
 
@@ -30,3 +30,15 @@ def test_max_minutes_stops_saves_and_counts_over_resumes(written, tmp_path):
     longer = Trainer(more, tmp_path, source, torch.device("cpu"))
     longer.fit()
     assert longer.step > trainer.step and longer.train_seconds >= 1.2
+
+
+def test_cpu_clock_counts_process_time(written, tmp_path):
+    cfg = tiny_cfg(
+        written["root"] / "blender", *BUDGET, "train.max_minutes=0.01", "train.clock=cpu"
+    )
+    trainer = Trainer(cfg, tmp_path, scene_source(cfg), torch.device("cpu"))
+    trainer.fit()
+    assert trainer.out_of_time() and trainer.spent_seconds == trainer.cpu_seconds >= 0.6
+    assert trainer.cpu_seconds < 0.6 + 5.0  # stopped at the first step past the budget
+    state = load_checkpoint(latest_checkpoint(tmp_path))
+    assert state["train_cpu_seconds"] == trainer.cpu_seconds

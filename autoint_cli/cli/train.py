@@ -96,7 +96,8 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
     if trainer.step < cfg.train.steps and trainer.out_of_time():
         console.print(
             f"stopped {folder} at step {trainer.step}: train.max_minutes="
-            f"{cfg.train.max_minutes:g} spent ({trainer.train_seconds:.0f} s)"
+            f"{cfg.train.max_minutes:g} spent ({trainer.spent_seconds:.0f} s, "
+            f"{cfg.train.clock} clock)"
         )
     else:
         console.print(f"trained {folder} to step {trainer.step}")

@@ -5,8 +5,9 @@ A line-by-line port of the semantics of NeRF's ``load_llff.py`` (itself followin
 - each row of ``poses_bounds.npy`` is 17 numbers: a 3×5 matrix (row-major) whose columns are
   the camera's [down, right, back] axes, its centre, and (H, W, focal) at full resolution,
   followed by the near and far scene depth of that view;
-- images come from ``images_<factor>/`` when it exists, otherwise ``images/`` is area-downscaled
-  by ``factor``; H and W are those of the loaded images and focal is divided by ``factor``;
+- images come from ``images_<factor>/`` when it exists, otherwise ``images/`` (else the smallest
+  ``images_<f>/``, f dividing ``factor``) is area-downscaled the rest of the way to ``factor``;
+  H and W are those of the loaded images and focal is divided by ``factor``;
 - the axes become [right, up, back] (OpenGL), i.e. columns (c1, −c0, c2);
 - translations and bounds are scaled by ``1 / (min(bounds) · bd_factor)`` (bd_factor 0.75), so
   the nearest content sits at depth ≥ 1/0.75 — beyond the NDC near plane at 1;
@@ -142,12 +143,18 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _image_files(root: Path, factor: int, n_poses: int, npy: Path) -> tuple[list[Path], int]:
-    """(files, resize factor still to apply): ``images_<f>/`` as is, else ``images/``."""
+    """(files, resize factor still to apply): ``images_<factor>/`` as is, else ``images/``, else
+    the smallest ``images_<f>/`` that ``factor`` is a multiple of (the LLFF release's fern has
+    only images_4 and images_8: factor 16 is images_8 ÷ 2)."""
     small = root / f"images_{factor}"
+    coarser = [f for f in range(factor // 2, 1, -1) if factor % f == 0]
+    coarser = [root / f"images_{f}" for f in coarser if (root / f"images_{f}").is_dir()]
     if factor != 1 and small.is_dir():
         folder, resize = small, 1
     elif (root / "images").is_dir():
         folder, resize = root / "images", factor
+    elif coarser:
+        folder, resize = coarser[0], factor // int(coarser[0].name.split("_")[1])
     else:
         raise UserError(f"{root}: no images/ or images_{factor}/ folder")
     files = imgs.list_images(folder)

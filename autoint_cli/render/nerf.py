@@ -1,10 +1,14 @@
 """The NeRF baseline (Mildenhall et al. 2020) in the same model protocol as `RadianceField`.
 
-Two positional-encoding ReLU MLPs (coarse and fine), hierarchical sampling (stratified coarse
-samples, then inverse-CDF importance samples from the coarse weights, NeRF's ``sample_pdf``) and
-standard quadrature: α_i = 1 − exp(−σ_i·δ_i), δ_i the distance to the next sample and, for the
-last one, to ``far`` (a bounded interval like AutoInt's, instead of NeRF's 1e10). Training
-returns the fine and the coarse colour; the trainer's loss is the sum of both MSEs.
+As NeRF's ``render_rays``/``raw2outputs``: two positional-encoding ReLU MLPs (coarse and fine);
+coarse samples at ``linspace(near, far)`` (stratified inside the bins between their midpoints in
+training, exactly the linspace in evaluation), then inverse-CDF importance samples from the coarse
+weights (``sample_pdf``); quadrature α_i = 1 − exp(−relu(σ_i + ε_i)·δ_i·‖d‖), δ_i the distance to
+the next sample and 1e10 for the last one, ε_i ~ N(0, raw_noise_std²) in training only. The view
+input is the unit *world* direction (`Rays.viewdirs`: before the NDC warp on LLFF), as NeRF's
+``viewdirs``. Training returns the fine and the coarse colour; the loss is the sum of both MSEs.
+The positional encoding orders its features [x, sin(2^k x)…, cos(2^k x)…] where NeRF interleaves
+sin and cos per band: a fixed permutation of the first layer's inputs, nothing else.
 """
 
 from __future__ import annotations
@@ -21,37 +25,43 @@ from .field import STOP_GROUP, Rays
 from .sampling import encode, stratified_samples, uniform_posts
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
+LAST_DELTA = 1e10  # NeRF's length of the last sample's interval (it takes what is left)
 
 
 @dataclass
 class NerfConfig:
     width: int = 256  # hidden width of both MLPs
     layers: int = 8  # hidden ReLU layers of the density trunk
-    skip: int = 4  # the encoded position re-enters after this many layers (0: no skip)
+    skip: int = 4  # NeRF's skips=[skip]: PE(x) joins the output of trunk layer `skip` (0: none)
     position_bands: int = 10  # PE bands on x = o + t·d
     direction_bands: int = 4  # PE bands on the unit view direction (-1: no view input)
     coarse_samples: int = 64  # stratified samples per ray (coarse network)
     fine_samples: int = 128  # importance samples per ray added for the fine network (0: none)
+    raw_noise_std: float = 0.0  # training noise on raw σ (NeRF: 1.0 on LLFF, 0 on Blender)
 
     def validate(self) -> None:
         if self.width < 1 or self.layers < 1:
             raise ConfigValueError("width" if self.width < 1 else "layers", "must be ≥ 1")
-        if not 0 <= self.skip < self.layers:
-            raise ConfigValueError("skip", "must be in 0..layers-1")
+        if self.skip and not 0 < self.skip < self.layers - 1:
+            raise ConfigValueError("skip", "must be 0 (none) or in 1..layers-2")
         if self.position_bands < 0 or self.direction_bands < -1:
             raise ConfigValueError("position_bands", "bands must be ≥ 0 (directions: ≥ -1)")
         if self.coarse_samples < 2:
             raise ConfigValueError("coarse_samples", "must be ≥ 2")
         if self.fine_samples < 0:
             raise ConfigValueError("fine_samples", "must be ≥ 0")
+        if self.raw_noise_std < 0:
+            raise ConfigValueError("raw_noise_std", "must be ≥ 0")
 
 
 class NerfMLP(nn.Module):
-    """σ(x) and view-dependent colour c(x, d): [n, 3] points, [n, 3] unit directions → [n, 4].
+    """Raw σ(x) and colour logits c(x, d): [n, 3] points, [n, 3] unit directions → [n, 4].
 
-    Trunk of ``layers`` ReLU layers with the encoded position concatenated again after layer
-    ``skip``; σ = relu(linear(trunk)); colour = sigmoid(MLP(feature ⊕ PE(d))) with one hidden
-    layer of width/2 (NeRF's ``use_viewdirs``), or sigmoid(linear(trunk)) without a view input.
+    Trunk of ``layers`` ReLU layers; the encoded position is concatenated to the output of
+    layer ``skip`` (NeRF's ``skips=[4]``: input widths [63, 256, 256, 256, 256, 319, 256, 256]).
+    σ_raw = linear(trunk); colour logits = MLP(feature ⊕ PE(d)) with one hidden ReLU layer of
+    width/2 (NeRF's ``use_viewdirs``), or linear(trunk) without a view input. The activations
+    (relu on σ after the noise, sigmoid on colour) are the renderer's, as in NeRF.
     """
 
     def __init__(self, cfg: NerfConfig):
@@ -60,7 +70,7 @@ class NerfMLP(nn.Module):
         pos = 3 * (1 + 2 * cfg.position_bands)
         w = cfg.width
         dims = [pos] + [
-            w + (pos if cfg.skip and i == cfg.skip else 0) for i in range(1, cfg.layers)
+            w + (pos if cfg.skip and i == cfg.skip + 1 else 0) for i in range(1, cfg.layers)
         ]
         self.trunk = nn.ModuleList(nn.Linear(d, w) for d in dims)
         self.sigma = nn.Linear(w, 1)
@@ -75,14 +85,14 @@ class NerfMLP(nn.Module):
         px = encode(x, self.cfg.position_bands)
         h = px
         for i, layer in enumerate(self.trunk):
-            if self.cfg.skip and i == self.cfg.skip:
-                h = torch.cat([h, px], -1)
             h = torch.relu(layer(h))
-        sigma = torch.relu(self.sigma(h))
+            if self.cfg.skip and i == self.cfg.skip:
+                h = torch.cat([px, h], -1)
+        sigma = self.sigma(h)
         if self.cfg.direction_bands >= 0:
             v = torch.cat([self.feature(h), encode(d, self.cfg.direction_bands)], -1)
             h = torch.relu(self.view(v))
-        return torch.cat([sigma, torch.sigmoid(self.rgb(h))], -1)
+        return torch.cat([sigma, self.rgb(h)], -1)
 
 
 def sample_pdf(
@@ -128,6 +138,26 @@ def sample_pdf(
     return b0 + frac * (b1 - b0)
 
 
+def coarse_samples(
+    near: Tensor, far: Tensor, n: int, generator: torch.Generator | None, jitter: bool
+) -> Tensor:
+    """NeRF's coarse samples t [n_rays, n] from near, far [n_rays]: ``linspace(near, far, n)``;
+    with ``jitter`` one uniform sample in each bin between the midpoints of that linspace (the
+    first and last bins end at near and far), as NeRF's ``perturb``.
+
+    Example::
+
+        >>> coarse_samples(torch.tensor([2.0]), torch.tensor([6.0]), 3, None, False)
+        tensor([[2., 4., 6.]])
+    """
+    posts = uniform_posts(near, far, n - 1)  # the linspace, exact at near and far
+    if not jitter:
+        return posts
+    mids = 0.5 * (posts[:, 1:] + posts[:, :-1])
+    bins = torch.cat([posts[:, :1], mids, posts[:, -1:]], -1)  # [n_rays, n+1]
+    return stratified_samples(bins, 1, generator, True).squeeze(-1)
+
+
 class Nerf(nn.Module):
     """The NeRF baseline: coarse and fine `NerfMLP` with hierarchical sampling."""
 
@@ -144,10 +174,12 @@ class Nerf(nn.Module):
         c, f = self.cfg.coarse_samples, self.cfg.fine_samples
         return c + (c + f if f else 0)
 
-    def _shade(self, net: NerfMLP, rays: Rays, t: Tensor, background) -> dict[str, Tensor]:
+    def _shade(
+        self, net: NerfMLP, rays: Rays, t: Tensor, background, generator, train: bool
+    ) -> dict[str, Tensor]:
         """Quadrature at sorted samples t [n_rays, S] → rgb [n, 3], acc [n], depth [n]."""
         x = rays.origins.unsqueeze(1) + t.unsqueeze(-1) * rays.directions.unsqueeze(1)
-        d = nn.functional.normalize(rays.directions, dim=-1).unsqueeze(1).expand_as(x)
+        d = rays.view_directions().unsqueeze(1).expand_as(x)
         x, d = x.reshape(-1, 3), d.reshape(-1, 3)
         if torch.is_grad_enabled():
             raw = net(x, d)
@@ -158,24 +190,29 @@ class Nerf(nn.Module):
             ]
             raw = torch.cat(parts) if parts else net(x, d)
         raw = raw.view(*t.shape, 4)
-        delta = torch.cat([t[:, 1:], rays.far.unsqueeze(-1).to(t)], -1) - t
-        w, t_end = weights_from_optical_depth(raw[..., 0] * delta.clamp_min(0.0))
-        out = composite(w, raw[..., 1:], t_end, background, t)
+        delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], LAST_DELTA)], -1)
+        delta = delta.clamp_min(0.0) * rays.directions.norm(dim=-1, keepdim=True)
+        sigma = raw[..., 0]
+        if train and self.cfg.raw_noise_std > 0:
+            dev = generator.device if generator is not None else t.device
+            noise = torch.randn(t.shape, generator=generator, dtype=t.dtype, device=dev)
+            sigma = sigma + self.cfg.raw_noise_std * noise.to(t.device)
+        w, t_end = weights_from_optical_depth(torch.relu(sigma) * delta)
+        out = composite(w, torch.sigmoid(raw[..., 1:]), t_end, background, t)
         out["weights"] = w
         return out
 
-    def _render(self, rays: Rays, background, generator, jitter: bool) -> dict[str, Tensor]:
-        posts = uniform_posts(rays.near, rays.far, self.cfg.coarse_samples)
-        t_c = stratified_samples(posts, 1, generator, jitter).squeeze(-1)  # [n, Nc]
-        coarse = self._shade(self.coarse, rays, t_c, background)
+    def _render(self, rays: Rays, background, generator, train: bool) -> dict[str, Tensor]:
+        t_c = coarse_samples(rays.near, rays.far, self.cfg.coarse_samples, generator, train)
+        coarse = self._shade(self.coarse, rays, t_c, background, generator, train)
         if self.fine is None:
             return coarse
         mids = 0.5 * (t_c[:, 1:] + t_c[:, :-1])
         t_f = sample_pdf(
-            mids, coarse["weights"][:, 1:-1], self.cfg.fine_samples, not jitter, generator
+            mids, coarse["weights"][:, 1:-1], self.cfg.fine_samples, not train, generator
         )
         t = torch.sort(torch.cat([t_c, t_f], -1), -1).values  # [n, Nc + Nf]
-        fine = self._shade(self.fine, rays, t, background)
+        fine = self._shade(self.fine, rays, t, background, generator, train)
         fine["rgb_coarse"] = coarse["rgb"]
         return fine
 
@@ -194,7 +231,8 @@ class Nerf(nn.Module):
         early_stop: float = 0.0,
         stop_group: int = STOP_GROUP,
     ) -> dict[str, Tensor]:
-        """Evaluation render (sample midpoints, no jitter): rgb [n, 3], depth [n], acc [n],
+        """Evaluation render (deterministic: coarse samples at linspace(near, far), fine at
+        NeRF's ``det`` inverse-CDF quantiles, no σ noise): rgb [n, 3], depth [n], acc [n],
         ``negative_sections`` (always 0), ``evals_per_ray`` (nominal: Nc + Nc + Nf) and
         ``evals_per_ray_actual`` (mean over the rays; empty-interval rays count 0).
         ``n_sections``, ``dtype``, ``early_stop`` and ``stop_group`` are AutoInt's options and

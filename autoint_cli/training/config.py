@@ -62,7 +62,8 @@ class TrainConfig:
     val_every: int = 500  # steps between validation renders (integral mode); 0: never
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)
     keep_checkpoints: int = 3  # newest checkpoints kept
-    max_minutes: float = 0.0  # stop (and checkpoint) after this much training wall-clock; 0: off
+    max_minutes: float = 0.0  # stop (and checkpoint) after this much training time; 0: off
+    clock: str = "wall"  # what max_minutes counts: wall (elapsed) or cpu (this process's CPU time)
 
     def validate(self) -> None:
         for key in ("steps", "rays_per_step", "chunk"):
@@ -76,6 +77,8 @@ class TrainConfig:
             raise ConfigValueError("precision", "must be fp32 or bf16")
         if self.max_minutes < 0:
             raise ConfigValueError("max_minutes", "must be ≥ 0")
+        if self.clock not in ("wall", "cpu"):
+            raise ConfigValueError("clock", "must be wall or cpu")
 
 
 @dataclass

@@ -30,20 +30,24 @@ def make_rays(
 
     Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units across
     the field of view. NDC scenes (LLFF): NeRF's NDC rays, t ∈ [near, far] = [0, 1].
-    The orientation code is computed from the world-space direction and camera up. ``box``
+    The orientation code and ``viewdirs`` (NeRF's view input) come from the world-space
+    direction (before NDC), the code with the camera up. ``box``
     [2, 3] (non-NDC only): [near, far] is clipped to the box per ray, misses get near = far.
     """
     n = origins.shape[0]
     orientation = ray_orientation(directions, up.expand(n, 3))
+    viewdirs = directions / directions.norm(dim=-1, keepdim=True)  # world, before NDC
     if ndc:
         origins, directions = ndc_rays(H, W, focal, ndc_near, origins, directions)
     else:
-        directions = directions / directions.norm(dim=-1, keepdim=True)
+        directions = viewdirs
     near_t = torch.as_tensor(near, dtype=torch.float32).expand(n).contiguous()
     far_t = torch.as_tensor(far, dtype=torch.float32).expand(n).contiguous()
     if box is not None:
         near_t, far_t = ray_box(origins.float(), directions.float(), box, near_t, far_t)
-    return Rays(origins.float(), directions.float(), near_t, far_t, orientation.float())
+    return Rays(
+        origins.float(), directions.float(), near_t, far_t, orientation.float(), viewdirs.float()
+    )
 
 
 class SceneRaySource:

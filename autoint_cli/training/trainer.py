@@ -113,6 +113,7 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
+        self.cpu_seconds = 0.0  # this process's CPU time in `fit` (all its threads)
         ckpt = latest_checkpoint(run_dir)
         if ckpt is not None:
             self._restore(load_checkpoint(ckpt, map_location=device))
@@ -128,6 +129,7 @@ class Trainer:
             "config": to_dict(self.cfg),
             "history": self.history,
             "train_seconds": self.train_seconds,
+            "train_cpu_seconds": self.cpu_seconds,
         }
 
     def _restore(self, state: dict) -> None:
@@ -138,6 +140,7 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
         self.train_seconds = float(state.get("train_seconds", 0.0))
+        self.cpu_seconds = float(state.get("train_cpu_seconds", 0.0))
         self.step = state["step"]
 
     def save(self) -> None:
@@ -198,27 +201,34 @@ class Trainer:
         self.history.append(record)
         return record
 
+    @property
+    def spent_seconds(self) -> float:
+        """Training time over all resumes on the budget's clock (``train.clock``): wall-clock,
+        or CPU time, which on a shared machine does not count the time other processes took."""
+        return self.cpu_seconds if self.cfg.train.clock == "cpu" else self.train_seconds
+
     def out_of_time(self) -> bool:
-        """True once ``train.max_minutes`` of training wall-clock (over all resumes) is spent."""
+        """True once ``train.max_minutes`` of training time (``train.clock``) is spent."""
         limit = self.cfg.train.max_minutes
-        return bool(limit) and self.train_seconds >= 60.0 * limit
+        return bool(limit) and self.spent_seconds >= 60.0 * limit
 
     def fit(
         self,
         on_log: Callable[[StepLog], None] | None = None,
         on_val: Callable[[dict], None] | None = None,
     ) -> None:
-        """Train to ``train.steps``, or until ``train.max_minutes`` of wall-clock is spent (then
+        """Train to ``train.steps``, or until ``train.max_minutes`` of time is spent (then
         the run stops cleanly: final validation and checkpoint as at the last step). Checkpoints
         periodically and on Ctrl-C (then re-raises)."""
         tc = self.cfg.train
-        clock = time.perf_counter()
+        clock, cpu = time.perf_counter(), time.process_time()
 
         def tick() -> None:
-            nonlocal clock
-            now = time.perf_counter()
+            nonlocal clock, cpu
+            now, now_cpu = time.perf_counter(), time.process_time()
             self.train_seconds += now - clock
-            clock = now
+            self.cpu_seconds += now_cpu - cpu
+            clock, cpu = now, now_cpu
 
         try:
             while self.step < tc.steps and not self.out_of_time():
