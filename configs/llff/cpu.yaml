@@ -1,5 +1,5 @@
-# AutoInt and the NeRF baseline on any LLFF forward-facing scene at 1/16 of the photos
-# (fern: 252×189) in NDC, sized for a 2-core CPU (screened on fern, see README "Results (CPU)").
+# AutoInt and the NeRF baseline on any LLFF forward-facing scene at 1/24 of the photos
+# (fern: 168×126) in NDC, sized for a 2-core CPU (screened on fern, see README "Results (CPU)").
 # scripts/compare.py trains AutoInt N=8/16/32 (--set field.n_sections=N) and NeRF
 # (--set model=nerf, the `nerf:` section) each for the same budget (train.max_minutes of
 # train.clock); only data.path changes between scenes.
@@ -7,7 +7,7 @@ name: llff_cpu
 data:
   path: ../shared/data/nerf_llff_data/fern  # relative to the repository root
   format: llff
-  factor: 16  # from images/ or, as in the LLFF release, images_8/ ÷ 2
+  factor: 24  # 168×126 (from images/, or images_8/ ÷ 3); 32 does not divide 378 (fern's height)
   background: black
 field:
   n_sections: 32
@@ -34,8 +34,8 @@ train:
   steps: 1000000  # the time budget ends training
   max_minutes: 30
   clock: cpu  # the process's own CPU time: fair between methods on a shared machine
-  rays_per_step: 1024
-  chunk: 1024
+  rays_per_step: 512  # screened: 512 beat 1024 at equal CPU time (twice the steps)
+  chunk: 512
   lr: 3.0e-3
   lr_decay_gamma: 0.1
   lr_decay_steps: 20000
