@@ -134,6 +134,7 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
+        self.cpu_seconds = 0.0  # this process's CPU time in `fit` (all its threads)
         # Loaded onto the CPU: load_state_dict moves model and optimiser state to the model's
         # device; the RNG states stay CPU tensors.
         path, state, self.notes = load_latest(run_dir, map_location="cpu")
@@ -153,6 +154,7 @@ class Trainer:
             "history": self.history,
             "train_seconds": self.train_seconds,
             "stamps": stamps(self.device, self.cfg.train.seed),
+            "train_cpu_seconds": self.cpu_seconds,
         }
 
     def _restore(self, path, state: dict) -> None:
@@ -166,6 +168,7 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
         self.train_seconds = float(state.get("train_seconds", 0.0))
+        self.cpu_seconds = float(state.get("train_cpu_seconds", 0.0))
         self.step = state["step"]
 
     def save(self) -> None:
@@ -236,29 +239,36 @@ class Trainer:
             f"kept {kept.name if kept else 'no checkpoint'}; try a lower train.lr"
         )
 
+    @property
+    def spent_seconds(self) -> float:
+        """Training time over all resumes on the budget's clock (``train.clock``): wall-clock,
+        or CPU time, which on a shared machine does not count the time other processes took."""
+        return self.cpu_seconds if self.cfg.train.clock == "cpu" else self.train_seconds
+
     def out_of_time(self) -> bool:
-        """True once ``train.max_minutes`` of training wall-clock (over all resumes) is spent."""
+        """True once ``train.max_minutes`` of training time (``train.clock``) is spent."""
         limit = self.cfg.train.max_minutes
-        return bool(limit) and self.train_seconds >= 60.0 * limit
+        return bool(limit) and self.spent_seconds >= 60.0 * limit
 
     def fit(
         self,
         on_log: Callable[[StepLog], None] | None = None,
         on_val: Callable[[dict], None] | None = None,
     ) -> None:
-        """Train to ``train.steps``, or until ``train.max_minutes`` of wall-clock is spent (then
+        """Train to ``train.steps``, or until ``train.max_minutes`` of time is spent (then
         the run stops cleanly: final validation and checkpoint as at the last step). Checkpoints
         periodically. SIGINT/SIGTERM stop at the next step boundary with a checkpoint and raise
         `Interrupted` (resuming is then bit-identical to not stopping); a non-finite loss or
         non-finite weights at a checkpoint raise a `UserError` and save nothing."""
         tc = self.cfg.train
-        clock = time.perf_counter()
+        clock, cpu = time.perf_counter(), time.process_time()
 
         def tick() -> None:
-            nonlocal clock
-            now = time.perf_counter()
+            nonlocal clock, cpu
+            now, now_cpu = time.perf_counter(), time.process_time()
             self.train_seconds += now - clock
-            clock = now
+            self.cpu_seconds += now_cpu - cpu
+            clock, cpu = now, now_cpu
 
         with stop_requests() as stop:
             while self.step < tc.steps and not self.out_of_time() and not stop:
