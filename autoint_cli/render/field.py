@@ -47,6 +47,7 @@ class FieldConfig:
     sampler_width: int = 256  # hidden width of the sampling network
     sampler_layers: int = 6  # Linear layers of the sampling network
     min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
+    sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
 
     def validate(self) -> None:
@@ -56,6 +57,8 @@ class FieldConfig:
             raise ConfigValueError("samples_per_section", "must be ≥ 1")
         if not 0.0 <= self.min_section_width < 1.0:
             raise ConfigValueError("min_section_width", "must be in [0, 1)")
+        if self.sampler_lr_scale <= 0:
+            raise ConfigValueError("sampler_lr_scale", "must be > 0")
         if self.density_activation not in ("relu", "softplus"):
             raise ConfigValueError("density_activation", "must be relu or softplus")
         if self.activation not in ACTIVATIONS:
@@ -118,6 +121,17 @@ class RadianceField(nn.Module):
             if cfg.use_sampler
             else None
         )
+
+    def param_groups(self, lr: float) -> list[dict]:
+        """Optimiser parameter groups: the sampler gets ``lr · sampler_lr_scale`` (its posts
+        learn from a weak, noisy signal); one group when the scale is 1 (older checkpoints)."""
+        scale = self.cfg.sampler_lr_scale
+        if self.sampler is None or scale == 1.0:
+            return [{"params": list(self.parameters()), "lr": lr}]
+        sampler = list(self.sampler.parameters())
+        ids = {id(p) for p in sampler}
+        rest = [p for p in self.parameters() if id(p) not in ids]
+        return [{"params": rest, "lr": lr}, {"params": sampler, "lr": lr * scale}]
 
     # -- posts -------------------------------------------------------------------------------
     def posts(self, rays: Rays, n_sections: int | None = None) -> Tensor:

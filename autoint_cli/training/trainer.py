@@ -107,7 +107,9 @@ class Trainer:
         torch.manual_seed(cfg.train.seed)
         set_compiled_kernels(cfg.train.fused_kernels)
         self.model = build_field(cfg).to(device)
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
+        groups = getattr(self.model, "param_groups", None)  # per-module learning rates
+        params = groups(cfg.train.lr) if groups else self.model.parameters()
+        self.opt = torch.optim.Adam(params, lr=cfg.train.lr)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _lr_lambda(cfg))
         self.generator = torch.Generator().manual_seed(cfg.train.seed)
         self.step = 0
