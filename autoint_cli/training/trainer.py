@@ -126,7 +126,9 @@ class Trainer:
         set_compiled_kernels(cfg.train.fused_kernels)
         configure_matmul(device)
         self.model = build_field(cfg).to(device)
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr)
+        groups = getattr(self.model, "param_groups", None)  # per-module learning rates
+        params = groups(cfg.train.lr) if groups else self.model.parameters()
+        self.opt = torch.optim.Adam(params, lr=cfg.train.lr)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _lr_lambda(cfg))
         # fp16 gradients underflow without loss scaling; disabled it is the identity
         self.scaler = torch.amp.GradScaler(device.type, enabled=cfg.train.precision == "fp16")
