@@ -41,13 +41,13 @@ def test_demo_and_train_read_presets_by_name(written, tmp_path, monkeypatch, cap
     with pytest.raises(Trained):
         main(["demo", "--steps", "5", "--run-dir", str(run)])
     assert trained == [preset]
-    # `autoint train blender/lego_cpu` resolves the preset; `configs` lists it.
+    # `autoint train blender/cpu` resolves the preset; `configs` lists it.
     items = [f"data.path={written['root'] / 'blender'}", "data.factor=1", "train.steps=1"]
     items += ["train.max_minutes=0", "train.threads=1", "field.width=16", "field.layers=2"]
     overrides = [x for item in items for x in ("--set", item)]
-    assert main(["train", "blender/lego_cpu", "--run-dir", str(tmp_path / "t"), *overrides]) == 0
+    assert main(["train", "blender/cpu", "--run-dir", str(tmp_path / "t"), *overrides]) == 0
     cfg = load_config(RunConfig, tmp_path / "t" / "config.yaml")
-    assert (cfg.name, cfg.field.samples_per_section, cfg.train.lr) == ("lego_cpu", 1, 3e-3)
+    assert (cfg.name, cfg.field.samples_per_section, cfg.train.lr) == ("blender_cpu", 1, 3e-3)
     assert main(["train", "blender/leggo", "--run-dir", str(tmp_path / "u")]) == 2
     assert "did you mean blender/lego" in capsys.readouterr().err
     assert main(["configs"]) == 0

@@ -36,7 +36,7 @@ TINY = [
         "field.sampler_width=16",
         "nerf.width=16",
         "nerf.layers=2",
-        "nerf.skip=1",
+        "nerf.skip=0",
         "nerf.coarse_samples=8",
         "nerf.fine_samples=8",
     )
