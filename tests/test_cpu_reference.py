@@ -3,8 +3,10 @@ the on-device loss sums (one host sync per step) and the batcher move changed no
 
 The hashes are sha256 (first 16 hex digits) of the model weights after 4 training steps with
 fixed seeds, recorded on main at ff144aa (before the GPU-readiness change) with the CPU build of
-torch 2.13.0. Another torch version or CPU kernel set may legitimately change them: re-record
-then, from a commit known to be right.
+torch 2.13.0; the NeRF cases were re-recorded after the faithful-NeRF change of issue #16 (last
+δ = 1e10, NeRF's skip layout, world view directions), which changes NeRF's numbers by design.
+Another torch version or CPU kernel set may legitimately change them: re-record then, from a
+commit known to be right.
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ BOX = "data.aabb=[[-1,-1,-1],[1,1,1]]"
 CASES = {  # name: (scene, overrides, weights hash, last loss)
     "autoint": ("blender", [], "bafea4fbd337cc62", 0.05796082504093647),
     "autoint_aabb": ("blender", [BOX], "3f67a6d5fc30a029", 0.05939215235412121),
-    "nerf_aabb": ("blender", ["model=nerf", BOX], "e44bca2491481d52", 0.0578048974275589),
-    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "ffd245337dbb6cbd", 0.06340152584016323),
+    "nerf_aabb": ("blender", ["model=nerf", BOX], "495510e52e12584b", 0.2168429270386696),
+    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "59f10dab8565318b", 0.2527446374297142),
 }  # fmt: skip
 
 
