@@ -23,6 +23,7 @@ import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -147,6 +148,23 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     }
 
 
+def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
+    """`evaluate` of every run in a worker process each (its memory is returned when it ends),
+    ``args.parallel`` at a time."""
+
+    def work(name: str) -> dict:
+        print(f"evaluating {name} (every {args.every}th test view)", flush=True)
+        cmd = [sys.executable, __file__, "--worker", str(args.out / name)]
+        cmd += ["--every", str(args.every), "--threads", str(args.threads)]
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env(args.threads))
+        if done.returncode:
+            sys.exit(f"{name}: evaluation failed:\n{done.stderr[-2000:]}")
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    with ThreadPoolExecutor(max(args.parallel, 1)) as pool:
+        return dict(zip(runs, pool.map(work, runs), strict=True))
+
+
 def _cpu_minutes(run_dir: Path) -> float | None:
     """CPU time of the run's last training process (written by `train_all`), in minutes."""
     record = run_dir.parent / f"{run_dir.name}.cpu"
@@ -264,15 +282,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
         train_all(args, runs)
-    rows = {}
-    for name in runs:  # a process per run: its memory is returned before the next one
-        print(f"evaluating {name} (every {args.every}th test view)", flush=True)
-        cmd = [sys.executable, __file__, "--worker", str(args.out / name)]
-        cmd += ["--every", str(args.every), "--threads", str(args.threads)]
-        done = subprocess.run(cmd, capture_output=True, text=True, env=env(args.threads))
-        if done.returncode:
-            sys.exit(f"{name}: evaluation failed:\n{done.stderr[-2000:]}")
-        rows[name] = json.loads(done.stdout.strip().splitlines()[-1])
+    rows = evaluate_all(args, runs)
     sections = sorted(args.sections)
     setting = (
         f"{args.scene}, {args.steps} steps per run, test PSNR over every {args.every}th view "
