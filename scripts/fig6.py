@@ -235,7 +235,8 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
         ax.plot(paper["sections"], paper[key], "s--", color=color, alpha=0.5, ms=4,
                 label=f"{label} (paper, 800², days of GPU)")  # fmt: skip
     ax.set_xscale("log", base=2)
-    ax.set_xticks(sections, [str(n) for n in sections])
+    ticks = sorted(set(sections) | set(paper["sections"]))
+    ax.set_xticks(ticks, [str(n) for n in ticks])
     ax.set_xlabel("sections N")
     ax.set_ylabel("test PSNR (dB)")
     ax.set_title(title, fontsize=9)
