@@ -82,6 +82,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     _fsync_folder(path.parent)
 
 
+def write_npy(path: str | os.PathLike, array: np.ndarray) -> None:
+    """``array`` as a plain .npy file (no pickles: read it with ``allow_pickle=False``)."""
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(array), allow_pickle=False)
+    write_atomic(path, buf.getvalue())
+
+
 def _fsync_folder(folder: Path) -> None:
     """Make the rename itself durable (POSIX); some file systems refuse, which is harmless."""
     try:

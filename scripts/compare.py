@@ -136,21 +136,21 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
     import numpy as np
     import torch
 
-    from autoint_cli.training.evaluate import make_lpips, open_run, render_or_reuse, view_metrics
-    from autoint_cli.training.run import load_run
+    from autoint_cli.runs import open_run
+    from autoint_cli.training.evaluate import make_lpips, view_metrics
 
     if threads:
         torch.set_num_threads(threads)
     device = torch.device("cpu")
     run = open_run(run_dir, device)
-    cfg, n = run.cfg, run.cfg.field.n_sections if run.cfg.model == "autoint" else None
+    n = run.sections
     with torch.no_grad():
-        res = render_or_reuse(run, "test", every, cfg.field.n_sections, True, device)
+        res = run.render("test", every=every, reuse=True)
     lpips_model, lpips_text = make_lpips(lpips, device)
-    views = view_metrics(run, res, n, lpips_model)
-    state = load_run(str(run_dir))[1]
+    views = view_metrics(run.scene_name, run.method, res, n, lpips_model)
+    state = run.state
     return {
-        "method": "NeRF" if cfg.model == "nerf" else "AutoInt",
+        "method": run.spec.label,
         "N": n,
         "psnr": float(np.mean([v.psnr for v in views])),
         "ssim": float(np.mean([v.ssim for v in views])),
@@ -171,8 +171,8 @@ def time_frames(run_dirs: list[Path], rounds: int, threads: int) -> dict[str, li
     renders the methods starting from the r-th, so none always runs first or last."""
     import torch
 
-    from autoint_cli.training.evaluate import open_run
-    from autoint_cli.training.trainer import render_rays
+    from autoint_cli.render.model import render_rays
+    from autoint_cli.runs import open_run
 
     if threads:
         torch.set_num_threads(threads)
@@ -181,11 +181,9 @@ def time_frames(run_dirs: list[Path], rounds: int, threads: int) -> dict[str, li
     bgs = [r.source.background for r in runs]
 
     def frame(i: int) -> float:
-        rc = runs[i].cfg.render
+        run = runs[i]
         t0 = time.perf_counter()
-        with torch.no_grad():
-            render_rays(runs[i].model, rays[i], bgs[i], rc.chunk, None, None, rc.early_stop,
-                        rc.stop_group)  # fmt: skip
+        render_rays(run.model, rays[i], bgs[i], run.cfg.render.chunk, run.options())
         return 1e3 * (time.perf_counter() - t0)
 
     for i in range(len(runs)):  # warm-up: one chunk each

@@ -121,18 +121,17 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     import torch
 
     from autoint_cli.metrics import psnr
-    from autoint_cli.training.evaluate import open_run, render_or_reuse
-    from autoint_cli.training.run import load_run
+    from autoint_cli.runs import open_run
 
     if threads:
         torch.set_num_threads(threads)
     device = torch.device("cpu")
     run = open_run(run_dir, device)
-    _, state = load_run(str(run_dir))
+    state = run.state
     n, sampler = run.cfg.field.n_sections, run.cfg.field.use_sampler
 
     def mean_psnr(with_sampler: bool) -> float:
-        res = render_or_reuse(run, "test", every, n, with_sampler, device)
+        res = run.render("test", every=every, sampler=with_sampler, reuse=True)
         return float(np.mean([psnr(np.clip(p, 0, 1), g) for p, g in zip(res.rgb, res.gt)]))
 
     return {

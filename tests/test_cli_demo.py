@@ -32,8 +32,9 @@ def test_demo_and_train_read_presets_by_name(written, tmp_path, monkeypatch, cap
 
     trained = []
 
-    def stop(cfg, *args):
-        trained.append(cfg)  # the config is what this test checks; test_demo_… trains it
+    def stop(run, console, config, overrides, *args):
+        # the config is what this test checks; test_demo_… trains it
+        trained.append(load_config(RunConfig, config, overrides))
         raise Trained  # (a run that fails before its first checkpoint leaves no folder)
 
     monkeypatch.setattr(demo, "train_with_progress", stop)

@@ -21,10 +21,12 @@ from autoint_cli.config import load_config
 from autoint_cli.data.builtin import look_at
 from autoint_cli.data.procedural import ProceduralScene
 from autoint_cli.metrics import psnr_from_mse as psnr
+from autoint_cli.render.model import RenderOptions, render_rays
 from autoint_cli.render.nerf import Nerf, NerfConfig
+from autoint_cli.render.registry import model_spec
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
-from autoint_cli.training.trainer import Trainer, render_rays
+from autoint_cli.training.trainer import Trainer
 from autoint_cli.training.views import render_split
 
 TOY = [
@@ -80,10 +82,16 @@ def test_evaluations_per_ray_order_autoint_8_32_then_nerf(trained, tmp_path):
         s = res.stats
         mse = np.mean([np.mean((a - b) ** 2) for a, b in zip(res.rgb, res.gt, strict=True)])
         rows[name] = (s["evals_per_ray"], s["evals_per_ray_actual"], psnr(mse))
-        wide = render_rays(model, source.pose_rays(WIDE), source.background, 4096, None, None, 1e-4)
+        wide = render_rays(
+            model,
+            source.pose_rays(WIDE),
+            source.background,
+            4096,
+            model_spec(cfg.model).options(cfg),
+        )
         print(
             f"{name:13s} nominal {rows[name][0]:4d} actual {rows[name][1]:7.2f} "
-            f"(wide view {wide['evals_per_ray_actual']:7.2f}) PSNR {rows[name][2]:.2f}"
+            f"(wide view {wide.evals_per_ray_actual:7.2f}) PSNR {rows[name][2]:.2f}"
         )
     nominal = [rows[n][0] for n in METHODS]
     actual = [rows[n][1] for n in METHODS]
@@ -110,14 +118,14 @@ def test_early_termination_error_is_below_the_threshold(trained, eps):
     opaque = type(model)(model.cfg).eval()
     opaque.load_state_dict(model.state_dict())
     for field in (model, _opaque(opaque)):
-        full = render_rays(field, rays, bg, 4096, early_stop=0.0)
-        stop = render_rays(field, rays, bg, 4096, early_stop=eps, stop_group=8)
-        delta = (full["rgb"] - stop["rgb"]).abs().max().item()
+        full = render_rays(field, rays, bg, 4096)
+        stop = render_rays(field, rays, bg, 4096, RenderOptions(early_stop=eps, stop_group=8))
+        delta = (full.rgb - stop.rgb).abs().max().item()
         assert delta <= eps + 1e-6  # the bound derived in the module docstring
-        assert full["evals_per_ray_actual"] == full["evals_per_ray"] == 67
-        assert stop["evals_per_ray_actual"] <= 67
-    print(f"eps {eps:g}: max |Δrgb| {delta:.2e}, evals/ray 67 → {stop['evals_per_ray_actual']:.1f}")
-    assert stop["evals_per_ray_actual"] < 0.8 * 67  # the opaque field stops most rays early
+        assert full.evals_per_ray_actual == full.evals_per_ray == 67
+        assert stop.evals_per_ray_actual <= 67
+    print(f"eps {eps:g}: max |Δrgb| {delta:.2e}, evals/ray 67 → {stop.evals_per_ray_actual:.1f}")
+    assert stop.evals_per_ray_actual < 0.8 * 67  # the opaque field stops most rays early
 
 
 class SceneFields(nn.Module):
@@ -148,24 +156,24 @@ def test_box_clipping_keeps_the_image_of_a_field_empty_outside_the_box(written):
         )
     (full, full_wide, gt), (clip, clip_wide, _) = renders["null"], renders["scene"]
     for a, b in ((full, clip), (full_wide, clip_wide)):
-        delta = (a["rgb"] - b["rgb"]).abs()
+        delta = (a.rgb - b.rgb).abs()
         assert delta.max() < 1e-2 and delta.mean() < 1e-3
-    err_full, err_clip = ((r["rgb"] - gt).abs().mean().item() for r in (full, clip))
+    err_full, err_clip = ((r.rgb - gt).abs().mean().item() for r in (full, clip))
     assert err_clip <= err_full + 1e-4
     # every test-view ray hits the ±1.3 box; from the wide view many miss: background, 0 evals
-    assert clip["evals_per_ray_actual"] == full["evals_per_ray_actual"] == 256
-    assert clip_wide["evals_per_ray_actual"] < 0.8 * 256
+    assert clip.evals_per_ray_actual == full.evals_per_ray_actual == 256
+    assert clip_wide.evals_per_ray_actual < 0.8 * 256
     print(
-        f"box: test view max |Δrgb| {(full['rgb'] - clip['rgb']).abs().max():.1e}, wide view "
-        f"evals/ray 256 → {clip_wide['evals_per_ray_actual']:.1f}"
+        f"box: test view max |Δrgb| {(full.rgb - clip.rgb).abs().max():.1e}, wide view "
+        f"evals/ray 256 → {clip_wide.evals_per_ray_actual:.1f}"
     )
 
 
 def test_box_clipping_saves_autoint_evaluations_on_misses(trained):
     cfg, source, model = trained["AutoInt N=8"]
     rays = source.pose_rays(WIDE)
-    out = render_rays(model, rays, source.background, 4096, early_stop=0.0)
+    out = render_rays(model, rays, source.background, 4096)
     miss = rays.far <= rays.near
     assert 0.2 < miss.float().mean() < 0.9
-    assert torch.equal(out["rgb"][miss], source.background.expand(int(miss.sum()), 3))
-    assert out["evals_per_ray_actual"] == pytest.approx(19 * (1 - miss.float().mean().item()))
+    assert torch.equal(out.rgb[miss], source.background.expand(int(miss.sum()), 3))
+    assert out.evals_per_ray_actual == pytest.approx(19 * (1 - miss.float().mean().item()))

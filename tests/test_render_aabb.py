@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from autoint_cli.render.aabb import ray_box, render_hits
-from autoint_cli.render.field import Rays
+from autoint_cli.render.rays import Rays
 
 BOX = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
 

@@ -3,17 +3,19 @@
 directions, inverse-CDF sampling, evaluation counts, training through the real Trainer (coarse +
 fine loss), rendering through render_split, config errors."""
 
+from types import SimpleNamespace
+
 import pytest
 import torch
 
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
-from autoint_cli.render.field import Rays
 from autoint_cli.render.nerf import Nerf, NerfConfig, coarse_samples, sample_pdf
+from autoint_cli.render.rays import Rays
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
-from autoint_cli.training.sources import make_rays as world_rays
-from autoint_cli.training.trainer import Trainer, build_field
+from autoint_cli.training.sources import SceneRaySource
+from autoint_cli.training.trainer import Trainer, build_model
 from autoint_cli.training.views import render_split
 
 SMALL = dict(width=16, layers=4, skip=1, position_bands=3, direction_bands=1)
@@ -168,7 +170,7 @@ def test_one_render_matches_a_hand_written_nerf():
     z_samples = nerf_sample_pdf(0.5 * (z[..., 1:] + z[..., :-1]), weights[..., 1:-1], 24)
     rgb, _ = run(model.fine, torch.sort(torch.cat([z, z_samples], -1), -1).values)
     assert (rgb - 1).abs().mean() > 0.05 and (rgb - rgb.mean(0)).abs().max() > 0.01  # not trivial
-    torch.testing.assert_close(out["rgb"], rgb, rtol=0, atol=1e-8)
+    torch.testing.assert_close(out.rgb, rgb, rtol=0, atol=1e-8)
 
 
 def test_coarse_samples_are_nerfs_linspace_and_perturbation():
@@ -190,22 +192,29 @@ def test_sigma_noise_only_in_training():
     clean.load_state_dict(noisy.state_dict())
 
     def train(m):
-        return m.render_train(rays, torch.ones(3), torch.Generator().manual_seed(0))["rgb"]
+        return m.render_train(rays, torch.ones(3), torch.Generator().manual_seed(0)).rgb
 
     assert (train(noisy) - train(clean)).abs().max() > 1e-3
     torch.testing.assert_close(train(noisy), train(noisy))  # reproducible from the generator
-    torch.testing.assert_close(noisy.render(rays)["rgb"], clean.render(rays)["rgb"])
+    torch.testing.assert_close(noisy.render(rays).rgb, clean.render(rays).rgb)
+
+
+def world_rays(o, d, up, near, far, ndc: bool):
+    """`SceneRaySource.field_rays` for a 40×60 camera of focal 50 (NDC near plane 1)."""
+    scene = SimpleNamespace(ndc=ndc, height=40, width=60, ndc_near=1.0)
+    source = SimpleNamespace(scene=scene, focal=50.0, box=None)
+    return SceneRaySource.field_rays(source, o, d, up, near, far)
 
 
 def test_ndc_rays_carry_the_unit_world_direction():
     o = torch.tensor([[0.1, -0.2, 0.0], [0.3, 0.1, 0.2]])
     d = torch.tensor([[0.2, 0.1, -1.0], [-0.3, 0.2, -1.0]])
-    rays = world_rays(o, d, torch.tensor([0.0, 1, 0]), 0.0, 1.0, True, 40, 60, 50.0, 1.0)
+    rays = world_rays(o, d, torch.tensor([0.0, 1, 0]), 0.0, 1.0, True)
     torch.testing.assert_close(rays.viewdirs, torch.nn.functional.normalize(d, dim=-1))
     assert (
         rays.view_directions() - torch.nn.functional.normalize(rays.directions, dim=-1)
     ).abs().max() > 0.1
-    world = world_rays(o, d, torch.tensor([0.0, 1, 0]), 2.0, 6.0, False, 40, 60, 50.0, 1.0)
+    world = world_rays(o, d, torch.tensor([0.0, 1, 0]), 2.0, 6.0, False)
     torch.testing.assert_close(world.view_directions(), world.directions)
     assert (
         rays[1:].viewdirs.shape == (1, 3) and Rays(o, d, o[:, 0], o[:, 0], o)[1:].viewdirs is None
@@ -215,13 +224,13 @@ def test_ndc_rays_carry_the_unit_world_direction():
 def test_render_outputs_and_evaluation_counts():
     model = Nerf(NerfConfig(**SMALL))
     out = model.render(make_rays(10), torch.ones(3))
-    assert out["rgb"].shape == (10, 3) and out["depth"].shape == (10,)
-    assert out["acc"].shape == (10,) and out["negative_sections"].item() == 0
-    assert out["evals_per_ray"].item() == 256  # coarse net on 64, fine net on 64 + 128
-    assert out["evals_per_ray_actual"].item() == 256
-    assert ((out["depth"] >= 2) | (out["acc"] < 1e-6)).all() and (out["depth"] <= 4).all()
+    assert out.rgb.shape == (10, 3) and out.depth.shape == (10,)
+    assert out.acc.shape == (10,) and out.negative_sections.item() == 0
+    assert out.evals_per_ray == 256  # coarse net on 64, fine net on 64 + 128
+    assert out.evals_per_ray_actual.item() == 256
+    assert ((out.depth >= 2) | (out.acc < 1e-6)).all() and (out.depth <= 4).all()
     coarse_only = Nerf(NerfConfig(**{**SMALL, "fine_samples": 0}))
-    assert coarse_only.render(make_rays(3))["evals_per_ray"].item() == 64
+    assert coarse_only.render(make_rays(3)).evals_per_ray == 64
 
 
 def test_empty_rays_cost_nothing_and_render_the_background():
@@ -229,15 +238,15 @@ def test_empty_rays_cost_nothing_and_render_the_background():
     rays = make_rays(8)
     rays.far[:4] = rays.near[:4]  # e.g. outside the scene's box
     out = model.render(rays, torch.tensor([0.2, 0.4, 0.6]))
-    assert out["rgb"][:4].tolist() == [pytest.approx([0.2, 0.4, 0.6])] * 4
-    assert out["evals_per_ray_actual"].item() == 128
+    assert out.rgb[:4].tolist() == [pytest.approx([0.2, 0.4, 0.6])] * 4
+    assert out.evals_per_ray_actual.item() == 128
 
 
 def test_training_includes_the_coarse_loss():
     model = Nerf(NerfConfig(**SMALL))
     out = model.render_train(make_rays(6), torch.ones(3), torch.Generator().manual_seed(0))
-    assert out["rgb"].shape == out["rgb_coarse"].shape == (6, 3)
-    out["rgb_coarse"].sum().backward()
+    assert out.rgb.shape == out.colors["rgb_coarse"].shape == (6, 3)
+    out.colors["rgb_coarse"].sum().backward()
     assert model.coarse.trunk[0].weight.grad.abs().sum() > 0
     assert model.fine.trunk[0].weight.grad is None  # the fine samples are detached
 
@@ -249,7 +258,7 @@ def scene_dir(written):
 
 def test_nerf_trains_and_renders_through_the_pipeline(scene_dir, tmp_path):
     cfg = load_config(RunConfig, None, [f"data.path={scene_dir}", *TINY, "train.steps=40"])
-    assert isinstance(build_field(cfg), Nerf)
+    assert isinstance(build_model(cfg), Nerf)
     source = scene_source(cfg)
     trainer = Trainer(cfg, tmp_path, source, torch.device("cpu"))
     first = trainer.train_step()

@@ -9,8 +9,7 @@ from rich.table import Table
 
 from ..metrics import psnr, ssim
 from ..presets import resolve_config
-from ..training.run import training_run
-from ..training.views import build_model, render_split
+from ..runs import open_run
 from .train import train_with_progress
 
 #: The preset the demo trains (sized for a 2-core CPU: ~3 minutes reach ~28 dB).
@@ -29,15 +28,9 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = ["name=demo"] + ([f"train.steps={args.steps}"] if args.steps else [])
     overrides += [f"device={args.device}"] if args.device else []
-    with training_run(resolve_config(PRESET), overrides, args.run_dir) as (cfg, folder, resuming):
-        trainer = train_with_progress(cfg, folder, resuming, console)
-    model = build_model(cfg, {"model": trainer.model.state_dict()}, trainer.device)
-    test = render_split(
-        model, cfg, trainer.source, "test", folder / "renders" / "test", trainer.device
-    )
-    path = render_split(
-        model, cfg, trainer.source, "path", folder / "renders" / "path", trainer.device
-    )
+    run_ = open_run(args.run_dir)
+    train_with_progress(run_, console, resolve_config(PRESET), overrides)
+    test, path = run_.render("test"), run_.render("path")
     scores = [(psnr(p, g), ssim(p, g)) for p, g in zip(test.rgb, test.gt, strict=True)]
     s = test.stats
     table = Table(

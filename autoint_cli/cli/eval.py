@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 from rich.console import Console
 
 from ..device import pick_device
@@ -24,19 +23,10 @@ from ..evaluation import (
     write_speed_csv,
 )
 from ..fileio import write_text
+from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
-from ..training.evaluate import (
-    make_lpips,
-    open_run,
-    protocol_for,
-    render_or_reuse,
-    speed_point,
-    variants,
-    view_metrics,
-)
+from ..training.evaluate import make_lpips, protocol_for, variants
 from .render import MAX_SECTIONS, check_out, check_range
-
-SPEED_SECTIONS = "2,4,8,16,32,64"
 
 
 def _ints(text: str) -> list[int]:
@@ -54,7 +44,8 @@ def register(sub) -> None:
     p.add_argument("runs", nargs="+", help="run folders (made by autoint train)")
     p.add_argument(
         "--sections",
-        help=f"N to evaluate, e.g. 8,16,32 (default: each run's N; with --speed: {SPEED_SECTIONS})",
+        help="N to evaluate, e.g. 8,16,32 (default: each run's N; with --speed: "
+        f"{','.join(map(str, SPEED_SECTIONS))})",
     )
     p.add_argument("--split", default="test", choices=("test", "val", "train"))
     p.add_argument("--every", type=int, default=1, help="evaluate every k-th view")
@@ -70,7 +61,11 @@ def register(sub) -> None:
         action="store_true",
         help="sweep N with and without the sampling network (Figure 6)",
     )
-    p.add_argument("--no-reuse", action="store_true", help="always render anew")
+    p.add_argument(
+        "--no-reuse",
+        action="store_true",
+        help="always render anew (reused renders give the same metrics: their float colours)",
+    )
     p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
     p.add_argument("--device", help="auto, cpu, cuda, mps")
     p.set_defaults(func=run)
@@ -80,8 +75,7 @@ def run(args) -> int:
     console = Console(stderr=True)
     check_range("--every", args.every, 1)
     check_out(args.out)
-    if args.sections:
-        _ints(args.sections)  # before any run is opened
+    sections = _ints(args.sections) if args.sections else None  # before any run is opened
     device = pick_device(args.device or "auto")
     out = (
         Path(args.out)
@@ -92,39 +86,26 @@ def run(args) -> int:
     views, points, protocol = [], [], None
     for folder, variant in zip(args.runs, variants(args.runs), strict=True):
         r = open_run(folder, device, variant)
-        trained_n = r.cfg.field.n_sections
-        sections = (
-            _ints(args.sections)
-            if args.sections
-            else (_ints(SPEED_SECTIONS) if args.speed else [trained_n])
-        )
-        uses_sampler = r.cfg.model != "nerf" and r.cfg.field.use_sampler
-        if r.cfg.model == "nerf":
-            settings = [(trained_n, True)]  # NeRF has no sections to sweep
-        elif not uses_sampler:
-            settings = [(n, False) for n in sections]
-        else:
-            settings = [(n, True) for n in sections if n == trained_n]
-            settings += [(n, False) for n in sections if n != trained_n or args.speed]
-        for n, sampler in settings:
-            res = render_or_reuse(
-                r, args.split, args.every, n, sampler, device, reuse=not args.no_reuse
-            )
-            vm = view_metrics(r, res, None if r.cfg.model == "nerf" else n, lpips_model)
+        for e in r.evaluate(
+            args.split, sections, args.speed, args.every, lpips_model, not args.no_reuse
+        ):
             # Tables: each run as trained (its N, its sampler); a single run's other N too.
-            as_trained = n == trained_n and sampler == uses_sampler
-            if r.cfg.model == "nerf" or as_trained or (len(args.runs) == 1 and n != trained_n):
-                views += vm
-            points.append(speed_point(r, res, n, sampler, float(np.mean([v.psnr for v in vm]))))
+            if e.as_trained or (len(args.runs) == 1 and e.n_sections != r.sections):
+                views += e.views
+            points.append(e.speed)
             setting = (
-                "NeRF" if r.cfg.model == "nerf" else f"N={n} sampler {'on' if sampler else 'off'}"
+                r.spec.label
+                if e.n_sections is None
+                else f"N={e.n_sections} sampler {'on' if e.sampler else 'off'}"
             )
             console.print(
                 f"{folder}: {setting}: PSNR "
-                f"{points[-1].psnr:.2f} dB, {points[-1].ms_per_frame:.1f} ms/frame, "
-                f"{points[-1].evals_per_ray:g} evaluations/ray"
+                f"{e.speed.psnr:.2f} dB, {e.speed.ms_per_frame:.1f} ms/frame, "
+                f"{e.speed.evals_per_ray:g} evaluations/ray"
             )
-        protocol = protocol or protocol_for(r, args.split, len(res.views), lpips_text)
+        protocol = protocol or protocol_for(
+            r.source.scene, args.split, len(e.result.views), lpips_text
+        )
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
     scenes = aggregate(views, lpips_text if lpips_model is None else "")
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None

@@ -6,11 +6,9 @@ from pathlib import Path
 
 from rich.console import Console
 
-from ..device import pick_device
 from ..errors import UserError
-from ..training.run import load_run, scene_source
-from ..training.views import SPLITS, build_model, render_split
-from .train import model_summary
+from ..runs import open_run
+from ..training.views import SPLITS
 
 
 def register(sub) -> None:
@@ -24,7 +22,9 @@ def register(sub) -> None:
     )
     p.add_argument("--every", type=int, default=1, help="render every k-th view")
     p.add_argument("--limit", type=int, help="render at most this many views")
-    p.add_argument("--out", help="output folder (default: RUN/renders/<split>[-N<k>])")
+    p.add_argument(
+        "--out", help="output folder (default: RUN/renders/<split>, <split>-N<k> for another N)"
+    )
     p.add_argument("--device", help="auto, cpu, cuda, mps (default: the run's)")
     p.set_defaults(func=run)
 
@@ -50,31 +50,15 @@ def run(args) -> int:
     check_range("--every", args.every, 1)
     check_range("--limit", args.limit, 1)
     check_out(args.out)
-    cfg, state = load_run(args.run)
-    device = pick_device(args.device or cfg.device)
-    model = build_model(cfg, state, device)
-    source = scene_source(cfg)
-    name = args.split + (f"-N{args.sections}" if args.sections else "")
-    out = Path(args.out) if args.out else Path(args.run) / "renders" / name
-    res = render_split(
-        model,
-        cfg,
-        source,
-        args.split,
-        out,
-        device,
-        args.every,
-        args.sections,
-        args.limit,
-        step=state["step"],
-    )
+    run_ = open_run(args.run, args.device)
+    res = run_.render(args.split, args.sections, every=args.every, limit=args.limit, out=args.out)
     s = res.stats
     console.print(
         f"rendered {s['views']} {args.split} view(s) at {s['width']}×{s['height']} "
-        f"(step {state['step']}, {model_summary(cfg, args.sections)}, "
+        f"(step {run_.step}, {run_.spec.describe(run_.cfg, args.sections)}, "
         f"{s['evals_per_ray']} network evaluations/ray nominal, "
         f"{s['evals_per_ray_actual']:.1f} actual) in {s['ms_per_frame_mean']:.1f} ± "
-        f"{s['ms_per_frame_std']:.1f} ms/frame on {device} → {out}"
+        f"{s['ms_per_frame_std']:.1f} ms/frame on {run_.device} → {res.folder}"
     )
     if not s["depth_exr"]:
         console.print("note: depth EXRs skipped (OpenImageIO is not installed)")

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-import torch
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..config import describe_fields
-from ..device import keep_freed_memory, pick_device
 from ..presets import resolve_config
+from ..render.registry import model_spec
+from ..runs import Run, open_run
 from ..training.config import RunConfig
-from ..training.logs import TrainLog
-from ..training.run import RESUMABLE_KEYS, note, scene_source, training_run
+from ..training.run import RESUMABLE_KEYS
 from ..training.trainer import Interrupted, Trainer
 
 
@@ -58,83 +57,72 @@ def register(sub) -> None:
 def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
-    with training_run(resolve_config(args.config), overrides, args.run_dir, args.restart) as run_:
-        train_with_progress(*run_, console)
+    run_ = open_run(args.run_dir)
+    train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
     return 0
 
 
-def model_summary(cfg, n_sections: int | None = None) -> str:
-    """One phrase naming the model: 'AutoInt N=16' or 'NeRF 64+128 samples'."""
-    if cfg.model == "nerf":
-        return f"NeRF {cfg.nerf.coarse_samples}+{cfg.nerf.fine_samples} samples"
-    return f"AutoInt N={n_sections or cfg.field.n_sections}"
-
-
-def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Trainer:
-    """Train the run in ``folder`` to ``cfg.train.steps`` with a progress bar (or plain log
-    lines when not on a terminal), logging to ``log.csv`` (+ TensorBoard) and plotting
-    ``loss.png``. SIGINT/SIGTERM save the step boundary and re-raise `Interrupted`."""
-    device = pick_device(cfg.device)
-    if cfg.train.threads:
-        torch.set_num_threads(cfg.train.threads)
-    if device.type == "cpu":
-        keep_freed_memory()  # reuse activation buffers instead of page-faulting them anew
-    source = scene_source(cfg)
-    trainer = Trainer(cfg, folder, source, device)
-    for text in trainer.notes:
-        note(text)
-    scene = source.scene
-    train_log = TrainLog(folder, trainer.step)
-    console.print(
-        f"[bold]{'resuming' if resuming else 'training'}[/] {folder} at step "
-        f"{trainer.step}/{cfg.train.steps} on {device}: {scene.format} scene "
-        f"{scene.source} ({len(scene.splits['train'])} training views, "
-        f"{scene.width}×{scene.height}), {model_summary(cfg)}"
-    )
-    with Progress(
+def train_with_progress(
+    run_: Run, console: Console, config=None, overrides=(), restart: bool = False
+) -> Trainer:
+    """`Run.train` with a progress bar (or plain log lines when not on a terminal)."""
+    bar = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TextColumn("{task.fields[info]}"),
         TimeRemainingColumn(),
         console=console,
-    ) as bar:
-        task = bar.add_task("train", total=cfg.train.steps, completed=trainer.step, info="")
+    )
+    task, steps, started = None, 0, []
 
-        def on_log(log):
-            info = (
-                f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}  "
-                f"{log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}"
-            )
-            train_log.step(log, trainer.train_seconds)
-            bar.update(task, completed=log.step, info=info)
-            if not console.is_terminal:  # logs and batch jobs get plain lines
-                bar.console.print(f"step {log.step}/{cfg.train.steps}: {info}")
+    def on_start(trainer: Trainer, resuming: bool) -> None:
+        nonlocal task, steps
+        started.append(trainer)
+        cfg, scene = trainer.cfg, trainer.source.scene
+        steps = cfg.train.steps
+        console.print(
+            f"[bold]{'resuming' if resuming else 'training'}[/] {trainer.run_dir} at step "
+            f"{trainer.step}/{steps} on {trainer.device}: {scene.format} scene "
+            f"{scene.source} ({len(scene.splits['train'])} training views, "
+            f"{scene.width}×{scene.height}), {model_spec(cfg.model).describe(cfg)}"
+        )
+        bar.start()
+        task = bar.add_task("train", total=steps, completed=trainer.step, info="")
 
-        def on_val(rec):
-            train_log.validation(rec)
-            bar.console.print(
-                f"step {rec['step']}: validation PSNR (integral renderer) "
-                f"{rec['val_psnr']:.2f} dB on {rec['val_views']} view(s)"
-            )
+    def on_log(log) -> None:
+        info = (
+            f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}  "
+            f"{log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}"
+        )
+        bar.update(task, completed=log.step, info=info)
+        if not console.is_terminal:  # logs and batch jobs get plain lines
+            bar.console.print(f"step {log.step}/{steps}: {info}")
 
-        try:
-            trainer.fit(on_log, on_val)
-        except Interrupted as stop:
-            bar.stop()
-            console.print(
-                f"{stop}: saved checkpoint at step {trainer.step} in {folder}; run the same "
-                "command to resume"
-            )
-            raise
-        finally:
-            train_log.close()
+    def on_val(rec) -> None:
+        bar.console.print(
+            f"step {rec['step']}: validation PSNR (integral renderer) "
+            f"{rec['val_psnr']:.2f} dB on {rec['val_views']} view(s)"
+        )
+
+    try:
+        trainer = run_.train(config, overrides, restart, on_start, on_log, on_val)
+    except Interrupted as stop:
+        bar.stop()
+        console.print(
+            f"{stop}: saved checkpoint at step {started[0].step} in {run_.folder}; run the same "
+            "command to resume"
+        )
+        raise
+    finally:
+        bar.stop()
+    cfg = trainer.cfg
     if trainer.step < cfg.train.steps and trainer.out_of_time():
         console.print(
-            f"stopped {folder} at step {trainer.step}: train.max_minutes="
+            f"stopped {trainer.run_dir} at step {trainer.step}: train.max_minutes="
             f"{cfg.train.max_minutes:g} spent ({trainer.spent_seconds:.0f} s, "
             f"{cfg.train.clock} clock)"
         )
     else:
-        console.print(f"trained {folder} to step {trainer.step}")
+        console.print(f"trained {trainer.run_dir} to step {trainer.step}")
     return trainer

@@ -28,6 +28,8 @@ from ..engine import (
 )
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
+from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .rays import Rays
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 
 IN_FEATURES = 13  # t, o, d, ω
@@ -86,40 +88,6 @@ def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
     return IntegralNetwork(body, IN_FEATURES)
 
 
-@dataclass
-class Rays:
-    """A batch of rays. ``directions`` need not be unit length: t is measured in units of |d|
-    (unit directions for Blender/DeepVoxels, NDC directions for LLFF)."""
-
-    origins: Tensor  # [n_rays, 3]
-    directions: Tensor  # [n_rays, 3]
-    near: Tensor  # [n_rays]
-    far: Tensor  # [n_rays]
-    orientation: Tensor  # [n_rays, 6] ray-orientation code (zeros when unused)
-    viewdirs: Tensor | None = None  # [n_rays, 3] unit world direction (pre-NDC); None: d/‖d‖
-
-    def __len__(self) -> int:
-        return self.origins.shape[0]
-
-    def _map(self, fn) -> Rays:
-        values = (getattr(self, f) for f in self.__dataclass_fields__)
-        return Rays(*(None if v is None else fn(v) for v in values))
-
-    def __getitem__(self, idx) -> Rays:
-        return self._map(lambda v: v[idx])
-
-    def to(self, device) -> Rays:
-        """Every tensor ``.to(device)`` (a dtype works too)."""
-        return self._map(lambda v: v.to(device))
-
-    def view_directions(self) -> Tensor:
-        """Unit world-space directions [n_rays, 3] (NeRF's ``viewdirs``): ``viewdirs`` when
-        set (NDC rays), else the normalised ``directions``."""
-        if self.viewdirs is not None:
-            return self.viewdirs
-        return nn.functional.normalize(self.directions, dim=-1)
-
-
 class RadianceField(nn.Module):
     """σ and colour integral networks plus an optional sampling network."""
 
@@ -154,9 +122,10 @@ class RadianceField(nn.Module):
         return [{"params": rest, "lr": lr}, {"params": sampler, "lr": lr * scale}]
 
     # -- posts -------------------------------------------------------------------------------
-    def posts(self, rays: Rays, n_sections: int | None = None) -> Tensor:
-        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N for uniform posts."""
-        if self.sampler is not None and n_sections in (None, self.cfg.n_sections):
+    def posts(self, rays: Rays, n_sections: int | None = None, use_sampler: bool = True) -> Tensor:
+        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N for uniform posts, and
+        ``use_sampler=False`` takes uniform posts at the trained N too."""
+        if self._uses_sampler(n_sections, use_sampler):
             return self.sampler(rays.origins, rays.directions, rays.near, rays.far)
         return uniform_posts(rays.near, rays.far, n_sections or self.cfg.n_sections)
 
@@ -177,11 +146,46 @@ class RadianceField(nn.Module):
             return torch.relu(sigma)
         return nn.functional.softplus(sigma)
 
-    # -- the model protocol of the trainer and renderer --------------------------------------
-    def render_train(self, rays: Rays, background, generator: torch.Generator | None = None):
-        """Training render (grad mode); rays with an empty interval (near ≥ far, e.g. outside
-        the scene's box) render the background with no network call."""
-        return render_hits(self.render_grad, rays, background, generator)
+    # -- the model contract (render/model.py) ------------------------------------------------
+    def render_train(
+        self, rays: Rays, background, generator: torch.Generator | None = None
+    ) -> TrainOutput:
+        """Training render (grad mode): ``rgb`` enters the loss, ``extras["posts"]``; rays with
+        an empty interval (near ≥ far, e.g. outside the scene's box) render the background
+        with no network call."""
+        return train_output(render_hits(self.render_grad, rays, background, generator))
+
+    forward = render_train  # DDP calls forward
+
+    def render(
+        self,
+        rays: Rays,
+        background=None,
+        options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+    ) -> RenderOutput:
+        """Evaluation render: integral mode (`render_integral`) with ``options``."""
+        o = options
+        out = self.render_integral(
+            rays, background, o.n_sections, o.dtype, o.early_stop, o.stop_group, o.use_sampler
+        )
+        return RenderOutput(
+            out["rgb"],
+            out["depth"],
+            out["acc"],
+            out["negative_sections"],
+            int(out["evals_per_ray"]),
+            out["evals_per_ray_actual"],
+            o.n_sections or self.cfg.n_sections,
+            self._uses_sampler(o.n_sections, o.use_sampler),
+        )
+
+    def flops_per_ray(self, options: RenderOptions) -> float:
+        """Matmul FLOPs per ray of `render` with ``options``: every integral network at the
+        N+1 posts, plus the sampling network once when it places the posts."""
+        n = options.n_sections or self.cfg.n_sections
+        total = (n + 1) * sum(linear_flops(net) for net in self.nets)
+        uses = self._uses_sampler(options.n_sections, options.use_sampler)
+        return float(total + (linear_flops(self.sampler) if uses else 0))
 
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
@@ -220,6 +224,7 @@ class RadianceField(nn.Module):
         dtype: torch.dtype | None = None,
         early_stop: float = 0.0,
         stop_group: int = STOP_GROUP,
+        use_sampler: bool = True,
     ) -> dict[str, Tensor]:
         """Render with the integral networks: Φ at the N+1 posts, sections by ΔΦ.
 
@@ -232,7 +237,8 @@ class RadianceField(nn.Module):
         ``early_stop`` or below gets no further evaluations and only the background for the
         rest. Its colour error is ≤ T < early_stop per channel (the skipped sections and the
         background share the remaining T and all colours lie in [0, 1]). Rays with an empty
-        interval (near ≥ far) render the background with no network call.
+        interval (near ≥ far) render the background with no network call. ``use_sampler``
+        False: uniform posts even at the trained N.
 
         Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1],
         negative_sections, evals_per_ray (nominal: (N+1)·nets + 1 with the sampler) and
@@ -244,18 +250,19 @@ class RadianceField(nn.Module):
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
         out = render_hits(
-            self._integral, rays, background, n_sections, dtype, early_stop, stop_group
-        )
+            self._integral, rays, background, n_sections, dtype, early_stop, stop_group,
+            use_sampler,
+        )  # fmt: skip
         out["evals_per_ray"] = torch.tensor(
             (1 + (n_sections or self.cfg.n_sections)) * len(self.nets)
-            + self._uses_sampler(n_sections)
+            + self._uses_sampler(n_sections, use_sampler)
         )
         return out
 
-    render = render_integral  # the evaluation render of the model protocol: integral mode
-
-    def _uses_sampler(self, n_sections: int | None) -> bool:
-        return self.sampler is not None and n_sections in (None, self.cfg.n_sections)
+    def _uses_sampler(self, n_sections: int | None, use_sampler: bool = True) -> bool:
+        return (
+            use_sampler and self.sampler is not None and n_sections in (None, self.cfg.n_sections)
+        )
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
@@ -272,8 +279,8 @@ class RadianceField(nn.Module):
                 return self._evaluate(x, grad=False)
             return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
 
-    def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group):
-        posts = self.posts(rays, n_sections)  # [n, N+1]
+    def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group, use_sampler):
+        posts = self.posts(rays, n_sections, use_sampler)  # [n, N+1]
         n, n_sec = posts.shape
         n_sec -= 1
         group = max(1, min(stop_group, n_sec)) if early_stop > 0 else n_sec
@@ -281,7 +288,7 @@ class RadianceField(nn.Module):
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
-        evals = n * self._uses_sampler(n_sections)  # the sampler runs once per ray
+        evals = n * self._uses_sampler(n_sections, use_sampler)  # the sampler: once per ray
         for s in range(0, n_sec, group):
             e = min(s + group, n_sec)
             sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]

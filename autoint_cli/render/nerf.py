@@ -21,7 +21,8 @@ from torch import Tensor, nn
 from ..config import ConfigValueError
 from .aabb import render_hits
 from .compositing import composite, weights_from_optical_depth
-from .field import STOP_GROUP, Rays
+from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .rays import Rays
 from .sampling import encode, stratified_samples, uniform_posts
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
@@ -216,33 +217,46 @@ class Nerf(nn.Module):
         fine["rgb_coarse"] = coarse["rgb"]
         return fine
 
-    # -- the model protocol of the trainer and renderer --------------------------------------
-    def render_train(self, rays: Rays, background, generator: torch.Generator | None = None):
-        """Training render: ``rgb`` (fine) and ``rgb_coarse`` [n_rays, 3] (both enter the loss),
+    # -- the model contract (render/model.py) ------------------------------------------------
+    def render_train(
+        self, rays: Rays, background, generator: torch.Generator | None = None
+    ) -> TrainOutput:
+        """Training render: ``rgb`` (fine) and ``rgb_coarse`` [n_rays, 3] both enter the loss;
         ``acc``, ``depth`` [n_rays]; rays with an empty interval cost nothing."""
-        return render_hits(self._render, rays, background, generator, True)
+        out = render_hits(self._render, rays, background, generator, True)
+        return train_output(out, ("rgb", "rgb_coarse") if self.fine is not None else ("rgb",))
+
+    forward = render_train  # DDP calls forward
 
     def render(
         self,
         rays: Rays,
         background=None,
-        n_sections: int | None = None,
-        dtype: torch.dtype | None = None,
-        early_stop: float = 0.0,
-        stop_group: int = STOP_GROUP,
-    ) -> dict[str, Tensor]:
+        options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+    ) -> RenderOutput:
         """Evaluation render (deterministic: coarse samples at linspace(near, far), fine at
         NeRF's ``det`` inverse-CDF quantiles, no σ noise): rgb [n, 3], depth [n], acc [n],
         ``negative_sections`` (always 0), ``evals_per_ray`` (nominal: Nc + Nc + Nf) and
-        ``evals_per_ray_actual`` (mean over the rays; empty-interval rays count 0).
-        ``n_sections``, ``dtype``, ``early_stop`` and ``stop_group`` are AutoInt's options and
-        ignored here (NeRF's quadrature has no cancellation to fix in float64).
+        ``evals_per_ray_actual`` (mean over the rays; empty-interval rays count 0). NeRF has no
+        sections, sampler, early termination or precision switch: `RenderOptions` asking for
+        one is a ``ValueError``.
 
         Example::
 
             model = Nerf(NerfConfig(width=32, layers=2, skip=0))
-            model.render(rays, torch.ones(3))["evals_per_ray"]  # tensor(256)
+            model.render(rays, torch.ones(3)).evals_per_ray  # 256
         """
+        asked = [
+            name
+            for name, value in (
+                ("n_sections", options.n_sections),
+                ("dtype", options.dtype),
+                ("early_stop", options.early_stop or None),
+            )
+            if value is not None
+        ]
+        if asked:
+            raise ValueError(f"NeRF renders have no {', '.join(asked)} option")
 
         def run(r: Rays, bg) -> dict[str, Tensor]:
             out = self._render(r, bg, None, False)
@@ -250,6 +264,18 @@ class Nerf(nn.Module):
             return out
 
         out = render_hits(run, rays, background)
-        out["negative_sections"] = torch.tensor(0)
-        out["evals_per_ray"] = torch.tensor(self.nominal_evals)
-        return out
+        return RenderOutput(
+            out["rgb"],
+            out["depth"],
+            out["acc"],
+            torch.tensor(0),
+            self.nominal_evals,
+            out["evals_per_ray_actual"],
+        )
+
+    def flops_per_ray(self, options: RenderOptions) -> float:
+        """Matmul FLOPs per ray of `render`: one MLP evaluation (coarse and fine have the same
+        shape) per nominal evaluation."""
+        nets = [self.coarse] + ([self.fine] if self.fine is not None else [])
+        per_eval = sum(linear_flops(m) for m in nets) / len(nets)
+        return per_eval * float(self.nominal_evals)

@@ -8,8 +8,8 @@ from dataclasses import field as _field
 from ..config import ConfigValueError
 from ..render.field import STOP_GROUP, FieldConfig
 from ..render.nerf import NerfConfig
+from ..render.registry import model_names
 
-MODELS = ("autoint", "nerf")
 ZERO_MEANS = {"threads": "torch's default", "val_every": "never", "lr_decay_steps": "the whole run"}
 AABB_MODES = ("scene", "estimate")
 
@@ -122,5 +122,5 @@ class RunConfig:
     render: RenderConfig = _field(default_factory=RenderConfig)  # integral-mode rendering
 
     def validate(self) -> None:
-        if self.model not in MODELS:
-            raise ConfigValueError("model", f"must be one of {', '.join(MODELS)}")
+        if self.model not in model_names():
+            raise ConfigValueError("model", f"must be one of {', '.join(model_names())}")

@@ -11,44 +11,7 @@ from ..errors import UserError
 from ..ray_batcher import RayBatcher
 from ..rays import ndc_rays, pixel_rays, ray_orientation
 from ..render.aabb import ray_box
-from ..render.field import Rays
-
-
-def make_rays(
-    origins,
-    directions,
-    up,
-    near,
-    far,
-    ndc: bool,
-    H: int,
-    W: int,
-    focal: float,
-    ndc_near: float,
-    box: torch.Tensor | None = None,
-) -> Rays:
-    """Field rays from world rays (origins, directions [n, 3], up [n, 3] or [3]).
-
-    Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units across
-    the field of view. NDC scenes (LLFF): NeRF's NDC rays, t ∈ [near, far] = [0, 1].
-    The orientation code and ``viewdirs`` (NeRF's view input) come from the world-space
-    direction (before NDC), the code with the camera up. ``box``
-    [2, 3] (non-NDC only): [near, far] is clipped to the box per ray, misses get near = far.
-    """
-    n = origins.shape[0]
-    orientation = ray_orientation(directions, up.expand(n, 3))
-    viewdirs = directions / directions.norm(dim=-1, keepdim=True)  # world, before NDC
-    if ndc:
-        origins, directions = ndc_rays(H, W, focal, ndc_near, origins, directions)
-    else:
-        directions = viewdirs
-    near_t = torch.as_tensor(near, dtype=torch.float32).expand(n).contiguous()
-    far_t = torch.as_tensor(far, dtype=torch.float32).expand(n).contiguous()
-    if box is not None:
-        near_t, far_t = ray_box(origins.float(), directions.float(), box, near_t, far_t)
-    return Rays(
-        origins.float(), directions.float(), near_t, far_t, orientation.float(), viewdirs.float()
-    )
+from ..render.rays import Rays
 
 
 class SceneRaySource:
@@ -70,7 +33,7 @@ class SceneRaySource:
         self.scene = scene
         self.box = None if box is None else torch.as_tensor(np.asarray(box), dtype=torch.float32)
         self.background = torch.ones(3) if scene.background == "white" else None
-        # ndc=False: make_rays applies NDC itself, after the orientation code is taken
+        # ndc=False: field_rays applies NDC itself, after the orientation code is taken
         self.batcher = RayBatcher.from_scene(scene, "train", ndc=False)
         self.focal = scene.intrinsics[0].focal_x
 
@@ -81,25 +44,45 @@ class SceneRaySource:
         self.background = None if self.background is None else self.background.to(device)
         return self
 
+    def field_rays(self, origins, directions, up, near, far) -> Rays:
+        """The one conversion from world rays (origins, directions [n, 3], camera up [n, 3] or
+        [3], near/far scalars or [n]) to the `Rays` models render.
+
+        Non-NDC scenes: unit directions, so t is metric distance and σ has consistent units
+        across the field of view. NDC scenes (LLFF): NeRF's NDC rays, t ∈ [near, far] = [0, 1].
+        The orientation code and ``viewdirs`` (NeRF's view input) come from the world-space
+        direction (before NDC), the code with the camera up. With the source's box (non-NDC
+        only) [near, far] is clipped to the box per ray, misses get near = far.
+        """
+        n, scene = origins.shape[0], self.scene
+        orientation = ray_orientation(directions, up.expand(n, 3))
+        viewdirs = directions / directions.norm(dim=-1, keepdim=True)  # world, before NDC
+        if scene.ndc:
+            origins, directions = ndc_rays(
+                scene.height, scene.width, self.focal, scene.ndc_near, origins, directions
+            )
+        else:
+            directions = viewdirs
+        near_t = torch.as_tensor(near, dtype=torch.float32).expand(n).contiguous()
+        far_t = torch.as_tensor(far, dtype=torch.float32).expand(n).contiguous()
+        if self.box is not None:
+            near_t, far_t = ray_box(origins.float(), directions.float(), self.box, near_t, far_t)
+        return Rays(
+            origins.float(),
+            directions.float(),
+            near_t,
+            far_t,
+            orientation.float(),
+            viewdirs.float(),
+        )
+
     def num_views(self, split: str) -> int:
         return int(len(self.scene.splits.get(split, ())))
 
     def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
         self.batcher.generator = generator  # one generator (on the device): checkpointed
         b = self.batcher.sample(n)
-        rays = make_rays(
-            b.origins,
-            b.directions,
-            b.up,
-            b.near,
-            b.far,
-            self.scene.ndc,
-            self.scene.height,
-            self.scene.width,
-            self.focal,
-            self.scene.ndc_near,
-            self.box,
-        )
+        rays = self.field_rays(b.origins, b.directions, b.up, b.near, b.far)
         return rays, b.rgb[:, :3].float()
 
     def pose_rays(self, c2w: np.ndarray, view: int = 0) -> Rays:
@@ -108,19 +91,7 @@ class SceneRaySource:
         origins, directions = pixel_rays(k.height, k.width, k, c2w)
         near, far = self.scene.view_near_far(view)
         up = torch.as_tensor(np.asarray(c2w)[:3, 1], dtype=directions.dtype)
-        return make_rays(
-            origins.reshape(-1, 3),
-            directions.reshape(-1, 3),
-            up,
-            near,
-            far,
-            self.scene.ndc,
-            k.height,
-            k.width,
-            self.focal,
-            self.scene.ndc_near,
-            self.box,
-        )
+        return self.field_rays(origins.reshape(-1, 3), directions.reshape(-1, 3), up, near, far)
 
     def view(self, split: str, index: int) -> tuple[Rays, torch.Tensor]:
         i = int(self.scene.splits[split][index])

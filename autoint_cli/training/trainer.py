@@ -6,6 +6,7 @@ The loop is independent of file formats: it draws rays from a `RaySource` (see `
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import signal
 import threading
@@ -21,8 +22,9 @@ from ..device import configure_matmul, make_generator, precision_context
 from ..engine.ops import set_compiled_kernels
 from ..errors import UserError
 from ..metrics.quality import psnr_from_mse
-from ..render.field import RadianceField, Rays
-from ..render.nerf import Nerf
+from ..render.model import render_rays
+from ..render.rays import Rays
+from ..render.registry import model_spec
 from ..stamps import stamps
 from .checkpoint import (
     check_fits,
@@ -56,64 +58,21 @@ class RaySource(Protocol):
 @dataclass
 class StepLog:
     step: int
-    loss: float  # the training loss: sum of the MSEs of the LOSS_KEYS outputs
+    loss: float  # the training loss: sum of the MSEs of the colour outputs + extra terms
     psnr: float  # PSNR of the rendered colour (``rgb``) alone
     rays_per_second: float
     lr: float
 
 
-#: Colour outputs of ``render_train`` that enter the loss (sum of their MSEs) when present:
-#: ``rgb`` always, ``rgb_coarse`` for NeRF's coarse network.
-LOSS_KEYS = ("rgb", "rgb_coarse")
-
-
-def build_field(cfg: RunConfig) -> torch.nn.Module:
-    """The run's model: `RadianceField` (``model: autoint``) or `Nerf` (``model: nerf``).
-
-    Models implement ``render_train(rays, background, generator)`` (the training render: a
-    dict with ``rgb`` [n, 3] and optionally other `LOSS_KEYS`) and ``render(rays, background,
-    n_sections, dtype, early_stop, stop_group)`` (the evaluation render: ``rgb`` [n, 3],
-    ``depth`` [n], ``acc`` [n], and tensor scalars ``negative_sections``, ``evals_per_ray``
-    (nominal) and ``evals_per_ray_actual`` (mean over the rays of the evaluations made))."""
-    if cfg.model == "nerf":
-        return Nerf(cfg.nerf)
-    return RadianceField(cfg.field)
+def build_model(cfg: RunConfig) -> torch.nn.Module:
+    """The run's model (``cfg.model`` looked up in `render.registry`), untrained."""
+    return model_spec(cfg.model).model(cfg)
 
 
 def _lr_lambda(cfg: RunConfig) -> Callable[[int], float]:
     horizon = cfg.train.lr_decay_steps or cfg.train.steps
     gamma = cfg.train.lr_decay_gamma
     return lambda step: gamma ** min(step / horizon, 1.0)
-
-
-@torch.no_grad()
-def render_rays(
-    model: torch.nn.Module,
-    rays: Rays,
-    background,
-    chunk: int,
-    dtype: torch.dtype | None = None,
-    n_sections: int | None = None,
-    early_stop: float = 0.0,
-    stop_group: int = 8,
-) -> dict:
-    """Evaluation render of any number of rays in chunks: rgb [n, 3], depth [n], acc [n], the
-    total ``negative_sections``, nominal ``evals_per_ray`` and ``evals_per_ray_actual`` (the
-    mean over all rays)."""
-    outs, actual = [], 0.0
-    for i in range(0, len(rays), chunk):
-        part = rays[i : i + chunk]
-        o = model.render(part, background, n_sections, dtype, early_stop, stop_group)
-        outs.append(o)
-        actual += float(o["evals_per_ray_actual"]) * len(part)
-    return {
-        "rgb": torch.cat([o["rgb"] for o in outs]),
-        "depth": torch.cat([o["depth"] for o in outs]),
-        "acc": torch.cat([o["acc"] for o in outs]),
-        "negative_sections": int(sum(o["negative_sections"] for o in outs)),
-        "evals_per_ray": int(outs[0]["evals_per_ray"]) if outs else 0,
-        "evals_per_ray_actual": actual / max(len(rays), 1),
-    }
 
 
 class Trainer:
@@ -125,7 +84,9 @@ class Trainer:
         torch.manual_seed(cfg.train.seed)
         set_compiled_kernels(cfg.train.fused_kernels)
         configure_matmul(device)
-        self.model = build_field(cfg).to(device)
+        self.model = build_model(cfg).to(device)
+        spec = model_spec(cfg.model)
+        self.render_options = dataclasses.replace(spec.options(cfg), dtype=None)  # validation
         groups = getattr(self.model, "param_groups", None)  # per-module learning rates
         params = groups(cfg.train.lr) if groups else self.model.parameters()
         self.opt = torch.optim.Adam(params, lr=cfg.train.lr)
@@ -192,8 +153,8 @@ class Trainer:
             chunk, tgt = rays[i : i + tc.chunk], target[i : i + tc.chunk]
             with precision_context(self.device, tc.precision):
                 out = self.model.render_train(chunk, bg, self.generator)
-            mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
-            loss = sum(mses)
+            mses = [(c.float() - tgt).pow(2).mean() for c in out.colors.values()]
+            loss = sum([*mses, *out.losses.values()])  # extra terms come weighted
             self.scaler.scale(loss * len(chunk) / len(rays)).backward()  # accumulate over chunks
             sums = sums + torch.stack([loss.detach(), mses[0].detach()]).double() * len(chunk)
         self.scaler.step(self.opt)
@@ -223,10 +184,9 @@ class Trainer:
                 rays.to(self.device),
                 None if bg is None else bg.to(self.device),
                 self.cfg.render.chunk,
-                early_stop=self.cfg.render.early_stop,
-                stop_group=self.cfg.render.stop_group,
+                self.render_options,
             )
-            pred = out["rgb"].clamp(0, 1).cpu().view(image.shape)
+            pred = out.rgb.clamp(0, 1).cpu().view(image.shape)
             mses.append((pred - image).pow(2).mean().item())
         self.model.train()
         mse = sum(mses) / max(len(mses), 1)

@@ -1,0 +1,135 @@
+"""The model contract: what the trainer, the renderer and the runs layer ask of a model.
+
+A model is a ``torch.nn.Module`` with
+
+- ``render_train(rays, background, generator) -> TrainOutput`` (grad mode, the training
+  render; ``forward`` is the same call, so DDP can wrap the model);
+- ``render(rays, background, options) -> RenderOutput`` (no gradients, the evaluation render,
+  configured by a `RenderOptions`; a model raises ``ValueError`` for an option it cannot honour
+  instead of ignoring it);
+- optionally ``param_groups(lr)`` (optimiser groups) and ``flops_per_ray(options)`` (matmul
+  FLOPs of one evaluation-render ray; default: every Linear layer once per nominal evaluation).
+
+`registry.py` maps the config's ``model:`` to the class that implements this.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import Tensor
+
+from ..engine.blocks import Linear as JetLinear
+from .rays import Rays
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How to run an evaluation render. The defaults render a model as trained."""
+
+    n_sections: int | None = None  # sections per ray (None: as trained; sectioned models only)
+    dtype: torch.dtype | None = None  # evaluate the networks in this precision (None: as is)
+    early_stop: float = 0.0  # stop a ray once its transmittance is ≤ this (0: off)
+    stop_group: int = 8  # sections evaluated between early-stop checks
+    use_sampler: bool = True  # place sections with the learned sampler where there is one
+
+
+@dataclass
+class TrainOutput:
+    """The training render of a batch of rays (differentiable)."""
+
+    colors: dict[str, Tensor]  # name → [n_rays, 3]; each enters the loss as an MSE; "rgb" first
+    acc: Tensor  # [n_rays] accumulated opacity
+    depth: Tensor  # [n_rays] expected depth
+    losses: dict[str, Tensor] = field(default_factory=dict)  # name → 0-dim, already weighted
+    extras: dict[str, Tensor] = field(default_factory=dict)  # e.g. posts [n_rays, N+1]
+
+    @property
+    def rgb(self) -> Tensor:  # [n_rays, 3] the rendered colour
+        return self.colors["rgb"]
+
+
+@dataclass
+class RenderOutput:
+    """The evaluation render of a batch of rays."""
+
+    rgb: Tensor  # [n_rays, 3]
+    depth: Tensor  # [n_rays]
+    acc: Tensor  # [n_rays]
+    negative_sections: Tensor  # 0-dim int: sections with ΔΦσ < 0 (clamped to 0)
+    evals_per_ray: int  # nominal network evaluations per ray
+    evals_per_ray_actual: Tensor  # 0-dim float: mean over the rays of the evaluations made
+    n_sections: int | None = None  # sections per ray used (None: the model has none)
+    sampler: bool = False  # whether a learned sampler placed the sections
+
+
+@runtime_checkable
+class Model(Protocol):
+    def render_train(
+        self, rays: Rays, background, generator: torch.Generator | None = None
+    ) -> TrainOutput: ...
+
+    def render(self, rays: Rays, background=None, options: RenderOptions = ...) -> RenderOutput: ...
+
+    def forward(self, rays: Rays, background, generator=None) -> TrainOutput: ...
+
+
+def train_output(out: dict[str, Tensor], colors: tuple[str, ...] = ("rgb",)) -> TrainOutput:
+    """A `TrainOutput` from a render dict: the ``colors`` keys enter the loss, 0-dim
+    ``loss_<name>`` entries are extra loss terms, other entries (``posts``…) are extras."""
+    losses = {k[5:]: v for k, v in out.items() if k.startswith("loss_")}
+    known = {*colors, "acc", "depth"}
+    extras = {k: v for k, v in out.items() if k not in known and not k.startswith("loss_")}
+    return TrainOutput({k: out[k] for k in colors}, out["acc"], out["depth"], losses, extras)
+
+
+@torch.no_grad()
+def render_rays(
+    model: torch.nn.Module,
+    rays: Rays,
+    background,
+    chunk: int,
+    options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+) -> RenderOutput:
+    """Evaluation render of any number of rays in chunks of ``chunk``: per-ray outputs
+    concatenated, ``negative_sections`` summed, ``evals_per_ray_actual`` the mean over all
+    rays (one device→host wait per chunk)."""
+    outs, actual = [], 0.0
+    for i in range(0, len(rays), chunk):
+        part = rays[i : i + chunk]
+        o = model.render(part, background, options)
+        outs.append(o)
+        actual += float(o.evals_per_ray_actual) * len(part)
+    if not outs:
+        raise ValueError("render_rays: no rays")
+    return RenderOutput(
+        torch.cat([o.rgb for o in outs]),
+        torch.cat([o.depth for o in outs]),
+        torch.cat([o.acc for o in outs]),
+        sum(o.negative_sections for o in outs),
+        outs[0].evals_per_ray,
+        torch.tensor(actual / len(rays)),
+        outs[0].n_sections,
+        outs[0].sampler,
+    )
+
+
+def linear_flops(module: torch.nn.Module) -> int:
+    """2 × multiply-adds of every Linear layer in ``module`` for one input point."""
+    return sum(
+        2 * m.in_features * m.out_features
+        for m in module.modules()
+        if isinstance(m, torch.nn.Linear | JetLinear)
+    )
+
+
+def flops_per_ray(model: torch.nn.Module, options: RenderOptions, evals_per_ray: int) -> float:
+    """Matmul FLOPs per ray of ``model``'s evaluation render with ``options`` (activations and
+    compositing excluded): the model's own ``flops_per_ray`` where it has one, else every
+    Linear layer once per nominal evaluation."""
+    own = getattr(model, "flops_per_ray", None)
+    if own is not None:
+        return float(own(options))
+    return float(linear_flops(model) * evals_per_ray)

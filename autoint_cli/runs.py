@@ -1,0 +1,268 @@
+"""The runs layer: one object per run folder that trains, renders and evaluates it.
+
+Every CLI command, the scripts and the tests go through it::
+
+    run = open_run("runs/lego")
+    run.train()                       # or run.train("blender/lego", ["train.steps=500"])
+    run.render("test", sections=16)   # → runs/lego/renders/test-N16
+    run.evaluate("test", [8, 16, 32])
+
+It owns what used to be spread over the commands: the device, CPU threads and allocator
+policy of training, which (N, sampler) settings to evaluate, the names of render folders (one
+place: `Run.render_folder`) and when an earlier render may be reused.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .device import keep_freed_memory, pick_device
+from .evaluation import SpeedPoint, ViewMetrics
+from .render.model import RenderOptions, flops_per_ray
+from .render.registry import ModelSpec, model_spec
+from .training.evaluate import run_key, speed_point, view_metrics
+from .training.logs import TrainLog
+from .training.run import load_run, note, scene_source, training_run
+from .training.sources import SceneRaySource
+from .training.trainer import StepLog, Trainer, build_model
+from .training.views import RenderResult, read_rgb, render_split
+
+SPEED_SECTIONS = (2, 4, 8, 16, 32, 64)  # the N swept by ``evaluate(speed=True)`` (Figure 6)
+
+
+@dataclass
+class Evaluation:
+    """One evaluated setting of a run: its render, per-view metrics and speed point."""
+
+    n_sections: int | None  # None: a model without sections
+    sampler: bool
+    result: RenderResult
+    views: list[ViewMetrics]
+    speed: SpeedPoint
+    as_trained: bool  # the run's own N and sampler (what its table row reports)
+
+
+class Run:
+    """A run folder. Opening reads nothing; the config, checkpoint, model and scene load on
+    first use (so a folder about to be trained needs nothing yet)."""
+
+    def __init__(self, folder: str | Path | None, device=None, variant: str = ""):
+        self.folder = None if folder is None else Path(folder)
+        self.variant = variant  # told apart from other runs of the same method, N and scene
+        self._device, self._loaded, self._model, self._source = device, None, None, None
+
+    # -- what the folder holds ----------------------------------------------------------------
+    def _load(self):
+        if self._loaded is None:
+            if self.folder is None:
+                raise ValueError("Run: no folder (train it first)")
+            self._loaded = load_run(str(self.folder))
+        return self._loaded
+
+    @property
+    def cfg(self):
+        return self._load()[0]
+
+    @property
+    def state(self) -> dict:
+        """The latest checkpoint (weights, history, timings)."""
+        return self._load()[1]
+
+    @property
+    def step(self) -> int:
+        return self.state["step"]
+
+    @property
+    def spec(self) -> ModelSpec:
+        return model_spec(self.cfg.model)
+
+    @property
+    def device(self) -> torch.device:
+        return pick_device(self._device or self.cfg.device)
+
+    @property
+    def sections(self) -> int | None:
+        """N as trained (None: the model has no sections)."""
+        return self.spec.n_sections(self.cfg)
+
+    @property
+    def method(self) -> str:
+        return f"{self.spec.label} [{self.variant}]" if self.variant else self.spec.label
+
+    @property
+    def scene_name(self) -> str:
+        return run_key(self.cfg)[2]
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """The latest checkpoint's model on `device`, in eval mode."""
+        if self._model is None:
+            model = build_model(self.cfg).to(self.device)
+            model.load_state_dict(self.state["model"])
+            self._model = model.eval()
+        return self._model
+
+    @property
+    def source(self) -> SceneRaySource:
+        if self._source is None:
+            self._source = scene_source(self.cfg)
+        return self._source
+
+    def options(self, sections: int | None = None, sampler: bool = True) -> RenderOptions:
+        """Render options from the run's config at ``sections`` (None: as trained)."""
+        return self.spec.options(self.cfg, sections, sampler)
+
+    # -- train --------------------------------------------------------------------------------
+    def train(
+        self,
+        config: str | None = None,
+        overrides: list[str] = (),
+        restart: bool = False,
+        on_start: Callable[[Trainer, bool], None] | None = None,
+        on_log: Callable[[StepLog], None] | None = None,
+        on_val: Callable[[dict], None] | None = None,
+    ) -> Trainer:
+        """Train (or resume) the folder under `training_run`'s lock and rules, logging to
+        ``log.csv`` (+ TensorBoard) and ``loss.png``; ``config`` None: the saved config (else
+        the built-in defaults). ``on_start(trainer, resuming)`` runs before the first step.
+        A folder of None becomes ``runs/<name>``. SIGINT/SIGTERM: `Interrupted` after a
+        checkpoint."""
+        with training_run(config, list(overrides), self.folder, restart) as (cfg, folder, res):
+            self.folder = folder
+            device = pick_device(cfg.device)
+            if cfg.train.threads:
+                torch.set_num_threads(cfg.train.threads)
+            if device.type == "cpu":
+                keep_freed_memory()  # reuse activation buffers instead of page-faulting them
+            source = scene_source(cfg)
+            trainer = Trainer(cfg, folder, source, device)
+            for text in trainer.notes:
+                note(text)
+            train_log = TrainLog(folder, trainer.step)
+
+            def logged(log: StepLog) -> None:
+                train_log.step(log, trainer.train_seconds)
+                if on_log:
+                    on_log(log)
+
+            def validated(record: dict) -> None:
+                train_log.validation(record)
+                if on_val:
+                    on_val(record)
+
+            if on_start:
+                on_start(trainer, res)
+            try:
+                trainer.fit(logged, validated)
+            finally:
+                train_log.close()
+        self._loaded, self._model, self._source = None, None, source  # reload the new weights
+        return trainer
+
+    # -- render -------------------------------------------------------------------------------
+    def render_folder(self, split: str, sections: int | None = None, sampler: bool = True) -> Path:
+        """Where renders of ``split`` go (the one place they are named): ``renders/<split>``
+        for the run as trained, ``<split>-N<k>`` for another N (uniform posts), and
+        ``<split>-N<k>-uniform`` for the trained N with the sampler turned off."""
+        trained = self.sections
+        base = self.folder / "renders"
+        if trained is None or sections in (None, trained):
+            if sampler or not self.spec.has_sampler(self.cfg):
+                return base / split
+            return base / f"{split}-N{trained}-uniform"
+        return base / f"{split}-N{sections}"
+
+    def render(
+        self,
+        split: str = "test",
+        sections: int | None = None,
+        sampler: bool = True,
+        every: int = 1,
+        limit: int | None = None,
+        out: str | Path | None = None,
+        reuse: bool = False,
+        write: bool = True,
+    ) -> RenderResult:
+        """Render every ``every``-th view of ``split`` at ``sections`` (None: as trained) into
+        `render_folder` (or ``out``). ``reuse``: take an earlier render of the same checkpoint
+        and views from its folder instead (its float colours, so metrics do not change)."""
+        folder = Path(out) if out else self.render_folder(split, sections, sampler)
+        if reuse and out is None and (old := self._reusable(folder, split, every, limit)):
+            return old
+        options = self.options(sections, sampler)
+        return render_split(
+            self.model, self.cfg, self.source, split, folder, self.device, every, options,
+            limit, write, self.step,
+        )  # fmt: skip
+
+    def _reusable(self, folder: Path, split: str, every: int, limit) -> RenderResult | None:
+        stats_file = folder / "stats.json"
+        if split == "path" or not stats_file.is_file():
+            return None
+        stats = json.loads(stats_file.read_text())
+        views = list(range(0, self.source.num_views(split), every))[: limit or None]
+        same = (stats.get("step"), stats.get("every"), stats.get("views")) == (
+            self.step,
+            every,
+            len(views),
+        )
+        if not same or not all((folder / f"rgb_{i:03d}.npy").is_file() for i in views):
+            return None  # another checkpoint or views, or a render from before float colours
+        return RenderResult(
+            folder,
+            rgb=[read_rgb(folder, i) for i in views],
+            gt=[self.source.view(split, i)[1].numpy() for i in views],
+            views=views,
+            stats=stats,
+        )
+
+    # -- evaluate -----------------------------------------------------------------------------
+    def settings(
+        self, sections: list[int] | None = None, speed: bool = False
+    ) -> list[tuple[int | None, bool]]:
+        """The (N, sampler) settings to evaluate: ``sections`` (default: the trained N, with
+        ``speed`` `SPEED_SECTIONS`); the sampler at the trained N only, and with ``speed`` the
+        trained N with uniform posts too. A model without sections: one setting (None)."""
+        trained = self.sections
+        if trained is None:
+            return [(None, False)]
+        sections = list(sections or (SPEED_SECTIONS if speed else [trained]))
+        if not self.spec.has_sampler(self.cfg):
+            return [(n, False) for n in sections]
+        settings = [(n, True) for n in sections if n == trained]
+        return settings + [(n, False) for n in sections if n != trained or speed]
+
+    def evaluate(
+        self,
+        split: str = "test",
+        sections: list[int] | None = None,
+        speed: bool = False,
+        every: int = 1,
+        lpips_model=None,
+        reuse: bool = True,
+    ) -> list[Evaluation]:
+        """Render (or reuse) and score every one of `settings`."""
+        trained, has_sampler = self.sections, self.spec.has_sampler(self.cfg)
+        label = self.method + ("" if trained is None else f" (trained N={trained})")
+        out = []
+        for n, sampler in self.settings(sections, speed):
+            res = self.render(split, n, sampler, every, reuse=reuse)
+            views = view_metrics(self.scene_name, self.method, res, n, lpips_model)
+            flops = flops_per_ray(self.model, self.options(n, sampler), res.stats["evals_per_ray"])
+            mean_psnr = float(np.mean([v.psnr for v in views]))
+            point = speed_point(label, n, None if n is None else sampler, flops, res, mean_psnr)
+            as_trained = n is None or (n == trained and sampler == has_sampler)
+            out.append(Evaluation(n, sampler, res, views, point, as_trained))
+        return out
+
+
+def open_run(folder: str | Path | None, device=None, variant: str = "") -> Run:
+    """The run in ``folder`` (None: ``runs/<name>`` once trained); ``device`` overrides the
+    config's (a name or a ``torch.device``)."""
+    return Run(folder, device, variant)
