@@ -19,8 +19,9 @@ import time
 import torch
 
 from autoint_cli.engine import IntegralNetwork, Jet
-from autoint_cli.render.field import FieldConfig, RadianceField, Rays
-from autoint_cli.training.evaluate import linear_flops
+from autoint_cli.render.field import FieldConfig, RadianceField
+from autoint_cli.render.model import linear_flops
+from autoint_cli.render.rays import Rays
 
 
 def jet_path(self, x):  # the integral mode before the inference path: stream 0 of the jets

@@ -28,7 +28,7 @@ from ..engine import (
 )
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
-from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
 from .rays import Rays
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 
@@ -161,7 +161,7 @@ class RadianceField(nn.Module):
         self,
         rays: Rays,
         background=None,
-        options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+        options: RenderOptions = AS_TRAINED,
     ) -> RenderOutput:
         """Evaluation render: integral mode (`render_integral`) with ``options``."""
         o = options

@@ -36,6 +36,9 @@ class RenderOptions:
     use_sampler: bool = True  # place sections with the learned sampler where there is one
 
 
+AS_TRAINED = RenderOptions()  # the default: render the model as trained
+
+
 @dataclass
 class TrainOutput:
     """The training render of a batch of rays (differentiable)."""
@@ -91,7 +94,7 @@ def render_rays(
     rays: Rays,
     background,
     chunk: int,
-    options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+    options: RenderOptions = AS_TRAINED,
 ) -> RenderOutput:
     """Evaluation render of any number of rays in chunks of ``chunk``: per-ray outputs
     concatenated, ``negative_sections`` summed, ``evals_per_ray_actual`` the mean over all

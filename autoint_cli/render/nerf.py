@@ -21,7 +21,7 @@ from torch import Tensor, nn
 from ..config import ConfigValueError
 from .aabb import render_hits
 from .compositing import composite, weights_from_optical_depth
-from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
 from .rays import Rays
 from .sampling import encode, stratified_samples, uniform_posts
 
@@ -232,7 +232,7 @@ class Nerf(nn.Module):
         self,
         rays: Rays,
         background=None,
-        options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+        options: RenderOptions = AS_TRAINED,
     ) -> RenderOutput:
         """Evaluation render (deterministic: coarse samples at linspace(near, far), fine at
         NeRF's ``det`` inverse-CDF quantiles, no σ noise): rgb [n, 3], depth [n], acc [n],

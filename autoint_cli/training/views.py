@@ -18,7 +18,7 @@ from ..data.images import colorize_depth
 from ..device import synchronize
 from ..errors import UserError
 from ..fileio import has_openimageio, write_exr, write_json, write_npy, write_png, write_video
-from ..render.model import RenderOptions, render_rays
+from ..render.model import AS_TRAINED, RenderOptions, render_rays
 from ..stamps import stamps
 from .config import RunConfig
 from .sources import SceneRaySource
@@ -79,7 +79,7 @@ def render_split(
     out_dir: Path,
     device: torch.device,
     every: int = 1,
-    options: RenderOptions = RenderOptions(),  # noqa: B008 — frozen, shared safely
+    options: RenderOptions = AS_TRAINED,
     limit: int | None = None,
     write: bool = True,
     step: int | None = None,
