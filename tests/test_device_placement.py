@@ -10,11 +10,9 @@ import pytest
 import torch
 
 from autoint_cli import device as devices
-from autoint_cli import ray_batcher
+from autoint_cli import ray_batcher, runs
 from autoint_cli.cli import eval as cli_eval
 from autoint_cli.cli import experiment as cli_experiment
-from autoint_cli.cli import render as cli_render
-from autoint_cli.cli import train as cli_train
 from autoint_cli.cli.main import main
 from autoint_cli.errors import UserError
 from autoint_cli.training import trainer
@@ -37,7 +35,7 @@ def second_device(monkeypatch):
     cpu_generator = lambda device, seed: torch.Generator().manual_seed(seed)  # noqa: E731
     for module in (devices, ray_batcher, trainer):
         monkeypatch.setattr(module, "make_generator", cpu_generator)
-    for module in (cli_train, cli_render, cli_eval, cli_experiment):
+    for module in (runs, cli_eval, cli_experiment):
         monkeypatch.setattr(module, "pick_device", lambda name="auto": DEVICE)
     with on_second_device():
         yield DEVICE
