@@ -13,15 +13,13 @@ from .errors import UserError
 
 def pick_device(name: str = "auto") -> torch.device:
     """``auto``: ``cuda:<LOCAL_RANK or 0>`` if available, else mps, else cpu. Or explicit: cpu,
-    cuda[:k], mps. CUDA devices always come back with an index (``cuda`` → ``cuda:0``), and an
-    index past the visible devices is a one-line error rather than a failure at the first ``.to``.
+    cuda[:k], mps. CUDA devices always come back with an index (``cuda`` → ``cuda:<LOCAL_RANK
+    or 0>``: each torchrun process its own GPU), and an index past the visible devices is a
+    one-line error rather than a failure at the first ``.to``.
     """
     if name == "auto":
         if torch.cuda.is_available():
-            rank = os.environ.get("LOCAL_RANK", "0")
-            if not rank.isdigit():
-                raise UserError(f"LOCAL_RANK={rank!r}: not a CUDA device index")
-            return _cuda(int(rank), "auto")
+            return _cuda(_local_rank(), "auto")
         if getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
             return torch.device("mps")
         return torch.device("cpu")
@@ -36,10 +34,18 @@ def pick_device(name: str = "auto") -> torch.device:
             raise UserError(
                 f"device {name!r}: CUDA is not available on this machine (use auto or cpu)"
             )
-        return _cuda(dev.index or 0, name)
+        return _cuda(_local_rank() if dev.index is None else dev.index, name)
     if dev.type == "mps" and not torch.backends.mps.is_available():
         raise UserError(f"device {name!r}: MPS is not available on this machine (use auto or cpu)")
     return dev
+
+
+def _local_rank() -> int:
+    """This process's index on its node under torchrun (``LOCAL_RANK``), else 0."""
+    rank = os.environ.get("LOCAL_RANK", "0")
+    if not rank.isdigit():
+        raise UserError(f"LOCAL_RANK={rank!r}: not a CUDA device index")
+    return int(rank)
 
 
 def _cuda(index: int, name: str) -> torch.device:

@@ -2,8 +2,9 @@
 the on-device loss sums (one host sync per step) and the batcher move changed no CPU number.
 
 The hashes are sha256 (first 16 hex digits) of the model weights after 4 training steps with
-fixed seeds, recorded on main at ff144aa (before the GPU-readiness change) with the CPU build of
-torch 2.13.0. Another torch version or CPU kernel set may legitimately change them: re-record
+fixed seeds, recorded with the CPU build of torch 2.13.0 on main at ff144aa (before the
+GPU-readiness change), and re-recorded when each chunk's jitter got its own stream keyed by
+(seed, step, first ray) for data-parallel training (`training.distributed.piece_seed`). Another torch version or CPU kernel set may legitimately change them: re-record
 then, from a commit known to be right.
 """
 
@@ -29,10 +30,10 @@ TINY = [
 ]  # fmt: skip
 BOX = "data.aabb=[[-1,-1,-1],[1,1,1]]"
 CASES = {  # name: (scene, overrides, weights hash, last loss)
-    "autoint": ("blender", [], "bafea4fbd337cc62", 0.05796082504093647),
-    "autoint_aabb": ("blender", [BOX], "3f67a6d5fc30a029", 0.05939215235412121),
-    "nerf_aabb": ("blender", ["model=nerf", BOX], "e44bca2491481d52", 0.0578048974275589),
-    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "ffd245337dbb6cbd", 0.06340152584016323),
+    "autoint": ("blender", [], "47653b769e318ed0", 0.05332620069384575),
+    "autoint_aabb": ("blender", [BOX], "ca5b11c39544d1e7", 0.04776356369256973),
+    "nerf_aabb": ("blender", ["model=nerf", BOX], "6261de41beb2debd", 0.21265383064746857),
+    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "af1b9be3ab867009", 0.2546497881412506),
 }  # fmt: skip
 
 

@@ -10,7 +10,9 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..config import describe_fields
 from ..device import keep_freed_memory, pick_device
+from ..errors import UserError
 from ..presets import resolve_config
+from ..training import distributed
 from ..training.config import RunConfig
 from ..training.logs import TrainLog
 from ..training.run import RESUMABLE_KEYS, note, scene_source, training_run
@@ -58,8 +60,23 @@ def register(sub) -> None:
 def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
-    with training_run(resolve_config(args.config), overrides, args.run_dir, args.restart) as run_:
-        train_with_progress(*run_, console)
+    with distributed.session():
+        if not distributed.is_main():  # under torchrun: rank 0 alone opens (locks) the folder
+            run_ = distributed.broadcast(None)
+            if run_ is None:
+                raise UserError("rank 0 could not open the run folder (its error says why)")
+            train_with_progress(*run_, console)
+            return 0
+        run_ = None
+        try:
+            with training_run(
+                resolve_config(args.config), overrides, args.run_dir, args.restart
+            ) as run_:
+                distributed.broadcast(run_)
+                train_with_progress(*run_, console)
+        finally:
+            if run_ is None:
+                distributed.broadcast(None)  # the others stop instead of waiting
     return 0
 
 
@@ -81,6 +98,9 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
         keep_freed_memory()  # reuse activation buffers instead of page-faulting them anew
     source = scene_source(cfg)
     trainer = Trainer(cfg, folder, source, device)
+    if not distributed.is_main():  # ranks > 0 train silently; rank 0 logs and saves
+        trainer.fit()
+        return trainer
     for text in trainer.notes:
         note(text)
     scene = source.scene
@@ -90,6 +110,7 @@ def train_with_progress(cfg, folder, resuming: bool, console: Console) -> Traine
         f"{trainer.step}/{cfg.train.steps} on {device}: {scene.format} scene "
         f"{scene.source} ({len(scene.splits['train'])} training views, "
         f"{scene.width}×{scene.height}), {model_summary(cfg)}"
+        + (f", {distributed.world_size()} processes" if distributed.active() else "")
     )
     with Progress(
         TextColumn("{task.description}"),

@@ -183,6 +183,10 @@ class RadianceField(nn.Module):
         the scene's box) render the background with no network call."""
         return render_hits(self.render_grad, rays, background, generator)
 
+    def forward(self, rays: Rays, background, generator: torch.Generator | None = None):
+        """The training render (what `DistributedDataParallel` calls): `render_train`."""
+        return self.render_train(rays, background, generator)
+
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
         self,

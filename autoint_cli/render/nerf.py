@@ -222,6 +222,10 @@ class Nerf(nn.Module):
         ``acc``, ``depth`` [n_rays]; rays with an empty interval cost nothing."""
         return render_hits(self._render, rays, background, generator, True)
 
+    def forward(self, rays: Rays, background, generator: torch.Generator | None = None):
+        """The training render (what `DistributedDataParallel` calls): `render_train`."""
+        return self.render_train(rays, background, generator)
+
     def render(
         self,
         rays: Rays,

@@ -24,6 +24,7 @@ from ..metrics.quality import psnr_from_mse
 from ..render.field import RadianceField, Rays
 from ..render.nerf import Nerf
 from ..stamps import stamps
+from . import distributed
 from .checkpoint import (
     check_fits,
     latest_checkpoint,
@@ -126,6 +127,7 @@ class Trainer:
         set_compiled_kernels(cfg.train.fused_kernels)
         configure_matmul(device)
         self.model = build_field(cfg).to(device)
+        self.pieces = distributed.batch_pieces(cfg.train.rays_per_step, cfg.train.chunk)
         groups = getattr(self.model, "param_groups", None)  # per-module learning rates
         params = groups(cfg.train.lr) if groups else self.model.parameters()
         self.opt = torch.optim.Adam(params, lr=cfg.train.lr)
@@ -142,6 +144,8 @@ class Trainer:
         path, state, self.notes = load_latest(run_dir, map_location="cpu")
         if state is not None:
             self._restore(path, state)
+        # under torchrun: DDP (forward = render_train); every rank restored the same state
+        self.ddp = distributed.wrap(self.model, device)
 
     # -- state --------------------------------------------------------------------------------
     def state(self) -> dict:
@@ -174,28 +178,39 @@ class Trainer:
         self.step = state["step"]
 
     def save(self) -> None:
-        """Checkpoint the current step; diverged (non-finite) weights are never saved."""
+        """Checkpoint the current step (rank 0 writes; every rank holds the same weights, so
+        every rank checks them); diverged (non-finite) weights are never saved."""
         bad = non_finite(self.model.state_dict())
         if bad:
             raise self.diverged(f"non-finite parameters in {bad[0]}")
-        save_checkpoint(self.run_dir, self.step, self.state(), self.cfg.train.keep_checkpoints)
+        if distributed.is_main():
+            save_checkpoint(self.run_dir, self.step, self.state(), self.cfg.train.keep_checkpoints)
 
     # -- one step -----------------------------------------------------------------------------
     def train_step(self) -> StepLog:
+        """One optimiser step on ``train.rays_per_step`` rays (the global batch under torchrun:
+        every rank draws the same rays and renders its `distributed.batch_pieces` of them)."""
         tc = self.cfg.train
         t0 = time.perf_counter()
         rays, target = self.source.sample(tc.rays_per_step, self.generator)  # on self.device
         bg = self.source.background
         self.opt.zero_grad(set_to_none=True)
+        # Each rank's loss is scaled by the world size: DDP averages gradients over ranks, so
+        # the step's gradient is that of the mean loss over the whole global batch.
+        weight = distributed.world_size() / len(rays)
         sums = 0.0  # [2] float64: Σ loss × rays and Σ MSE(rgb) × rays, accumulated on device
-        for i in range(0, len(rays), tc.chunk):
-            chunk, tgt = rays[i : i + tc.chunk], target[i : i + tc.chunk]
-            with precision_context(self.device, tc.precision):
-                out = self.model.render_train(chunk, bg, self.generator)
-            mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
-            loss = sum(mses)
-            self.scaler.scale(loss * len(chunk) / len(rays)).backward()  # accumulate over chunks
-            sums = sums + torch.stack([loss.detach(), mses[0].detach()]).double() * len(chunk)
+        for i, (a, b) in enumerate(self.pieces):
+            # the piece's jitter: its own stream, the same whichever rank renders it
+            jitter = make_generator(self.device, distributed.piece_seed(tc.seed, self.step, a))
+            with distributed.no_sync(self.ddp, sync=i == len(self.pieces) - 1):
+                with precision_context(self.device, tc.precision):
+                    out = self.ddp(rays[a:b], bg, jitter)  # forward = render_train
+                tgt = target[a:b]
+                mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
+                loss = sum(mses)
+                self.scaler.scale(loss * (b - a) * weight).backward()  # accumulate over pieces
+            sums = sums + torch.stack([loss.detach(), mses[0].detach()]).double() * (b - a)
+        sums = distributed.all_sum(sums)
         self.scaler.step(self.opt)
         self.scaler.update()
         self.sched.step()
@@ -211,12 +226,14 @@ class Trainer:
         )
 
     def validate(self) -> dict:
-        """Integral-mode PSNR on the first ``val_views`` validation views."""
+        """Integral-mode PSNR on the first ``val_views`` validation views (split across the
+        ranks under torchrun)."""
         self.model.eval()
         mses = []
         split = "val" if self.source.num_views("val") else "test"
         bg = self.source.background
-        for i in range(min(self.cfg.data.val_views, self.source.num_views(split))):
+        n_views = min(self.cfg.data.val_views, self.source.num_views(split))
+        for i in distributed.shard(range(n_views)):
             rays, image = self.source.view(split, i)
             out = render_rays(
                 self.model,
@@ -229,8 +246,9 @@ class Trainer:
             pred = out["rgb"].clamp(0, 1).cpu().view(image.shape)
             mses.append((pred - image).pow(2).mean().item())
         self.model.train()
-        mse = sum(mses) / max(len(mses), 1)
-        record = {"step": self.step, "val_psnr": psnr_from_mse(mse), "val_views": len(mses)}
+        total = distributed.all_sum(torch.tensor([sum(mses), len(mses)], device=self.device))
+        mse, count = (float(total[0]) / max(float(total[1]), 1), int(total[1]))
+        record = {"step": self.step, "val_psnr": psnr_from_mse(mse), "val_views": count}
         self.history.append(record)
         return record
 
@@ -261,7 +279,9 @@ class Trainer:
         the run stops cleanly: final validation and checkpoint as at the last step). Checkpoints
         periodically. SIGINT/SIGTERM stop at the next step boundary with a checkpoint and raise
         `Interrupted` (resuming is then bit-identical to not stopping); a non-finite loss or
-        non-finite weights at a checkpoint raise a `UserError` and save nothing."""
+        non-finite weights at a checkpoint raise a `UserError` and save nothing. Under torchrun
+        every rank takes the same decisions: the loss is the global one, and after each step
+        the ranks agree (one all-reduce) on stopping for a signal or the time budget."""
         tc = self.cfg.train
         clock, cpu = time.perf_counter(), time.process_time()
 
@@ -273,12 +293,15 @@ class Trainer:
             clock, cpu = now, now_cpu
 
         with stop_requests() as stop:
-            while self.step < tc.steps and not self.out_of_time() and not stop:
+            # the budget spent so far comes from the one checkpoint: the same on every rank
+            signum, late = 0, self.out_of_time()
+            while self.step < tc.steps and not late and not signum:
                 log = self.train_step()
                 tick()
                 if not math.isfinite(log.loss):
                     raise self.diverged(f"loss {log.loss}")
-                last = log.step == tc.steps or self.out_of_time()
+                signum, late = self._agree_to_stop(stop)
+                last = log.step == tc.steps or late
                 if on_log and (log.step % tc.log_every == 0 or last):
                     on_log(log)
                 if tc.val_every and self.step % tc.val_every == 0 and not last:
@@ -289,9 +312,9 @@ class Trainer:
                     tick()
                     self.save()
             tick()
-            if stop:
+            if signum:
                 self.save()
-                raise Interrupted(stop[0])
+                raise Interrupted(signum)
         stopped = {"step": self.step, "stopped": "max_minutes"}
         if self.step < tc.steps and self.history[-1:] != [stopped]:
             self.history.append(stopped)
@@ -299,6 +322,14 @@ class Trainer:
         if on_val and record:
             on_val(record)
         self.save()
+
+    def _agree_to_stop(self, stop: list[int]) -> tuple[int, bool]:
+        """(signal number or 0, out of time): this rank's view, maximised over all ranks (a
+        rank's clock or signal stops every rank at the same step; none waits alone)."""
+        signum, late = distributed.all_max(
+            [stop[0] if stop else 0, float(self.out_of_time())], self.device
+        )
+        return int(signum), bool(late)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -1,0 +1,173 @@
+"""Data-parallel runs under ``torchrun``: the process group, each rank's share of a batch or of
+a list of views, and the few collectives the trainer and renderer need.
+
+Outside ``torchrun`` (no ``WORLD_SIZE`` > 1 in the environment) every helper is the identity
+of one process, so single-process code paths need no branches of their own.
+
+Randomness is partitioned, not replicated: every rank draws the same global batch from the
+same generator (one saved state), then renders only its pieces; each piece's per-sample
+jitter comes from a stream keyed by (seed, step, first ray of the piece). So K processes
+compute exactly what one process computes with the same pieces, no ray or jitter repeats
+across ranks, and a resumed run continues from the one saved generator state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import os
+from collections.abc import Iterator, Sequence
+from typing import TypeVar
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from ..errors import UserError
+
+T = TypeVar("T")
+
+
+def launched() -> bool:
+    """True when started by ``torchrun`` (or any launcher setting ``WORLD_SIZE``) with > 1
+    processes."""
+    return int(os.environ.get("WORLD_SIZE", "1")) > 1
+
+
+def active() -> bool:
+    return dist.is_available() and dist.is_initialized()
+
+
+def rank() -> int:
+    return dist.get_rank() if active() else 0
+
+
+def world_size() -> int:
+    return dist.get_world_size() if active() else 1
+
+
+def is_main() -> bool:
+    """Rank 0, the one process that writes checkpoints, logs and results."""
+    return rank() == 0
+
+
+@contextlib.contextmanager
+def session(timeout_minutes: float = 30.0) -> Iterator[None]:
+    """Join the process group for the duration of a command when launched by ``torchrun``.
+
+    Gloo carries CPU tensors and NCCL CUDA tensors (one group serves both, so a run on the
+    CPU of a GPU machine works too); each rank's CUDA device is ``cuda:LOCAL_RANK``
+    (`device.pick_device`). Not launched, or already joined (tests): nothing to do."""
+    if not launched() or active():
+        yield
+        return
+    backend = "gloo"
+    if torch.cuda.is_available():
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        backend = "cpu:gloo,cuda:nccl"
+    dist.init_process_group(backend, timeout=datetime.timedelta(minutes=timeout_minutes))
+    try:
+        yield
+    finally:
+        dist.destroy_process_group()
+
+
+def share_range(n: int, part: int, parts: int) -> tuple[int, int]:
+    """The contiguous share [start, end) of ``n`` items for ``part`` of ``parts``: sizes
+    differ by at most one, the first ``n % parts`` shares being one longer."""
+    base, extra = divmod(n, parts)
+    start = part * base + min(part, extra)
+    return start, start + base + (part < extra)
+
+
+def shard(items: Sequence[T], part: int | None = None, parts: int | None = None) -> list[T]:
+    """This rank's contiguous share of ``items`` (see `share_range`)."""
+    part = rank() if part is None else part
+    parts = world_size() if parts is None else parts
+    start, end = share_range(len(items), part, parts)
+    return list(items[start:end])
+
+
+def batch_pieces(
+    n: int, chunk: int, part: int | None = None, parts: int | None = None
+) -> list[tuple[int, int]]:
+    """The [start, end) ray ranges this rank renders of a global batch of ``n`` rays: its
+    share (`share_range`) cut into chunks of at most ``chunk`` rays. With one process these
+    are the plain chunks; K processes give the same pieces as one process exactly when every
+    share is a multiple of ``chunk`` or one chunk."""
+    part = rank() if part is None else part
+    parts = world_size() if parts is None else parts
+    if n < parts:
+        raise UserError(f"train.rays_per_step {n}: must be ≥ the number of processes ({parts})")
+    start, end = share_range(n, part, parts)
+    return [(a, min(a + chunk, end)) for a in range(start, end, chunk)]
+
+
+def piece_seed(seed: int, step: int, start: int) -> int:
+    """The seed of the jitter stream of the piece starting at ray ``start`` of step ``step``:
+    independent streams per (seed, step, start) by numpy's `SeedSequence` (no host sync, no
+    state to save)."""
+    state = np.random.SeedSequence(seed, spawn_key=(step, start)).generate_state(1, np.uint64)
+    return int(state[0]) >> 1  # 63 bits: a valid manual_seed on every device
+
+
+def wrap(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``model`` in `DistributedDataParallel` when the group is active (it broadcasts rank 0's
+    weights; gradients are averaged over ranks in backward), else ``model`` itself.
+
+    ``find_unused_parameters``: AutoInt's grad networks never use the last bias of Φ (it
+    vanishes from ∂Φ/∂t), and a chunk whose rays all miss the scene box calls no network."""
+    if not active():
+        return model
+    ids = [device.index] if device.type == "cuda" else None
+    return torch.nn.parallel.DistributedDataParallel(
+        model, device_ids=ids, find_unused_parameters=True
+    )
+
+
+def no_sync(model: torch.nn.Module, sync: bool):
+    """Skip DDP's gradient all-reduce in this backward unless ``sync`` (the last chunk of a
+    step): accumulated chunks are reduced once."""
+    if sync or not isinstance(model, torch.nn.parallel.DistributedDataParallel):
+        return contextlib.nullcontext()
+    return model.no_sync()
+
+
+def all_sum(values: torch.Tensor) -> torch.Tensor:
+    """Element-wise sum over ranks (in place; the tensor itself with one process)."""
+    if active():
+        dist.all_reduce(values, op=dist.ReduceOp.SUM)
+    return values
+
+
+def all_max(values: list[float], device: torch.device) -> list[float]:
+    """Element-wise maximum over ranks of a few flags or numbers (one collective): how ranks
+    agree to stop (any rank's signal, clock or failure stops all)."""
+    if not active():
+        return list(values)
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    return t.cpu().tolist()
+
+
+def broadcast(obj: T) -> T:
+    """Rank 0's ``obj`` on every rank (in-process objects only: never data read from files)."""
+    if not active():
+        return obj
+    box = [obj]
+    dist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def gather(obj: T) -> list[T] | None:
+    """Every rank's ``obj`` in rank order on rank 0; None on the other ranks."""
+    if not active():
+        return [obj]
+    out = [None] * world_size() if is_main() else None
+    dist.gather_object(obj, out, dst=0)
+    return out
+
+
+def barrier() -> None:
+    if active():
+        dist.barrier()
