@@ -4,7 +4,8 @@ the on-device loss sums (one host sync per step) and the batcher move changed no
 The hashes are sha256 (first 16 hex digits) of the model weights after 4 training steps with
 fixed seeds, recorded with the CPU build of torch 2.13.0 on main at ff144aa (before the
 GPU-readiness change), and re-recorded when each chunk's jitter got its own stream keyed by
-(seed, step, first ray) for data-parallel training (`training.distributed.piece_seed`). Another torch version or CPU kernel set may legitimately change them: re-record
+(seed, step, first ray) for data-parallel training (`training.distributed.piece_seed`).
+Another torch version or CPU kernel set may legitimately change them: re-record
 then, from a commit known to be right.
 """
 

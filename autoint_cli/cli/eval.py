@@ -25,6 +25,7 @@ from ..evaluation import (
 )
 from ..fileio import write_text
 from ..stamps import stamp_sentence, stamps
+from ..training import distributed
 from ..training.evaluate import (
     make_lpips,
     open_run,
@@ -77,6 +78,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    with distributed.session():  # under torchrun the ranks share the views; rank 0 reports
+        return eval_run(args)
+
+
+def eval_run(args) -> int:
     console = Console(stderr=True)
     check_range("--every", args.every, 1)
     check_out(args.out)
@@ -110,6 +116,8 @@ def run(args) -> int:
             res = render_or_reuse(
                 r, args.split, args.every, n, sampler, device, reuse=not args.no_reuse
             )
+            if not distributed.is_main():
+                continue  # rank 0 holds every view
             vm = view_metrics(r, res, None if r.cfg.model == "nerf" else n, lpips_model)
             # Tables: each run as trained (its N, its sampler); a single run's other N too.
             as_trained = n == trained_n and sampler == uses_sampler
@@ -125,6 +133,8 @@ def run(args) -> int:
                 f"{points[-1].evals_per_ray:g} evaluations/ray"
             )
         protocol = protocol or protocol_for(r, args.split, len(res.views), lpips_text)
+    if not distributed.is_main():
+        return 0
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
     scenes = aggregate(views, lpips_text if lpips_model is None else "")
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None

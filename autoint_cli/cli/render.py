@@ -8,6 +8,7 @@ from rich.console import Console
 
 from ..device import pick_device
 from ..errors import UserError
+from ..training import distributed
 from ..training.run import load_run, scene_source
 from ..training.views import SPLITS, build_model, render_split
 from .train import model_summary
@@ -45,6 +46,11 @@ def check_out(out: str | None) -> None:
 
 
 def run(args) -> int:
+    with distributed.session():  # under torchrun the ranks share the views
+        return render_run(args)
+
+
+def render_run(args) -> int:
     console = Console(stderr=True)
     check_range("--sections", args.sections, 1, MAX_SECTIONS)
     check_range("--every", args.every, 1)
@@ -68,6 +74,8 @@ def run(args) -> int:
         args.limit,
         step=state["step"],
     )
+    if not distributed.is_main():
+        return 0
     s = res.stats
     console.print(
         f"rendered {s['views']} {args.split} view(s) at {s['width']}×{s['height']} "

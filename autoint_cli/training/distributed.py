@@ -115,14 +115,13 @@ def wrap(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
     """``model`` in `DistributedDataParallel` when the group is active (it broadcasts rank 0's
     weights; gradients are averaged over ranks in backward), else ``model`` itself.
 
-    ``find_unused_parameters``: AutoInt's grad networks never use the last bias of Φ (it
-    vanishes from ∂Φ/∂t), and a chunk whose rays all miss the scene box calls no network."""
+    Both models use every parameter in every training render (a chunk whose rays all miss
+    the scene box still calls the networks, on no rays), so DDP need not search the graph for
+    unused ones."""
     if not active():
         return model
     ids = [device.index] if device.type == "cuda" else None
-    return torch.nn.parallel.DistributedDataParallel(
-        model, device_ids=ids, find_unused_parameters=True
-    )
+    return torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
 
 
 def no_sync(model: torch.nn.Module, sync: bool):

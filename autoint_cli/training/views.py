@@ -14,6 +14,7 @@ from ..device import synchronize
 from ..errors import UserError
 from ..fileio import has_openimageio, write_exr, write_json, write_png, write_video
 from ..stamps import stamps
+from . import distributed
 from .config import RunConfig
 from .sources import SceneRaySource
 from .trainer import build_field, render_rays
@@ -55,7 +56,9 @@ def render_split(
     ``rgb_XXX.png``, ``depth_XXX.exr`` (where OpenImageIO is installed: ``stats["depth_exr"]``),
     ``depth_XXX.png`` (+ ``video.mp4`` for the path) and ``stats.json``. ms/frame is the render
     alone (rays already on ``device``; AutoInt and NeRF alike), per frame after one warm-up
-    frame, device synchronised.
+    frame, device synchronised. Under torchrun each rank renders (and writes) its share of the
+    views and rank 0 gathers them: its result holds every view, the video and ``stats.json``;
+    the other ranks return their own views only.
     """
     scene = source.scene
     if split == "path":
@@ -86,7 +89,9 @@ def render_split(
             model, rays, bg, rc.chunk, dtype, n_sections, rc.early_stop, rc.stop_group
         )
 
-    render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)].to(device))  # warm-up
+    everything, items = items, distributed.shard(items)
+    if items:
+        render(items[0][1][: min(len(items[0][1]), cfg.render.chunk)].to(device))  # warm-up
     times, negatives, frames, evals, actual = [], 0, [], 0, []
     for i, rays, image in items:
         rays = rays.to(device)  # the host→device copy is not part of ms/frame
@@ -111,6 +116,21 @@ def render_split(
                 write_exr(result.folder / f"depth_{i:03d}.exr", depth)
             write_png(result.folder / f"depth_{i:03d}.png", colorize_depth(depth, acc, near, far))
         frames.append(rgb)
+    if distributed.active():
+        mine = (result.views, result.rgb, result.gt, times, int(negatives), evals, actual)
+        parts = distributed.gather(mine)
+        if parts is None:
+            return result
+        result.views, result.rgb, result.gt, times, actual = [], [], [], [], []
+        for views, rgbs, gts, ts, _, ev, act in parts:  # rank order = view order
+            result.views += views
+            result.rgb += rgbs
+            result.gt += gts
+            times += ts
+            actual += act
+            evals = max(evals, ev)  # 0 from a rank without views
+        negatives = sum(part[4] for part in parts)
+        frames, items = result.rgb, everything
     ms = 1e3 * np.array(times)
     autoint = cfg.model == "autoint"
     result.stats = {
