@@ -161,6 +161,7 @@ def test_slurm_script_maps_tasks_to_runs_and_resumes(tmp_path, capsys, monkeypat
     text = script.read_text()
     assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
     assert "#SBATCH --array=0-1\n" in text and "#SBATCH --gpus-per-task=2\n" in text
+    assert '--nproc_per_node="$SLURM_GPUS_PER_TASK" -m autoint_cli train' in text  # DDP
     runs = plan("builtin", "nerf,autoint8", "table2", "paper", "data", "runs/reproduce-paper", [])
     target = runs[1].folder  # task 1 → line 2: autoint8
     # A preempted task: trained to step 2 of 3, then killed (checkpoint, no done marker).
