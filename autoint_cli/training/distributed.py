@@ -139,14 +139,14 @@ def all_sum(values: torch.Tensor) -> torch.Tensor:
     return values
 
 
-def all_max(values: list[float], device: torch.device) -> list[float]:
-    """Element-wise maximum over ranks of a few flags or numbers (one collective): how ranks
-    agree to stop (any rank's signal, clock or failure stops all)."""
+def all_max(values: list[float]) -> list[float]:
+    """Element-wise maximum over ranks of a few flags or numbers (one collective, on the CPU
+    via gloo): how ranks agree to stop (any rank's signal or clock stops all)."""
     if not active():
         return list(values)
-    t = torch.tensor(values, dtype=torch.float64, device=device)
+    t = torch.tensor(values, dtype=torch.float64)
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return t.cpu().tolist()
+    return t.tolist()
 
 
 def broadcast(obj: T) -> T:

@@ -246,7 +246,7 @@ class Trainer:
             pred = out["rgb"].clamp(0, 1).cpu().view(image.shape)
             mses.append((pred - image).pow(2).mean().item())
         self.model.train()
-        total = distributed.all_sum(torch.tensor([sum(mses), len(mses)], device=self.device))
+        total = distributed.all_sum(torch.tensor([sum(mses), len(mses)], dtype=torch.float64))
         mse, count = (float(total[0]) / max(float(total[1]), 1), int(total[1]))
         record = {"step": self.step, "val_psnr": psnr_from_mse(mse), "val_views": count}
         self.history.append(record)
@@ -281,7 +281,7 @@ class Trainer:
         `Interrupted` (resuming is then bit-identical to not stopping); a non-finite loss or
         non-finite weights at a checkpoint raise a `UserError` and save nothing. Under torchrun
         every rank takes the same decisions: the loss is the global one, and after each step
-        the ranks agree (one all-reduce) on stopping for a signal or the time budget."""
+        the ranks agree (a small all-reduce) on stopping for a signal or the time budget."""
         tc = self.cfg.train
         clock, cpu = time.perf_counter(), time.process_time()
 
@@ -300,7 +300,7 @@ class Trainer:
                 tick()
                 if not math.isfinite(log.loss):
                     raise self.diverged(f"loss {log.loss}")
-                signum, late = self._agree_to_stop(stop)
+                _, late = self._agree_to_stop(stop)  # ranks skip or run the same work below
                 last = log.step == tc.steps or late
                 if on_log and (log.step % tc.log_every == 0 or last):
                     on_log(log)
@@ -311,6 +311,7 @@ class Trainer:
                 if self.step % tc.ckpt_every == 0 and not last:
                     tick()
                     self.save()
+                signum, late = self._agree_to_stop(stop)  # a signal during the above included
             tick()
             if signum:
                 self.save()
@@ -326,9 +327,7 @@ class Trainer:
     def _agree_to_stop(self, stop: list[int]) -> tuple[int, bool]:
         """(signal number or 0, out of time): this rank's view, maximised over all ranks (a
         rank's clock or signal stops every rank at the same step; none waits alone)."""
-        signum, late = distributed.all_max(
-            [stop[0] if stop else 0, float(self.out_of_time())], self.device
-        )
+        signum, late = distributed.all_max([stop[0] if stop else 0, float(self.out_of_time())])
         return int(signum), bool(late)
 
 
