@@ -104,6 +104,8 @@ def test_pick_device_indexes_cuda_and_rejects_missing_devices(monkeypatch):
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 4)
     monkeypatch.setenv("LOCAL_RANK", "3")
     assert devices.pick_device("auto") == torch.device("cuda", 3)
+    assert devices.pick_device("cuda") == torch.device("cuda", 3)  # torchrun: its own GPU
+    assert devices.pick_device("cuda:1") == torch.device("cuda", 1)  # an explicit index wins
     assert main(["experiment", "1d", "--device", "cuda:9", "--set", "steps=1"]) == 2
     with pytest.raises(UserError, match="not a device name"):
         devices.pick_device("meta")

@@ -165,8 +165,3 @@ def gather(obj: T) -> list[T] | None:
     out = [None] * world_size() if is_main() else None
     dist.gather_object(obj, out, dst=0)
     return out
-
-
-def barrier() -> None:
-    if active():
-        dist.barrier()
