@@ -117,11 +117,12 @@ def wrap(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
 
     Both models use every parameter in every training render (a chunk whose rays all miss
     the scene box still calls the networks, on no rays), so DDP need not search the graph for
-    unused ones."""
+    unused ones; their buffers are constants (input indices, encoding frequencies), so none are
+    re-broadcast at every forward."""
     if not active():
         return model
     ids = [device.index] if device.type == "cuda" else None
-    return torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    return torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, broadcast_buffers=False)
 
 
 def no_sync(model: torch.nn.Module, sync: bool):
