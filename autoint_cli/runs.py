@@ -23,9 +23,12 @@ import numpy as np
 import torch
 
 from .device import keep_freed_memory, pick_device
+from .errors import UserError
 from .evaluation import SpeedPoint, ViewMetrics
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
+from .training import distributed
+from .training.config import RunConfig
 from .training.evaluate import run_key, speed_point, view_metrics
 from .training.logs import TrainLog
 from .training.run import load_run, note, scene_source, training_run
@@ -133,37 +136,56 @@ class Run:
         the built-in defaults). ``on_start(trainer, resuming)`` runs before the first step.
         A folder of None becomes ``runs/<name>``. SIGINT/SIGTERM: `Interrupted` after a
         checkpoint."""
-        with training_run(config, list(overrides), self.folder, restart) as (cfg, folder, res):
-            self.folder = folder
-            device = pick_device(cfg.device)
-            if cfg.train.threads:
-                torch.set_num_threads(cfg.train.threads)
-            if device.type == "cpu":
-                keep_freed_memory()  # reuse activation buffers instead of page-faulting them
-            source = scene_source(cfg)
-            trainer = Trainer(cfg, folder, source, device)
-            for text in trainer.notes:
-                note(text)
-            train_log = TrainLog(folder, trainer.step)
+        if not distributed.is_main():  # under torchrun: rank 0 alone opens (locks) the folder
+            opened = distributed.broadcast(None)
+            if opened is None:
+                raise UserError("rank 0 could not open the run folder (its error says why)")
+            cfg, self.folder, _ = opened
+            trainer = self._trainer(cfg)
+            trainer.fit()  # silent: rank 0 logs, validates into the log and saves
+            return trainer
+        opened = None
+        try:
+            with training_run(config, list(overrides), self.folder, restart) as opened:
+                distributed.broadcast(opened)
+                cfg, folder, res = opened
+                self.folder = folder
+                trainer = self._trainer(cfg)
+                for text in trainer.notes:
+                    note(text)
+                train_log = TrainLog(folder, trainer.step)
 
-            def logged(log: StepLog) -> None:
-                train_log.step(log, trainer.train_seconds)
-                if on_log:
-                    on_log(log)
+                def logged(log: StepLog) -> None:
+                    train_log.step(log, trainer.train_seconds)
+                    if on_log:
+                        on_log(log)
 
-            def validated(record: dict) -> None:
-                train_log.validation(record)
-                if on_val:
-                    on_val(record)
+                def validated(record: dict) -> None:
+                    train_log.validation(record)
+                    if on_val:
+                        on_val(record)
 
-            if on_start:
-                on_start(trainer, res)
-            try:
-                trainer.fit(logged, validated)
-            finally:
-                train_log.close()
+                if on_start:
+                    on_start(trainer, res)
+                try:
+                    trainer.fit(logged, validated)
+                finally:
+                    train_log.close()
+        finally:
+            if opened is None:
+                distributed.broadcast(None)  # the other ranks stop instead of waiting
+        source = trainer.source
         self._loaded, self._model, self._source = None, None, source  # reload the new weights
         return trainer
+
+    def _trainer(self, cfg: RunConfig) -> Trainer:
+        """A `Trainer` for ``cfg`` in this folder, on its device with its thread/memory policy."""
+        device = pick_device(cfg.device)
+        if cfg.train.threads:
+            torch.set_num_threads(cfg.train.threads)
+        if device.type == "cpu":
+            keep_freed_memory()  # reuse activation buffers instead of page-faulting them
+        return Trainer(cfg, self.folder, scene_source(cfg), device)
 
     # -- render -------------------------------------------------------------------------------
     def render_folder(self, split: str, sections: int | None = None, sampler: bool = True) -> Path:
@@ -253,6 +275,8 @@ class Run:
         out = []
         for n, sampler in self.settings(sections, speed):
             res = self.render(split, n, sampler, every, reuse=reuse)
+            if not distributed.is_main():
+                continue  # rank 0 holds every view and scores them
             views = view_metrics(self.scene_name, self.method, res, n, lpips_model)
             flops = flops_per_ray(self.model, self.options(n, sampler), res.stats["evals_per_ray"])
             mean_psnr = float(np.mean([v.psnr for v in views]))

@@ -25,6 +25,7 @@ from ..evaluation import (
 from ..fileio import write_text
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
+from ..training import distributed
 from ..training.evaluate import make_lpips, protocol_for, variants
 from .render import MAX_SECTIONS, check_out, check_range
 
@@ -72,6 +73,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    with distributed.session():  # under torchrun the ranks share the views; rank 0 reports
+        return eval_run(args)
+
+
+def eval_run(args) -> int:
     console = Console(stderr=True)
     check_range("--every", args.every, 1)
     check_out(args.out)
@@ -103,9 +109,13 @@ def run(args) -> int:
                 f"{e.speed.psnr:.2f} dB, {e.speed.ms_per_frame:.1f} ms/frame, "
                 f"{e.speed.evals_per_ray:g} evaluations/ray"
             )
+        if not distributed.is_main():
+            continue  # ranks > 0 only render their share of the views
         protocol = protocol or protocol_for(
             r.source.scene, args.split, len(e.result.views), lpips_text
         )
+    if not distributed.is_main():
+        return 0
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
     scenes = aggregate(views, lpips_text if lpips_model is None else "")
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None

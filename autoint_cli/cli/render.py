@@ -8,6 +8,7 @@ from rich.console import Console
 
 from ..errors import UserError
 from ..runs import open_run
+from ..training import distributed
 from ..training.views import SPLITS
 
 
@@ -45,6 +46,11 @@ def check_out(out: str | None) -> None:
 
 
 def run(args) -> int:
+    with distributed.session():  # under torchrun the ranks share the views; rank 0 reports
+        return render_run(args)
+
+
+def render_run(args) -> int:
     console = Console(stderr=True)
     check_range("--sections", args.sections, 1, MAX_SECTIONS)
     check_range("--every", args.every, 1)
@@ -52,6 +58,8 @@ def run(args) -> int:
     check_out(args.out)
     run_ = open_run(args.run, args.device)
     res = run_.render(args.split, args.sections, every=args.every, limit=args.limit, out=args.out)
+    if not distributed.is_main():
+        return 0
     s = res.stats
     console.print(
         f"rendered {s['views']} {args.split} view(s) at {s['width']}×{s['height']} "

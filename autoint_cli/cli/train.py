@@ -11,6 +11,7 @@ from ..config import describe_fields
 from ..presets import resolve_config
 from ..render.registry import model_spec
 from ..runs import Run, open_run
+from ..training import distributed
 from ..training.config import RunConfig
 from ..training.run import RESUMABLE_KEYS
 from ..training.trainer import Interrupted, Trainer
@@ -57,8 +58,9 @@ def register(sub) -> None:
 def run(args) -> int:
     console = Console(stderr=True)
     overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
-    run_ = open_run(args.run_dir)
-    train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
+    with distributed.session():  # under torchrun: join the process group for the command
+        run_ = open_run(args.run_dir)
+        train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
     return 0
 
 
@@ -86,6 +88,7 @@ def train_with_progress(
             f"{trainer.step}/{steps} on {trainer.device}: {scene.format} scene "
             f"{scene.source} ({len(scene.splits['train'])} training views, "
             f"{scene.width}×{scene.height}), {model_spec(cfg.model).describe(cfg)}"
+            + (f", {distributed.world_size()} processes" if distributed.active() else "")
         )
         bar.start()
         task = bar.add_task("train", total=steps, completed=trainer.step, info="")
@@ -116,6 +119,8 @@ def train_with_progress(
         raise
     finally:
         bar.stop()
+    if not distributed.is_main():  # ranks > 0 train silently; rank 0 reports
+        return trainer
     cfg = trainer.cfg
     if trainer.step < cfg.train.steps and trainer.out_of_time():
         console.print(

@@ -20,6 +20,7 @@ from ..errors import UserError
 from ..fileio import has_openimageio, write_exr, write_json, write_npy, write_png, write_video
 from ..render.model import AS_TRAINED, RenderOptions, render_rays
 from ..stamps import stamps
+from . import distributed
 from .config import RunConfig
 from .sources import SceneRaySource
 
@@ -88,6 +89,9 @@ def render_split(
     folder described in the module docstring (``stats["depth_exr"]``: EXRs written). ms/frame
     is the render alone (rays already on ``device``), per frame after one warm-up chunk,
     device synchronised. ``step``: the checkpoint rendered (stats; renders are reused by eval).
+    Under torchrun each rank renders (and writes) its share of the views and rank 0 gathers
+    them: its result holds every view, the video and ``stats.json``; the other ranks return
+    their own views only.
     """
     scene = source.scene
     items = split_views(source, split, every, limit)
@@ -96,7 +100,10 @@ def render_split(
     result = RenderResult(Path(out_dir))
     exr = has_openimageio() and write
     chunk = cfg.render.chunk
-    render_rays(model, items[0][1][: min(len(items[0][1]), chunk)].to(device), bg, chunk, options)
+    everything, items = items, distributed.shard(items)
+    if items:  # warm-up
+        first = items[0][1][: min(len(items[0][1]), chunk)].to(device)
+        render_rays(model, first, bg, chunk, options)
     times, negatives, actual, out = [], 0, [], None
     for i, rays, image in items:
         rays = rays.to(device)  # the host→device copy is not part of ms/frame
@@ -115,6 +122,23 @@ def render_split(
             depth = out.depth.view(k.height, k.width).cpu().numpy()
             acc = out.acc.view(k.height, k.width).cpu().numpy()
             _write_view(result.folder, i, rgb, depth, acc, scene.view_near_far(0), exr)
+    meta = None if out is None else (out.n_sections, out.sampler, out.evals_per_ray)
+    if distributed.active():
+        mine = (result.views, result.rgb, result.gt, times, negatives, actual, meta)
+        parts = distributed.gather(mine)
+        if parts is None:
+            return result
+        result.views, result.rgb, result.gt, times, actual = [], [], [], [], []
+        for views, rgbs, gts, ts, _, act, m in parts:  # rank order = view order
+            result.views += views
+            result.rgb += rgbs
+            result.gt += gts
+            times += ts
+            actual += act
+            meta = meta or m  # None from a rank without views
+        negatives = sum(part[4] for part in parts)
+        items = everything
+    n_sections, sampler, evals = meta
     ms = 1e3 * np.array(times)
     result.stats = {
         "split": split,
@@ -123,9 +147,9 @@ def render_split(
         "height": k.height,
         "width": k.width,
         "model": cfg.model,
-        "n_sections": out.n_sections,
-        "sampler": out.sampler,
-        "evals_per_ray": out.evals_per_ray,  # nominal
+        "n_sections": n_sections,
+        "sampler": sampler,
+        "evals_per_ray": evals,  # nominal
         "evals_per_ray_actual": float(np.mean(actual)),  # box misses, early termination
         "early_stop": options.early_stop,
         "negative_sections": negatives,
