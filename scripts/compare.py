@@ -293,7 +293,7 @@ def main(argv=None) -> int:
     todo = methods(args.sections, not args.no_nerf)
     if not args.eval_only:
         train_all(args, todo)
-    print(f"rendering every {args.every}th test view ({args.parallel} at a time)", flush=True)
+    print(f"rendering the test views (every {args.every}), {args.parallel} at a time", flush=True)
     jobs = []
     for m in todo:
         cmd = worker_cmd("--worker", str(args.out / m), "--every", str(args.every))
@@ -317,7 +317,7 @@ def main(argv=None) -> int:
         f"{name} ({fmt}, {first['size']}, {os.path.relpath(args.config, REPO)}"
         f"{' + ' + ' '.join(args.overrides) if args.overrides else ''}), "
         f"{args.minutes:g} {args.clock} min of training per method, --parallel {args.parallel} "
-        f"--threads {args.threads}; every {args.every}th test view ({first['views']} views), "
+        f"--threads {args.threads}; test views every {args.every} ({first['views']} views), "
         f"{first['lpips_protocol']}; ms/frame: median of {args.rounds} interleaved rounds on "
         f"{args.threads} thread(s), load average up to {load:.1f}"
     )
