@@ -50,9 +50,9 @@ class FieldConfig:
     sampler_width: int = 256  # hidden width of the sampling network
     sampler_layers: int = 6  # Linear layers of the sampling network
     min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
-    # The sampling network's learning rate ÷ the field's. Faster collapses it: at 10, lego N=8
-    # put 97% of the weight into one wide section and lost 3.2 dB (README "Figure 6 (CPU)").
-    sampler_lr_scale: float = 1.0
+    # Faster collapses the sampler: at 10, lego N=8 put 97% of the weight into one wide section
+    # and lost 3.2 dB (README "Figure 6 (CPU)").
+    sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
 
     def validate(self) -> None:
