@@ -23,8 +23,10 @@ from ..evaluation import (
     write_json,
     write_speed_csv,
 )
+from ..fileio import write_json as write_json_file
 from ..fileio import write_text
 from ..stamps import stamp_sentence, stamps
+from ..training.consistency import run_consistency
 from ..training.evaluate import (
     make_lpips,
     open_run,
@@ -71,6 +73,11 @@ def register(sub) -> None:
         help="sweep N with and without the sampling network (Figure 6)",
     )
     p.add_argument("--no-reuse", action="store_true", help="always render anew")
+    p.add_argument(
+        "--consistency",
+        action="store_true",
+        help="AutoInt: negative-section fraction and grad-mode vs integral PSNR (consistency.json)",
+    )
     p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
     p.add_argument("--device", help="auto, cpu, cuda, mps")
     p.set_defaults(func=run)
@@ -89,7 +96,7 @@ def run(args) -> int:
         else (Path(args.runs[0]) / "eval" if len(args.runs) == 1 else Path("eval"))
     )
     lpips_model, lpips_text = make_lpips(args.lpips, device)
-    views, points, protocol = [], [], None
+    views, points, protocol, reports = [], [], None, {}
     for folder, variant in zip(args.runs, variants(args.runs), strict=True):
         r = open_run(folder, device, variant)
         trained_n = r.cfg.field.n_sections
@@ -103,9 +110,16 @@ def run(args) -> int:
             settings = [(trained_n, True)]  # NeRF has no sections to sweep
         elif not uses_sampler:
             settings = [(n, False) for n in sections]
-        else:
-            settings = [(n, True) for n in sections if n == trained_n]
-            settings += [(n, False) for n in sections if n != trained_n or args.speed]
+        else:  # the sampler where it serves N (quantile: any N), uniform posts elsewhere
+            serves = r.model.uses_sampler
+            settings = [(n, True) for n in sections if n == trained_n or serves(n)]
+            settings += [(n, False) for n in sections if not serves(n) or args.speed]
+        if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
+            reports[folder] = report
+            console.print(
+                f"{folder}: N={trained_n}: {100 * report['negative_fraction']:.1f} % sections "
+                f"with ΔΦσ < 0, grad-mode vs integral render {report['grad_integral_psnr']:.2f} dB"
+            )
         for n, sampler in settings:
             res = render_or_reuse(
                 r, args.split, args.every, n, sampler, device, reuse=not args.no_reuse
@@ -134,6 +148,8 @@ def run(args) -> int:
     write_csv(out / "scenes.csv", scenes)
     markdown = to_markdown(tables, protocol)
     write_text(out / "tables.md", markdown)
+    if reports:
+        write_json_file(out / "consistency.json", reports)
     write_text(out / "tables.tex", to_latex(tables, protocol))
     print_rich(tables, protocol, Console())
     if args.speed:

@@ -20,7 +20,8 @@ def register(sub) -> None:
     p.add_argument(
         "--sections",
         type=int,
-        help="N sections (default: the trained N; another N uses uniform posts)",
+        help="N sections (default: the trained N; another N: the quantile sampler's posts, "
+        "else uniform posts)",
     )
     p.add_argument("--every", type=int, default=1, help="render every k-th view")
     p.add_argument("--limit", type=int, help="render at most this many views")

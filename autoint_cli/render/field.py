@@ -50,6 +50,12 @@ class FieldConfig:
     min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
     sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
+    sampler: str = "paper"  # paper: N section fractions (that N only); quantile: any N
+    sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
+    train_sections_min: int = 0  # quantile sampler: N drawn per step from [min, max]; 0: N
+    train_sections_max: int = 0
+    negative_penalty: float = 0.0  # weight of mean relu(−∂Φσ/∂t·δ) over the training samples
+    integral_loss: bool = False  # also render the batch from Φ at the posts (rgb_integral)
 
     def validate(self) -> None:
         if not 1 <= self.n_sections <= 256:
@@ -68,6 +74,17 @@ class FieldConfig:
             raise ConfigValueError("sampler_lr_scale", "must be > 0")
         if self.density_activation not in ("relu", "softplus"):
             raise ConfigValueError("density_activation", "must be relu or softplus")
+        if self.sampler not in ("paper", "quantile"):
+            raise ConfigValueError("sampler", "must be paper or quantile")
+        if not 1 <= self.sampler_bins <= 1024:
+            raise ConfigValueError("sampler_bins", "must be in 1..1024")
+        lo, hi = self.train_sections_min, self.train_sections_max
+        if (lo or hi) and not 1 <= lo <= hi <= 256:
+            raise ConfigValueError("train_sections_min", "must satisfy 1 ≤ min ≤ max ≤ 256")
+        if (lo or hi) and self.sampler != "quantile":
+            raise ConfigValueError("train_sections_min", "needs sampler: quantile")
+        if self.negative_penalty < 0:
+            raise ConfigValueError("negative_penalty", "must be ≥ 0")
         if self.activation not in ACTIVATIONS:
             raise ConfigValueError("activation", f"must be one of {', '.join(ACTIVATIONS)}")
 
@@ -137,6 +154,7 @@ class RadianceField(nn.Module):
                 cfg.sampler_width,
                 cfg.sampler_layers,
                 min_width=cfg.min_section_width,
+                bins=cfg.sampler_bins if cfg.sampler == "quantile" else 0,
             )
             if cfg.use_sampler
             else None
@@ -155,10 +173,16 @@ class RadianceField(nn.Module):
 
     # -- posts -------------------------------------------------------------------------------
     def posts(self, rays: Rays, n_sections: int | None = None) -> Tensor:
-        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N for uniform posts."""
-        if self.sampler is not None and n_sections in (None, self.cfg.n_sections):
-            return self.sampler(rays.origins, rays.directions, rays.near, rays.far)
+        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N (the sampler's posts
+        where it serves that N, see `uses_sampler`, else uniform posts)."""
+        if self.uses_sampler(n_sections):
+            return self.sampler(rays.origins, rays.directions, rays.near, rays.far, n_sections)
         return uniform_posts(rays.near, rays.far, n_sections or self.cfg.n_sections)
+
+    def uses_sampler(self, n_sections: int | None) -> bool:
+        """Whether the posts at ``n_sections`` (None: the trained N) come from the sampler: the
+        paper's sampler serves its trained N only, the quantile sampler any N."""
+        return self.sampler is not None and self.sampler.serves(n_sections)
 
     @staticmethod
     def _inputs(rays: Rays, t: Tensor) -> Tensor:
@@ -180,8 +204,14 @@ class RadianceField(nn.Module):
     # -- the model protocol of the trainer and renderer --------------------------------------
     def render_train(self, rays: Rays, background, generator: torch.Generator | None = None):
         """Training render (grad mode); rays with an empty interval (near ≥ far, e.g. outside
-        the scene's box) render the background with no network call."""
-        return render_hits(self.render_grad, rays, background, generator)
+        the scene's box) render the background with no network call. With
+        ``train_sections_min``/``max`` set, N is drawn per call from that range."""
+        lo, hi = self.cfg.train_sections_min, self.cfg.train_sections_max
+        n_sections = None
+        if hi:
+            dev = generator.device if generator is not None else "cpu"
+            n_sections = int(torch.randint(lo, hi + 1, (1,), generator=generator, device=dev))
+        return render_hits(self.render_grad, rays, background, generator, n_sections=n_sections)
 
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
@@ -191,17 +221,21 @@ class RadianceField(nn.Module):
         generator: torch.Generator | None = None,
         jitter: bool = True,
         samples_per_section: int | None = None,
+        n_sections: int | None = None,
     ) -> dict[str, Tensor]:
         """Render with the grad networks (the training path, supplement Eq. 8–12 and 15).
 
         Per section: mean of K stratified samples of σ̃ and c̃, then σ̄ = relu(mean σ̃),
         c̄ = sigmoid(mean c̃), τ = σ̄·δ with δ the exact section length from the posts.
-        Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1].
+        Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1]; with
+        ``integral_loss`` also rgb_integral [n_rays, 3] (the integral render of the same rays,
+        a loss output); with ``negative_penalty`` > 0 ``loss_terms`` {name: 0-dim tensor}.
         """
         k = samples_per_section or self.cfg.samples_per_section
-        posts = self.posts(rays)
+        posts = self.posts(rays, n_sections)
         t = stratified_samples(posts, k, generator, jitter)  # [n_rays, N, K]
-        mean = self._evaluate(self._inputs(rays, t), grad=True).mean(-2)  # [n_rays, N, 4]
+        samples = self._evaluate(self._inputs(rays, t), grad=True)  # [n_rays, N, K, 4]
+        mean = samples.mean(-2)  # [n_rays, N, 4]
         delta = posts[:, 1:] - posts[:, :-1]
         tau = self._density(mean[..., 0]) * delta
         w, t_end = weights_from_optical_depth(tau)
@@ -209,6 +243,14 @@ class RadianceField(nn.Module):
             w, torch.sigmoid(mean[..., 1:]), t_end, background, 0.5 * (posts[:, 1:] + posts[:, :-1])
         )
         out["posts"] = posts
+        if self.cfg.negative_penalty > 0:
+            # the optical depth a negative ∂Φσ/∂t sample would contribute: what makes ΔΦσ < 0
+            negative = torch.relu(-samples[..., 0] * delta.unsqueeze(-1))  # [n_rays, N, K]
+            penalty = negative.sum() / max(negative.numel(), 1)  # 0 for an empty batch
+            out["loss_terms"] = {"negative_penalty": self.cfg.negative_penalty * penalty}
+        if self.cfg.integral_loss:
+            integral = self._integral(rays, background, n_sections, None, 0.0, STOP_GROUP)
+            out["rgb_integral"] = integral["rgb"]
         return out
 
     # -- rendering: integral networks at the posts only ---------------------------------------
@@ -248,14 +290,11 @@ class RadianceField(nn.Module):
         )
         out["evals_per_ray"] = torch.tensor(
             (1 + (n_sections or self.cfg.n_sections)) * len(self.nets)
-            + self._uses_sampler(n_sections)
+            + self.uses_sampler(n_sections)
         )
         return out
 
     render = render_integral  # the evaluation render of the model protocol: integral mode
-
-    def _uses_sampler(self, n_sections: int | None) -> bool:
-        return self.sampler is not None and n_sections in (None, self.cfg.n_sections)
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
@@ -281,7 +320,7 @@ class RadianceField(nn.Module):
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
-        evals = n * self._uses_sampler(n_sections)  # the sampler runs once per ray
+        evals = n * self.uses_sampler(n_sections)  # the sampler runs once per ray
         for s in range(0, n_sec, group):
             e = min(s + group, n_sec)
             sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]

@@ -125,7 +125,8 @@ def render_or_reuse(
     # The folders `autoint render` writes: RUN/renders/<split> for the trained N (sampler as
     # trained), <split>-N<k> for another N; and <split>-N<k>-uniform for the sampler turned off.
     tag = split if trained and sampler else f"{split}-N{n_sections}"
-    tag += "-uniform" if trained and not sampler else ""
+    serves = getattr(run.model, "uses_sampler", lambda n: False)(n_sections)
+    tag += "-uniform" if serves and not sampler else ""
     folder = run.folder / "renders" / tag
     stats_file = folder / "stats.json"
     if reuse and stats_file.is_file():

@@ -63,8 +63,9 @@ class StepLog:
 
 
 #: Colour outputs of ``render_train`` that enter the loss (sum of their MSEs) when present:
-#: ``rgb`` always, ``rgb_coarse`` for NeRF's coarse network.
-LOSS_KEYS = ("rgb", "rgb_coarse")
+#: ``rgb`` always, ``rgb_coarse`` for NeRF's coarse network, ``rgb_integral`` for AutoInt's
+#: integral-mode loss. A ``loss_terms`` dict of already-weighted 0-dim tensors adds to the loss.
+LOSS_KEYS = ("rgb", "rgb_coarse", "rgb_integral")
 
 
 def build_field(cfg: RunConfig) -> torch.nn.Module:
@@ -193,7 +194,7 @@ class Trainer:
             with precision_context(self.device, tc.precision):
                 out = self.model.render_train(chunk, bg, self.generator)
             mses = [(out[k].float() - tgt).pow(2).mean() for k in LOSS_KEYS if k in out]
-            loss = sum(mses)
+            loss = sum(mses) + sum(out.get("loss_terms", {}).values())
             self.scaler.scale(loss * len(chunk) / len(rays)).backward()  # accumulate over chunks
             sums = sums + torch.stack([loss.detach(), mses[0].detach()]).double() * len(chunk)
         self.scaler.step(self.opt)

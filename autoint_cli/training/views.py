@@ -121,8 +121,7 @@ def render_split(
         "width": k.width,
         "model": cfg.model,
         "n_sections": (n_sections or cfg.field.n_sections) if autoint else None,
-        "sampler": getattr(model, "sampler", None) is not None
-        and n_sections in (None, cfg.field.n_sections),
+        "sampler": getattr(model, "uses_sampler", lambda n: False)(n_sections),
         "evals_per_ray": evals,  # nominal
         "evals_per_ray_actual": float(np.mean(actual)),  # box misses, early termination
         "early_stop": cfg.render.early_stop if autoint else 0.0,
