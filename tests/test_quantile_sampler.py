@@ -133,3 +133,20 @@ def test_drawn_sections_need_the_quantile_sampler():
         FieldConfig(sampler="quantile", train_sections_min=5, train_sections_max=4).validate()
     with pytest.raises(ConfigValueError):
         FieldConfig(sampler="cdf").validate()
+
+
+def test_checkpoint_saved_before_the_sampler_keys_still_fits():
+    """A key added since a checkpoint was saved means its default; another value does not fit."""
+    from autoint_cli.config import to_dict
+    from autoint_cli.errors import UserError
+    from autoint_cli.training.checkpoint import check_fits
+    from autoint_cli.training.config import RunConfig
+
+    old = to_dict(RunConfig())
+    for key in ("sampler", "sampler_bins", "negative_penalty", "integral_loss"):
+        del old["field"][key]
+    check_fits("old.pt", {"config": old}, to_dict(RunConfig()))
+    new = RunConfig()
+    new.field.sampler = "quantile"
+    with pytest.raises(UserError, match="field.sampler"):
+        check_fits("old.pt", {"config": old}, to_dict(new))

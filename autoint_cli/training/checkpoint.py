@@ -157,9 +157,14 @@ def describe(differences: dict[str, tuple]) -> str:
 def check_fits(path, state: dict, config: dict) -> None:
     """Refuse a checkpoint saved by a model config other than ``config`` (e.g. a foreign run's
     file, or ``--set field.width=32`` on a width-16 run): one line naming the keys."""
+    from ..config import to_dict
+    from .config import RunConfig
+
     saved = state.get("config")
     if not isinstance(saved, dict):
         raise UserError(f"{path}: not an autoint checkpoint (no config)")
+    # a key added since the checkpoint was saved means its default (the behaviour it had then)
+    saved = {**flatten(to_dict(RunConfig())), **flatten(saved)}
     diff = config_differences(saved, config, MODEL_KEYS)
     if diff:
         raise UserError(f"{path}: saved with another model config: {describe(diff)}")
