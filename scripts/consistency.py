@@ -78,7 +78,7 @@ def remedies(args) -> tuple[dict, list[str]]:
     from autoint_cli.training.consistency import run_consistency
 
     config, scene = SCENES[args.scene]
-    budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}", "train.steps=1000000"]
+    budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}"]  # the config's steps
     rows, lines = {}, []
     for name, overrides in REMEDIES.items():
         run_dir = args.out / name
@@ -111,11 +111,15 @@ def remedies(args) -> tuple[dict, list[str]]:
 
 def sampler(args) -> tuple[dict, list[str]]:
     config, scene = SCENES[args.scene]
-    steps = [f"train.steps={args.steps}", "train.max_minutes=0", f"train.ckpt_every={args.steps}"]
+    steps = [f"train.steps={args.steps}", "train.max_minutes=0"]
     lo, hi = args.draw
     agnostic = args.out / "quantile"
     if not args.no_train:
-        draw = [f"field.train_sections_min={lo}", f"field.train_sections_max={hi}"]
+        draw = [
+            f"field.n_sections={args.trained_n}",  # only the default N of its renders
+            f"field.train_sections_min={lo}",
+            f"field.train_sections_max={hi}",
+        ]
         train(config, agnostic, [*scene, "field.sampler=quantile", *draw, *steps])
     run = open_cpu_run(agnostic)
     rows = {
@@ -139,7 +143,7 @@ def sampler(args) -> tuple[dict, list[str]]:
     lines = [
         f"N-agnostic sampler, {args.scene}: one quantile model ({args.steps} steps, N drawn "
         f"from {lo}..{hi}) vs per-N paper samplers ({args.steps} steps each); test PSNR (dB), "
-        f"every {args.every}th test view",
+        f"every {args.every}-th test view",
         "",
         "| N | quantile sampler | same model, uniform posts | per-N paper sampler | vs per-N |",
         "|---|---|---|---|---|",
@@ -160,6 +164,7 @@ def main() -> None:
     p.add_argument("--sections", type=int, nargs="+", default=None, help="N (sampler: a list)")
     p.add_argument("--steps", type=int, default=500, help="sampler: steps per run")
     p.add_argument("--draw", type=int, nargs=2, default=(4, 16), help="sampler: N range")
+    p.add_argument("--trained-n", type=int, default=8, help="sampler: the model's default N")
     p.add_argument("--per-n", help="sampler: folder with N<k>_sampler runs (else trained)")
     p.add_argument("--every", type=int, default=8, help="every k-th test view")
     p.add_argument("--no-train", action="store_true", help="evaluate existing runs only")
