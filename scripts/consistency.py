@@ -94,7 +94,7 @@ def remedies(args) -> tuple[dict, list[str]]:
         }
     lines.append(
         f"Remedies, {args.scene}, N={n}, {args.minutes} CPU-minutes each (1 thread), "
-        f"test views every {args.every}"
+        f"every {args.every}-th test view"
     )
     lines += [
         "",
