@@ -99,3 +99,38 @@ def test_integral_loss_output_is_the_integral_render():
     torch.testing.assert_close(out["rgb_integral"], f.render_integral(rays, 1.0)["rgb"])
     out["rgb_integral"].sum().backward()
     assert all(p.grad is not None for p in f.sampler.parameters())  # it trains the sampler too
+
+
+def test_trainer_adds_the_loss_terms(written, tmp_path):
+    """Same weights, rays and samples: the first loss grows by w·penalty, linear in w, and the
+    integral loss adds a second MSE; the PSNR (of rgb alone) is unchanged."""
+    from autoint_cli.config import load_config
+    from autoint_cli.training.config import RunConfig
+    from autoint_cli.training.run import scene_source
+    from autoint_cli.training.trainer import Trainer
+
+    tiny = [
+        f"data.path={written['root'] / 'blender'}",
+        "field.n_sections=4",
+        "field.width=16",
+        "field.layers=2",
+        "field.position_bands=2",
+        "field.orientation_bands=0",
+        "field.sampler_width=16",
+        "field.sampler_layers=2",
+        "train.rays_per_step=32",
+    ]
+    logs = {}
+    for name, extra in {
+        "0": [],
+        "1": ["field.negative_penalty=1"],
+        "2": ["field.negative_penalty=2"],
+        "i": ["field.integral_loss=true"],
+    }.items():
+        cfg = load_config(RunConfig, None, [*tiny, *extra])
+        logs[name] = Trainer(
+            cfg, tmp_path / name, scene_source(cfg), torch.device("cpu")
+        ).train_step()
+    assert logs["1"].psnr == logs["0"].psnr == logs["2"].psnr == logs["i"].psnr
+    assert logs["1"].loss > logs["0"].loss and logs["i"].loss > logs["0"].loss
+    assert logs["2"].loss - logs["0"].loss == pytest.approx(2 * (logs["1"].loss - logs["0"].loss))
