@@ -80,9 +80,9 @@ def remedies(args) -> tuple[dict, list[str]]:
     config, scene = SCENES[args.scene]
     budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}"]  # the config's steps
     rows, lines = {}, []
-    for name, overrides in REMEDIES.items():
+    for name, overrides in [*REMEDIES.items(), *((extra, None) for extra in args.extra)]:
         run_dir = args.out / name
-        if not args.no_train:
+        if not args.no_train and overrides is not None:
             sections = [f"field.n_sections={args.sections}"] if args.sections else []
             train(config, run_dir, [*scene, *sections, *overrides, *budget])
         run = open_cpu_run(run_dir)
@@ -167,6 +167,7 @@ def main() -> None:
     p.add_argument("--trained-n", type=int, default=8, help="sampler: the model's default N")
     p.add_argument("--per-n", help="sampler: folder with N<k>_sampler runs (else trained)")
     p.add_argument("--every", type=int, default=8, help="every k-th test view")
+    p.add_argument("--extra", nargs="*", default=[], help="remedies: more run folders in OUT")
     p.add_argument("--no-train", action="store_true", help="evaluate existing runs only")
     p.add_argument("--out", type=Path, help="default: runs/issue14_<mode>_<scene>")
     args = p.parse_args()
