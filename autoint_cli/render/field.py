@@ -52,8 +52,8 @@ class FieldConfig:
     density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
     sampler: str = "paper"  # paper: N section fractions (that N only); quantile: any N
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
-    train_sections_min: int = 0  # quantile sampler: N drawn per step from [min, max]; 0: N
-    train_sections_max: int = 0
+    train_sections_min: int = 0  # quantile sampler: N drawn per step ≥ this (0: train at N)
+    train_sections_max: int = 0  # quantile sampler: N drawn per step ≤ this (0: train at N)
     negative_penalty: float = 0.0  # weight of mean relu(−∂Φσ/∂t·δ) over the training samples
     integral_loss: bool = False  # also render the batch from Φ at the posts (rgb_integral)
 
