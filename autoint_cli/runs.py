@@ -198,6 +198,8 @@ class Run:
             if sampler or not self.spec.has_sampler(self.cfg):
                 return base / split
             return base / f"{split}-N{trained}-uniform"
+        if self.spec.sampler_serves_any_n(self.cfg):  # the sampler's posts at this N, or not
+            return base / (f"{split}-N{sections}" + ("" if sampler else "-uniform"))
         return base / f"{split}-N{sections}"
 
     def render(
@@ -257,6 +259,8 @@ class Run:
         sections = list(sections or (SPEED_SECTIONS if speed else [trained]))
         if not self.spec.has_sampler(self.cfg):
             return [(n, False) for n in sections]
+        if self.spec.sampler_serves_any_n(self.cfg):  # the quantile sampler: every N
+            return [(n, True) for n in sections] + [(n, False) for n in sections if speed]
         settings = [(n, True) for n in sections if n == trained]
         return settings + [(n, False) for n in sections if n != trained or speed]
 

@@ -22,10 +22,12 @@ from ..evaluation import (
     write_json,
     write_speed_csv,
 )
+from ..fileio import write_json as write_json_file
 from ..fileio import write_text
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
 from ..training import distributed
+from ..training.consistency import run_consistency
 from ..training.evaluate import make_lpips, protocol_for, variants
 from .render import MAX_SECTIONS, check_out, check_range
 
@@ -67,6 +69,11 @@ def register(sub) -> None:
         action="store_true",
         help="always render anew (reused renders give the same metrics: their float colours)",
     )
+    p.add_argument(
+        "--consistency",
+        action="store_true",
+        help="AutoInt: negative-section fraction and grad-mode vs integral PSNR (consistency.json)",
+    )
     p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
     p.add_argument("--device", help="auto, cpu, cuda, mps")
     p.set_defaults(func=run)
@@ -89,9 +96,15 @@ def eval_run(args) -> int:
         else (Path(args.runs[0]) / "eval" if len(args.runs) == 1 else Path("eval"))
     )
     lpips_model, lpips_text = make_lpips(args.lpips, device)
-    views, points, protocol = [], [], None
+    views, points, protocol, reports = [], [], None, {}
     for folder, variant in zip(args.runs, variants(args.runs), strict=True):
         r = open_run(folder, device, variant)
+        if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
+            reports[folder] = report
+            console.print(
+                f"{folder}: N={r.sections}: {100 * report['negative_fraction']:.1f} % sections "
+                f"with ΔΦσ < 0, grad-mode vs integral render {report['grad_integral_psnr']:.2f} dB"
+            )
         for e in r.evaluate(
             args.split, sections, args.speed, args.every, lpips_model, not args.no_reuse
         ):
@@ -125,6 +138,8 @@ def eval_run(args) -> int:
     write_csv(out / "scenes.csv", scenes)
     markdown = to_markdown(tables, protocol)
     write_text(out / "tables.md", markdown)
+    if reports:
+        write_json_file(out / "consistency.json", reports)
     write_text(out / "tables.tex", to_latex(tables, protocol))
     print_rich(tables, protocol, Console())
     if args.speed:

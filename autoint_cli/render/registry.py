@@ -23,6 +23,7 @@ class ModelSpec:
     #: sections per ray as trained (None: a model without sections, nothing to sweep)
     sections: Callable[[object], int | None] = lambda section: None
     sampler: Callable[[object], bool] = lambda section: False  # has a learned sampler
+    any_n: Callable[[object], bool] = lambda section: False  # its sampler serves every N
     summary: Callable[[object, int | None], str] | None = None  # one phrase, e.g. 'AutoInt N=8'
 
     def settings(self, run_cfg) -> object:
@@ -37,6 +38,9 @@ class ModelSpec:
 
     def has_sampler(self, run_cfg) -> bool:
         return self.sampler(self.settings(run_cfg))
+
+    def sampler_serves_any_n(self, run_cfg) -> bool:
+        return self.has_sampler(run_cfg) and self.any_n(self.settings(run_cfg))
 
     def describe(self, run_cfg, n_sections: int | None = None) -> str:
         if self.summary is None:
@@ -96,6 +100,7 @@ def _builtins() -> None:
             RadianceField,
             sections=lambda f: f.n_sections,
             sampler=lambda f: f.use_sampler,
+            any_n=lambda f: f.sampler == "quantile",
             summary=lambda f, n: f"AutoInt N={n or f.n_sections}",
         )
     )
