@@ -25,6 +25,7 @@ from ..experiments import EXPERIMENTS, load
 from ..fileio import write_json, write_text
 from ..presets import resolve_config
 from ..stamps import stamps
+from . import add_set_argument
 
 
 def register(sub) -> None:
@@ -37,14 +38,7 @@ def register(sub) -> None:
     p.add_argument(
         "config", nargs="?", help="YAML config or preset, e.g. experiments/1d (default: built-in)"
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set steps=500 (repeatable)",
-    )
+    add_set_argument(p, "override a config value, e.g. --set steps=500")
     p.add_argument("--out", help="output folder (default: runs/experiments/NAME)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:k or mps")
     p.add_argument(

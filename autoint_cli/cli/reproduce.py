@@ -20,6 +20,7 @@ from ..reproduce import (
 )
 from ..reproduce.launch import run_eval
 from ..reproduce.plan import TABLE_METHODS
+from . import add_set_argument
 
 
 def register(sub) -> None:
@@ -41,14 +42,7 @@ def register(sub) -> None:
         help="folder holding nerf_synthetic/ and nerf_llff_data/ (see `autoint download`)",
     )
     p.add_argument("--out", help="folder of the run folders (default: runs/reproduce-SCALE)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="passed to every `autoint train`, e.g. --set train.steps=3 (repeatable)",
-    )
+    add_set_argument(p, "passed to every `autoint train`, e.g. --set train.steps=3")
     p.add_argument("--dry-run", action="store_true", help="list the runs and do nothing")
     p.add_argument("--launcher", choices=("local", "slurm"), help="run here, or write a job array")
     p.add_argument("--parallel", type=int, default=1, help="local: runs at once; slurm: %%limit")

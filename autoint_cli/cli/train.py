@@ -15,6 +15,7 @@ from ..training import distributed
 from ..training.config import RunConfig
 from ..training.run import RESUMABLE_KEYS
 from ..training.trainer import Interrupted, Trainer
+from . import add_set_argument
 
 
 def register(sub) -> None:
@@ -31,14 +32,7 @@ def register(sub) -> None:
         help="YAML config file or preset name, e.g. blender/lego (`autoint configs` lists them;"
         " default: the run folder's saved config.yaml, else built-in scene defaults)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set train.steps=500 (repeatable)",
-    )
+    add_set_argument(p, "override a config value, e.g. --set train.steps=500")
     p.add_argument(
         "--run-dir",
         help="run folder (default: runs/<name>); one with checkpoints is resumed when the "
