@@ -57,7 +57,7 @@ def consistency(
 
 
 def run_consistency(run, split: str, every: int, device: torch.device) -> dict | None:
-    """`consistency` over every ``every``-th view of ``split`` of a loaded run (`LoadedRun`),
+    """`consistency` over every ``every``-th view of ``split`` of a loaded run (`runs.Run`),
     pooled over the views; None for models without an integral render (NeRF)."""
     if not isinstance(run.model, RadianceField):
         return None
