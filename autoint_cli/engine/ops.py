@@ -38,14 +38,11 @@ def _linear_forward(x: Tensor, weight: Tensor, bias: Tensor | None) -> tuple[Ten
     with torch.autocast(x.device.type, enabled=False):
         flat = x.to(dt).contiguous().view(k, -1, fin)
         w = weight.to(dt)
-        rows = flat.shape[1]
-        out = torch.empty(k, rows, fout, dtype=dt, device=x.device)
-        if bias is None:
-            torch.mm(flat.view(-1, fin), w.t(), out=out.view(-1, fout))
-        else:
-            torch.addmm(bias.to(dt), flat[0], w.t(), out=out[0])
-            if k > 1:
-                torch.mm(flat[1:].reshape(-1, fin), w.t(), out=out[1:].view(-1, fout))
+        # One matmul over every stream, then the bias on stream 0 in place: cheaper than an
+        # addmm on stream 0 (which first copies the broadcast bias into its output) plus an mm.
+        out = torch.mm(flat.view(-1, fin), w.t()).view(k, -1, fout)
+        if bias is not None:
+            out[0].add_(bias.to(dt))
     return out.view(*x.shape[:-1], fout), w
 
 
@@ -107,6 +104,10 @@ def _jet1_forward(fn: ElementwiseFunction, z: Tensor) -> Tensor:
         out = torch.empty_like(z)
         fn.jet1_forward(z, out)
         return out
+    return _jet1_forward_formulas(fn, z)
+
+
+def _jet1_forward_formulas(fn: ElementwiseFunction, z: Tensor) -> Tensor:
     zf = z.float() if _lowp(z) else z
     f0, f1 = fn.derivatives(zf[0], 1)
     return torch.stack((f0, f1 * zf[1])).to(z.dtype)
@@ -121,6 +122,10 @@ def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tenso
         gz, a = torch.empty_like(z), torch.empty_like(z)
         fn.jet1_backward(z, g.to(z.dtype), gz, a)
         return gz, a
+    return _jet1_backward_formulas(fn, z, g)
+
+
+def _jet1_backward_formulas(fn: ElementwiseFunction, z: Tensor, g: Tensor):
     zf = z.float() if _lowp(z) else z
     gf = g.float() if _lowp(g) else g
     f0, f1, f2 = fn.derivatives(zf[0], 2)
@@ -144,8 +149,13 @@ def _kernels(fn: ElementwiseFunction):
         return _jet1_forward, _jet1_backward
     compiled = getattr(fn, "_compiled_kernels", None)
     if compiled is None:
+        # The plain formulas, not the eager hot paths: Inductor fuses pure functions well but
+        # turns the hot paths' ``out=`` writes into extra copies (2× slower kernels, measured).
         opts = {"dynamic": True}
-        compiled = (torch.compile(_jet1_forward, **opts), torch.compile(_jet1_backward, **opts))
+        compiled = (
+            torch.compile(_jet1_forward_formulas, **opts),
+            torch.compile(_jet1_backward_formulas, **opts),
+        )
         fn._compiled_kernels = compiled
     return compiled
 
