@@ -106,6 +106,8 @@ class Run:
     def model(self) -> torch.nn.Module:
         """The latest checkpoint's model on `device`, in eval mode."""
         if self._model is None:
+            if self.device.type == "cpu":
+                keep_freed_memory()  # rendering reuses its large buffers too (measured 1.35×)
             model = build_model(self.cfg).to(self.device)
             model.load_state_dict(self.state["model"])
             self._model = model.eval()

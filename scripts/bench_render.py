@@ -3,8 +3,10 @@
 
 Rounds alternate: render ``--rays`` rays of a lego_cpu-sized field (shared trunk, 6 × 128 Swish,
 N posts, no early termination) through the inference path, the same through the jet path it
-replaced, and ``[rays × width]·[width × width]`` fp32 matmuls; every ratio is formed within a
-round (median, min–max over rounds). FLOPs: the matmul FLOPs of the evaluations made.
+replaced (orientation code encoded and multiplied at every post), and ``[rays × width]·[width ×
+width]`` fp32 matmuls; every ratio is formed within a round (median, min–max over rounds).
+FLOPs: the matmul FLOPs each path actually makes. With ``--threads 1`` the clock is this
+thread's CPU time, so the figures hold on a loaded machine.
 
     python scripts/bench_render.py --rounds 5 --threads 1
 """
@@ -20,7 +22,8 @@ import torch
 
 from autoint_cli.engine import IntegralNetwork, Jet
 from autoint_cli.render.field import FieldConfig, RadianceField
-from autoint_cli.render.model import linear_flops
+from autoint_cli.device import keep_freed_memory
+from autoint_cli.render.model import RenderOptions, linear_flops
 from autoint_cli.render.rays import Rays
 
 
@@ -37,6 +40,10 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
+    keep_freed_memory()  # as `autoint render` does: large buffers reused, not page-faulted
+    # One thread: CPU time of this thread, so other processes' load does not count (the matmul's
+    # short calls and the long render would otherwise catch time slices unequally).
+    clock = time.thread_time if args.threads == 1 else time.perf_counter
     print("load average {:.2f} {:.2f} {:.2f}, {} threads".format(*os.getloadavg(), args.threads))
     cfg = FieldConfig(n_sections=args.sections, width=args.width, layers=6, shared_trunk=True,
                       use_sampler=False)  # fmt: skip
@@ -45,29 +52,33 @@ def main() -> None:
     d = torch.nn.functional.normalize(torch.randn(n, 3) * 0.1 + torch.tensor([0, 0, 1.0]), dim=-1)
     rays = Rays(torch.tensor([0, 0, -4.0]) + 0.1 * torch.randn(n, 3), d, torch.full((n,), 2.0),
                 torch.full((n,), 6.0), torch.zeros(n, 6))  # fmt: skip
-    flops = sum(linear_flops(net) for net in field.nets) * (args.sections + 1) * n
+    flops_jet = sum(linear_flops(net) for net in field.nets) * (args.sections + 1) * n
+    flops = field.flops_per_ray(RenderOptions()) * n  # the inference path's orientation trick
     a, b = torch.randn(n, w), torch.randn(w, w)
     reps = max(1, round(flops / (2 * n * w * w)))  # matmuls of about the render's FLOPs
     inference = IntegralNetwork.forward
 
-    def render(forward) -> float:
-        IntegralNetwork.forward = forward
+    def render(jet: bool) -> float:
+        if jet:  # the integral mode before the inference path, orientation per post included
+            IntegralNetwork.forward, phi = jet_path, RadianceField._phi
+            RadianceField._phi = lambda self, r, t, dtype: self._evaluate(self._inputs(r, t), False)
         try:
-            t0 = time.perf_counter()
+            t0 = clock()
             with torch.no_grad():
                 field.render_integral(rays, torch.ones(3))
-            return flops / (time.perf_counter() - t0) / 1e9
+            return (flops_jet if jet else flops) / (clock() - t0) / 1e9
         finally:
-            IntegralNetwork.forward = inference
+            if jet:
+                IntegralNetwork.forward, RadianceField._phi = inference, phi
 
     def matmul() -> float:
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(reps):
             a @ b
-        return reps * 2 * n * w * w / (time.perf_counter() - t0) / 1e9
+        return reps * 2 * n * w * w / (clock() - t0) / 1e9
 
-    render(inference), render(jet_path), matmul()  # warm-up
-    rows = [(render(inference), render(jet_path), matmul()) for _ in range(args.rounds)]
+    render(False), render(True), matmul()  # warm-up
+    rows = [(render(False), render(True), matmul()) for _ in range(args.rounds)]
     for name, k in (("inference path", 0), ("jet path", 1), ("plain matmul", 2)):
         print(f"{name}: {statistics.median(r[k] for r in rows):.1f} GFLOP/s (median)")
     for name, vals in (

@@ -50,3 +50,50 @@ def test_integral_render_inference_matches_autograd_path():
     slow = field.render_integral(rays, torch.ones(3), early_stop=1e-3, stop_group=2)
     for key in ("rgb", "acc", "depth"):
         torch.testing.assert_close(fast[key], slow[key].detach(), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("include_input", [True, False])
+@pytest.mark.parametrize("normalize", [True, False])
+def test_blocked_encoding_with_blocked_weight_is_the_same_linear_map(include_input, normalize):
+    from autoint_cli.engine import PositionalEncoding
+
+    pe = PositionalEncoding(3, 5, normalize=normalize, include_input=include_input)
+    x = 4 * torch.randn(20, 7, 3, dtype=torch.float64)
+    w = torch.randn(9, pe.out_features, dtype=torch.float64)
+    torch.testing.assert_close(
+        pe.primal_blocked(x) @ pe.to_blocked(w).t(), pe.primal(x) @ w.t(), rtol=1e-12, atol=1e-12
+    )
+    if not normalize:  # then the blocked weight is a column permutation of w, exactly
+        blocked = pe.to_blocked(w)
+        assert torch.equal(blocked.sort(dim=1).values, w.sort(dim=1).values)
+
+
+def test_orientation_once_per_ray_matches_the_network():
+    """The fp32 inference path computes the orientation code's share of the first layer once
+    per ray; Φ must equal the plain network at every post (different rays, different ω)."""
+    from autoint_cli.render.field import _phi_orientation_once
+
+    torch.manual_seed(3)
+    field = RadianceField(FieldConfig(width=32, layers=4, use_sampler=False)).double()
+    n, posts = 12, 9
+    cond = torch.randn(n, 1, 12, dtype=torch.float64).expand(n, posts, 12)
+    t = torch.rand(n, posts, 1, dtype=torch.float64) * 4 + 2
+    x = torch.cat([t, cond], -1)
+    for net in field.nets:
+        with torch.inference_mode():
+            torch.testing.assert_close(
+                _phi_orientation_once(net, x), jet_path(net, x), rtol=1e-12, atol=1e-12
+            )
+
+
+def test_flops_per_ray_counts_the_orientation_share_once_per_ray_and_group():
+    from autoint_cli.render.model import RenderOptions, linear_flops
+
+    cfg = FieldConfig(n_sections=8, width=32, layers=4, use_sampler=False)
+    field = RadianceField(cfg)
+    nominal = 9 * sum(linear_flops(net) for net in field.nets)
+    orient = 2 * 6 * (1 + 2 * cfg.orientation_bands) * cfg.width  # FLOPs of ω's columns
+    assert field.flops_per_ray(RenderOptions(dtype=torch.float64)) == nominal  # every post
+    assert field.flops_per_ray(RenderOptions()) == nominal - 2 * orient * (9 - 1)  # once a ray
+    grouped = RenderOptions(early_stop=1e-4, stop_group=4)  # two groups of posts → twice
+    assert field.flops_per_ray(grouped) == nominal - 2 * orient * (9 - 2)

@@ -202,6 +202,29 @@ class PositionalEncoding(Block):
         parts = parts.flatten(-3)
         return torch.cat([x, parts], dim=-1) if self.include_input else parts
 
+    def primal_blocked(self, x: Tensor) -> Tensor:
+        """The encoding in a layout twice as fast to build: ``[x, sin(2^k x) for every k, cos(2^k
+        x) for every k]`` without the ``/2^k`` — feed it to a Linear whose weight went through
+        `to_blocked`. ``x`` [*batch, d] → [*batch, out_features]."""
+        scaled = x.unsqueeze(-2) * self.freqs.to(x.dtype)[:, None]  # [*b, bands, d]
+        parts = [torch.sin(scaled).flatten(-2), torch.cos(scaled).flatten(-2)]
+        return torch.cat([x, *parts] if self.include_input else parts, dim=-1)
+
+    def to_blocked(self, weight: Tensor) -> Tensor:
+        """A weight [out, out_features] over `primal`'s layout → the same map over
+        `primal_blocked`'s: columns reordered, ``/2^k`` folded in (exact: powers of two)."""
+        d, bands = self.in_features, self.bands
+        k = torch.arange(bands, device=weight.device)[:, None]
+        j = torch.arange(d, device=weight.device)
+        head = d if self.include_input else 0
+        sin_cols = (head + 2 * d * k + j).flatten()  # where primal puts sin(2^k x_j)
+        cols = torch.cat([torch.arange(head, device=weight.device), sin_cols, sin_cols + d])
+        out = weight[:, cols]
+        if self.normalize:
+            scale = (2.0 ** -k.to(weight.dtype)).expand(bands, d).flatten().repeat(2)
+            out[:, head:] *= scale
+        return out
+
     def extra_repr(self) -> str:
         return f"{self.in_features}, bands={self.bands}, normalize={self.normalize}"
 
@@ -261,8 +284,10 @@ class Sequential(Block):
                 i += 1
         return jet
 
-    def primal(self, x: Tensor) -> Tensor:
-        blocks, i = self.blocks, 0
+    def primal(self, x: Tensor, start: int = 0) -> Tensor:
+        """``x`` through the blocks from index ``start`` on (a caller that evaluated the first
+        blocks itself continues here)."""
+        blocks, i = self.blocks, start
         while i < len(blocks):
             block = blocks[i]
             following = blocks[i + 1] if i + 1 < len(blocks) else None

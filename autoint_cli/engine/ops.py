@@ -236,16 +236,16 @@ _FUSED_OK = _fused_kernel_available()
 
 
 def linear_activation(
-    x: Tensor, weight: Tensor, bias: Tensor | None, fn: ElementwiseFunction
+    x: Tensor, weight: Tensor, bias: Tensor | None, fn: ElementwiseFunction | None
 ) -> Tensor:
-    """``fn(x Wᵀ + b)``: ``x`` [*batch, in] → [*batch, out].
+    """``fn(x Wᵀ + b)`` (``fn`` None: ``x Wᵀ + b``): ``x`` [*batch, in] → [*batch, out].
 
     Inference on CPU in float32 (no autograd graph wanted) uses oneDNN's matmul with the
     activation as a post-op, so the output is written once instead of read and written again
     by a separate activation pass; results match the unfused ops to float32 rounding. Anywhere
     else (autograd, float64, CUDA, autocast) it is the plain ``fn(linear(x))``.
     """
-    attr = _FUSED.get(type(fn))
+    attr = "none" if fn is None else _FUSED.get(type(fn))
     if (
         attr
         and _FUSED_OK
@@ -255,9 +255,10 @@ def linear_activation(
         and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad))
     ):
         flat = x.reshape(-1, x.shape[-1])
-        out = torch.ops.mkldnn._linear_pointwise(flat, weight, bias, attr, [], "")
+        out = torch.ops.mkldnn._linear_pointwise(flat, weight.contiguous(), bias, attr, [], "")
         return out.view(*x.shape[:-1], weight.shape[0])
-    return fn(nn.functional.linear(x, weight, bias))
+    out = nn.functional.linear(x, weight, bias)
+    return out if fn is None else fn(out)
 
 
 def jet_linear(data: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:

@@ -8,7 +8,6 @@ integrated; o, d and ω are conditioning inputs with no derivative streams.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -26,6 +25,7 @@ from ..engine import (
     Sum,
     mlp,
 )
+from ..engine.ops import linear_activation
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
 from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
@@ -105,6 +105,24 @@ def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
         features += 6 * (1 + 2 * cfg.orientation_bands)
     body = Sequential(position, mlp(features, out_features, cfg.width, cfg.layers, cfg.activation))
     return IntegralNetwork(body, IN_FEATURES)
+
+
+def _phi_orientation_once(net: IntegralNetwork, x: Tensor) -> Tensor:
+    """Φ of `_integral_network` at ``x`` [n_rays, P, 13] (inference only), the first layer
+    split in two: the orientation code's share, ``W_ω·enc(ω) + b``, once per ray instead of at
+    every post (ω is the same at every post of a ray), and the position's share from the
+    encoding's cheaper blocked layout (`PositionalEncoding.primal_blocked`). Equal to ``net(x)``
+    up to float rounding (the first layer's sums run in another order)."""
+    concat, trunk = net.body.blocks
+    position, orientation = concat.branches
+    point, encoding = position.blocks  # x = o + t·d, then its positional encoding
+    first, act = trunk.blocks[0], trunk.blocks[1]
+    k = encoding.out_features  # the encoded position comes first in the first layer's input
+    w_position = encoding.to_blocked(first.weight[:, :k])
+    h = linear_activation(encoding.primal_blocked(point.primal(x)), w_position, None, None)
+    per_ray = nn.functional.linear(orientation.primal(x[:, 0]), first.weight[:, k:], first.bias)
+    h += per_ray.unsqueeze(1)
+    return trunk.primal(act.primal(h), start=2)
 
 
 class RadianceField(nn.Module):
@@ -209,9 +227,16 @@ class RadianceField(nn.Module):
 
     def flops_per_ray(self, options: RenderOptions) -> float:
         """Matmul FLOPs per ray of `render` with ``options``: every integral network at the
-        N+1 posts, plus the sampling network once when it places the posts."""
+        N+1 posts, plus the sampling network once when it places the posts. In float32
+        inference the orientation columns of the first layer run once per ray and group of
+        posts, not once per post (`_phi_orientation_once`)."""
         n = options.n_sections or self.cfg.n_sections
-        total = (n + 1) * sum(linear_flops(net) for net in self.nets)
+        per_post = sum(linear_flops(net) for net in self.nets)
+        total = (n + 1) * per_post
+        if options.dtype is None and self.cfg.orientation_bands > 0:
+            group = max(1, min(options.stop_group, n)) if options.early_stop > 0 else n
+            orient = 2 * 6 * (1 + 2 * self.cfg.orientation_bands) * self.cfg.width
+            total -= len(self.nets) * orient * ((n + 1) - -(-n // group))
         uses = self._uses_sampler(options.n_sections, options.use_sampler)
         return float(total + (linear_flops(self.sampler) if uses else 0))
 
@@ -311,12 +336,16 @@ class RadianceField(nn.Module):
         """
         from ..engine import evaluate
 
-        ctx = contextlib.nullcontext() if torch.is_grad_enabled() else torch.inference_mode()
-        with ctx:
+        if torch.is_grad_enabled():
+            return self._evaluate(self._inputs(rays, t), grad=False)
+        with torch.inference_mode():
             x = self._inputs(rays, t)
-            if dtype is None:
+            if dtype is not None:
+                return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
+            if self.cfg.orientation_bands == 0:
                 return self._evaluate(x, grad=False)
-            return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
+            outs = [_phi_orientation_once(net, x) for net in self.nets]
+            return torch.cat(outs, -1) if len(outs) > 1 else outs[0]
 
     def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group, use_sampler):
         posts = self.posts(rays, n_sections, use_sampler)  # [n, N+1]
