@@ -71,3 +71,28 @@ def test_swish_jet1_fast_path_matches_generic_formulas():
     (gref,) = torch.autograd.grad(ref, z, g)
     torch.testing.assert_close(gz, gref, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(a, ref.detach(), rtol=1e-13, atol=1e-13)
+
+
+def test_compiled_kernels_float64_match_autograd_double_backward():
+    """The compiled path (activation streams apart, weight gradient summed over streams)
+    against the direct implementation: ∂Φ/∂x by autograd with create_graph, then backward."""
+    torch.manual_seed(1)
+    net = IntegralNetwork(mlp(3, 2, width=12, layers=4, activation="swish"), 3).double()
+    x = torch.randn(21, 3, dtype=torch.float64)
+    set_compiled_kernels(True)
+    try:
+        out, grads = param_grads(net, x, (0,))
+    finally:
+        set_compiled_kernels(False)
+    net.zero_grad()
+    xr = x.clone().requires_grad_(True)
+    phi = net(xr)
+    ref = torch.stack(
+        [torch.autograd.grad(phi[:, j].sum(), xr, create_graph=True)[0][:, 0] for j in range(2)],
+        -1,
+    )
+    ref.pow(2).sum().backward()
+    torch.testing.assert_close(out, ref.detach(), rtol=1e-12, atol=1e-12)
+    for p, g in zip(net.parameters(), grads, strict=True):
+        ref_g = torch.zeros_like(p) if p.grad is None else p.grad  # the last bias: no effect
+        torch.testing.assert_close(g, ref_g, rtol=1e-10, atol=1e-12)

@@ -28,22 +28,31 @@ def _compute_dtype(x: Tensor) -> torch.dtype:
     return x.dtype
 
 
-def _linear_forward(x: Tensor, weight: Tensor, bias: Tensor | None) -> tuple[Tensor, Tensor]:
-    """All streams of ``x`` [k, *batch, in] times Wᵀ in one matmul, bias on stream 0 only.
+def _linear_forward(x, weight: Tensor, bias: Tensor | None) -> tuple[Tensor, Tensor]:
+    """All streams of ``x`` times Wᵀ, bias on stream 0 only. ``x``: stacked [k, *batch, in]
+    (one matmul over every stream) or a tuple of k streams [*batch, in] (one matmul each,
+    written into the stacked output).
 
     Returns the output [k, *batch, out] and the weight in the compute dtype.
     """
-    k, fin, fout = x.shape[0], x.shape[-1], weight.shape[0]
-    dt = _compute_dtype(x)
-    with torch.autocast(x.device.type, enabled=False):
-        flat = x.to(dt).contiguous().view(k, -1, fin)
+    parts = x if isinstance(x, tuple) else None
+    first = parts[0] if parts else x[0]
+    k, fin, fout = len(parts) if parts else x.shape[0], first.shape[-1], weight.shape[0]
+    dt = _compute_dtype(first)
+    with torch.autocast(first.device.type, enabled=False):
         w = weight.to(dt)
-        # One matmul over every stream, then the bias on stream 0 in place: cheaper than an
-        # addmm on stream 0 (which first copies the broadcast bias into its output) plus an mm.
-        out = torch.mm(flat.view(-1, fin), w.t()).view(k, -1, fout)
+        # The bias is added to stream 0 in place afterwards: cheaper than an addmm (which first
+        # copies the broadcast bias into its output).
+        if parts:
+            out = torch.empty(k, first.numel() // fin, fout, dtype=dt, device=first.device)
+            for i, part in enumerate(parts):
+                torch.mm(part.to(dt).reshape(-1, fin), w.t(), out=out[i])
+        else:
+            flat = x.to(dt).contiguous().view(-1, fin)
+            out = torch.mm(flat, w.t()).view(k, -1, fout)
         if bias is not None:
             out[0].add_(bias.to(dt))
-    return out.view(*x.shape[:-1], fout), w
+    return out.view(k, *first.shape[:-1], fout), w
 
 
 class _JetLinear(torch.autograd.Function):
@@ -104,13 +113,7 @@ def _jet1_forward(fn: ElementwiseFunction, z: Tensor) -> Tensor:
         out = torch.empty_like(z)
         fn.jet1_forward(z, out)
         return out
-    return _jet1_forward_formulas(fn, z)
-
-
-def _jet1_forward_formulas(fn: ElementwiseFunction, z: Tensor) -> Tensor:
-    zf = z.float() if _lowp(z) else z
-    f0, f1 = fn.derivatives(zf[0], 1)
-    return torch.stack((f0, f1 * zf[1])).to(z.dtype)
+    return torch.stack(_jet1_forward_apart(fn, z))
 
 
 def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
@@ -122,18 +125,11 @@ def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tenso
         gz, a = torch.empty_like(z), torch.empty_like(z)
         fn.jet1_backward(z, g.to(z.dtype), gz, a)
         return gz, a
-    return _jet1_backward_formulas(fn, z, g)
+    gz, a = _jet1_backward_apart(fn, z, g)
+    return gz, torch.stack(a)
 
 
-def _jet1_backward_formulas(fn: ElementwiseFunction, z: Tensor, g: Tensor):
-    zf = z.float() if _lowp(z) else z
-    gf = g.float() if _lowp(g) else g
-    f0, f1, f2 = fn.derivatives(zf[0], 2)
-    gz = torch.stack((gf[0] * f1 + gf[1] * f2 * zf[1], gf[1] * f1)).to(z.dtype)
-    return gz, torch.stack((f0, f1 * zf[1])).to(z.dtype)
-
-
-# Fused kernels: torch.compile turns each of the two functions above into one loop over memory
+# Fused kernels: torch.compile turns each of the `_apart` formulas below into one loop over memory
 # (eager runs ~6-15 separate elementwise passes). Off by default: compiling costs seconds once
 # per process, worth it for training, not for a quick test.
 _COMPILE = {"enabled": os.environ.get("AUTOINT_COMPILE", "0") == "1"}
@@ -144,20 +140,44 @@ def set_compiled_kernels(enabled: bool) -> None:
     _COMPILE["enabled"] = bool(enabled)
 
 
+def _jet1_forward_apart(fn: ElementwiseFunction, z: Tensor) -> tuple[Tensor, Tensor]:
+    """`_jet1_forward` with the two output streams as separate tensors."""
+    zf = z.float() if _lowp(z) else z
+    f0, f1 = fn.derivatives(zf[0], 1)
+    return f0.to(z.dtype), (f1 * zf[1]).to(z.dtype)
+
+
+def _jet1_backward_apart(fn: ElementwiseFunction, z: Tensor, g: Tensor):
+    """`_jet1_backward` with the recomputed activation's streams apart: (gz, (a0, a1))."""
+    zf = z.float() if _lowp(z) else z
+    gf = g.float() if _lowp(g) else g
+    f0, f1, f2 = fn.derivatives(zf[0], 2)
+    gz = torch.stack((gf[0] * f1 + gf[1] * f2 * zf[1], gf[1] * f1)).to(z.dtype)
+    return gz, (f0.to(z.dtype), (f1 * zf[1]).to(z.dtype))
+
+
 def _kernels(fn: ElementwiseFunction):
+    """(forward, backward) of the 1-D jet map of ``fn``: eager hot paths, or compiled kernels
+    whose activation streams come back apart (a tuple of tensors)."""
     if not _COMPILE["enabled"]:
         return _jet1_forward, _jet1_backward
     compiled = getattr(fn, "_compiled_kernels", None)
     if compiled is None:
         # The plain formulas, not the eager hot paths: Inductor fuses pure functions well but
-        # turns the hot paths' ``out=`` writes into extra copies (2× slower kernels, measured).
+        # turns the hot paths' ``out=`` writes into extra copies; and every output stream its
+        # own tensor, which Inductor writes 1.1–2.5× faster than a stacked one (measured on
+        # [2, 8192, 256], fp32 and bf16); the matmuls read the streams apart.
         opts = {"dynamic": True}
         compiled = (
-            torch.compile(_jet1_forward_formulas, **opts),
-            torch.compile(_jet1_backward_formulas, **opts),
+            torch.compile(_jet1_forward_apart, **opts),
+            torch.compile(_jet1_backward_apart, **opts),
         )
         fn._compiled_kernels = compiled
     return compiled
+
+
+def _stacked(streams) -> Tensor:
+    return torch.stack(streams) if isinstance(streams, tuple) else streams
 
 
 class _JetElementwise(torch.autograd.Function):
@@ -169,7 +189,7 @@ class _JetElementwise(torch.autograd.Function):
         ctx.save_for_backward(z)
         with torch.autocast(z.device.type, enabled=False):
             if masks == (0, 1):
-                return _kernels(fn)[0](fn, z)
+                return _stacked(_kernels(fn)[0](fn, z))
             zf = z.float() if _lowp(z) else z
             return elementwise_streams(fn, zf, masks).to(z.dtype)
 
@@ -179,8 +199,8 @@ class _JetElementwise(torch.autograd.Function):
         return _elementwise_vjp(ctx.fn, ctx.masks, z, grad)[0], None, None
 
 
-def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor) -> tuple[Tensor, Tensor]:
-    """(∂L/∂z, f(z) jet) for the elementwise map of the jet ``(z, masks)``."""
+def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor):
+    """(∂L/∂z, f(z) jet: stacked, or a tuple of its streams) for the elementwise map of the jet ``(z, masks)``."""
     with torch.autocast(z.device.type, enabled=False):
         if masks == (0, 1):
             return _kernels(fn)[1](fn, z, grad)
@@ -210,20 +230,25 @@ class _JetActLinear(torch.autograd.Function):
                 a = elementwise_streams(fn, zf, masks).to(z.dtype)
         out, w = _linear_forward(a, weight, bias)
         ctx.save_for_backward(z, w)
-        ctx.meta = (weight.dtype, bias is not None, a.dtype)
+        ctx.meta = (weight.dtype, bias is not None)
         return out
 
     @staticmethod
     def backward(ctx, grad):
         z, w = ctx.saved_tensors
-        w_dtype, has_bias, a_dtype = ctx.meta
+        w_dtype, has_bias = ctx.meta
         fout, fin = w.shape
         g = grad.to(w.dtype).reshape(grad.shape[0], -1, fout)
         ga = (g.view(-1, fout) @ w).view(grad.shape[0], *z.shape[1:])  # streams of f(z)
         gz, a = _elementwise_vjp(ctx.fn, ctx.masks, z, ga.to(z.dtype))
-        gw = (g.view(-1, fout).t() @ a.to(w.dtype).reshape(-1, fin)).to(w_dtype)
+        if isinstance(a, tuple):  # Σ over streams of g_iᵀ a_i
+            gw = torch.mm(g[0].t(), a[0].to(w.dtype).reshape(-1, fin))
+            for g_i, a_i in zip(g[1:], a[1:], strict=True):
+                gw.addmm_(g_i.t(), a_i.to(w.dtype).reshape(-1, fin))
+        else:
+            gw = g.view(-1, fout).t() @ a.to(w.dtype).reshape(-1, fin)
         gb = g[0].sum(0).to(w_dtype) if has_bias else None
-        return gz, gw, gb, None, None
+        return gz, gw.to(w_dtype), gb, None, None
 
 
 def _fused_kernel_available() -> bool:
