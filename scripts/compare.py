@@ -37,6 +37,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the workers import autoint_cli from this checkout
+from autoint_cli.jobs import Job, run_jobs, thread_env  # noqa: E402
 # The built-in scene is small and Lambertian: tiny networks, no view input, box from the scene.
 BUILTIN = [
     "data.aabb=scene",
@@ -90,33 +91,13 @@ def overrides(args, extra: list[str]) -> list[str]:
     ]
 
 
-def env(threads: int) -> dict:
-    e = dict(os.environ)
-    if threads:
-        e["OMP_NUM_THREADS"] = str(threads)
-    return e
-
-
-def run_parallel(jobs: list[tuple[str, list[str], Path]], parallel: int, threads: int) -> None:
-    """Run (name, command, log file) jobs, ``parallel`` at a time; exit naming failures."""
-    running: list[tuple[str, subprocess.Popen, object]] = []
-    queue, failed = list(jobs), []
-    while queue or running:
-        while queue and len(running) < parallel:
-            name, cmd, log_path = queue.pop(0)
-            log = open(log_path, "a")  # noqa: SIM115 — closed when the process ends
-            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env(threads))
-            running.append((name, proc, log))
-        time.sleep(0.5)
-        for item in list(running):
-            name, proc, log = item
-            if proc.poll() is not None:
-                running.remove(item)
-                log.close()
-                failed += [name] if proc.returncode else []
-                print(f"{name}: finished (exit {proc.returncode})", flush=True)
+def run_parallel(jobs: list[Job], parallel: int) -> None:
+    """Run the jobs, ``parallel`` at a time; exit naming failures."""
+    done = run_jobs(jobs, parallel, on_finish=lambda f: print(
+        f"{f.job.name}: finished (exit {f.returncode})", flush=True))  # fmt: skip
+    failed = [f.job.name for f in done if f.returncode]
     if failed:
-        sys.exit(f"failed: {', '.join(failed)} (see the logs in {jobs[0][2].parent})")
+        sys.exit(f"failed: {', '.join(failed)} (see the logs in {jobs[0].log.parent})")
 
 
 def train_all(args, todo: dict[str, list[str]]) -> None:
@@ -126,9 +107,10 @@ def train_all(args, todo: dict[str, list[str]]) -> None:
         cmd = [sys.executable, "-m", "autoint_cli.cli.main", "train", str(args.config)]
         for item in overrides(args, extra):
             cmd += ["--set", item]
-        jobs.append((name, cmd + ["--run-dir", str(args.out / name)], args.out / f"{name}.log"))
+        cmd += ["--run-dir", str(args.out / name)]
+        jobs.append(Job(name, cmd, args.out / f"{name}.log", args.threads))
         print(f"training {name} ({args.minutes:g} {args.clock} min) → {args.out / name}")
-    run_parallel(jobs, args.parallel, args.threads)
+    run_parallel(jobs, args.parallel)
 
 
 def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
@@ -296,15 +278,15 @@ def main(argv=None) -> int:
     for m in todo:
         cmd = worker_cmd("--worker", str(args.out / m), "--every", str(args.every))
         cmd += ["--threads", str(args.threads), "--lpips", args.lpips]
-        jobs.append((m, cmd, args.out / f"{m}.eval.log"))
-    run_parallel(jobs, args.parallel, args.threads)
+        jobs.append(Job(m, cmd, args.out / f"{m}.eval.log", args.threads))
+    run_parallel(jobs, args.parallel)
     rows = {m: json.loads((args.out / m / "compare_row.json").read_text()) for m in todo}
     print(f"timing one frame per method, {args.rounds} interleaved rounds", flush=True)
     load = os.getloadavg()[0]
     cmd = worker_cmd("--timing", *(str(args.out / m) for m in todo))
     done = subprocess.run(
         cmd + ["--rounds", str(args.rounds), "--threads", str(args.threads)],
-        capture_output=True, text=True, env=env(args.threads),
+        capture_output=True, text=True, env=thread_env(args.threads),
     )  # fmt: skip
     if done.returncode:
         sys.exit(f"timing failed:\n{done.stderr[-2000:]}")

@@ -19,14 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # autoint_cli from this checkout
+from autoint_cli.jobs import Finished, Job, run_jobs, thread_env  # noqa: E402
+
 # ../shared/data next to the repository (or to the worktree folder), else data/.
 CANDIDATES = [REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data", REPO / "data"]
 LEGO = next((c for c in CANDIDATES if c.is_dir()), CANDIDATES[0]) / "nerf_synthetic" / "lego"
@@ -76,41 +77,23 @@ def train_command(args, n: int, sampler: bool) -> list[str]:
     return cmd + ["--run-dir", str(args.out / run_name(n, sampler))]
 
 
-def env(threads: int) -> dict:
-    e = dict(os.environ)
-    if threads:
-        e["OMP_NUM_THREADS"] = str(threads)
-    return e
-
-
 def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
-    """`autoint train` per run, ``args.parallel`` processes at a time; logs in OUT/NAME.log."""
-    queue, running, failed = list(runs.items()), [], []
-    while queue or running:
-        while queue and len(running) < args.parallel:
-            name, (n, sampler) = queue.pop(0)
-            log = open(args.out / f"{name}.log", "a")  # noqa: SIM115 — closed when it ends
-            print(f"training {name} ({args.steps} steps) → {args.out / name}", flush=True)
-            proc = subprocess.Popen(
-                train_command(args, n, sampler), stdout=log, stderr=subprocess.STDOUT,
-                env=env(args.threads),
-            )  # fmt: skip
-            running.append((name, proc, log))
-        time.sleep(0.5)
-        for item in list(running):
-            name, proc, log = item
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)  # with its CPU time
-            if pid:
-                running.remove(item)
-                log.close()
-                code = os.waitstatus_to_exitcode(status)
-                if code:
-                    failed.append(name)
-                cpu = usage.ru_utime + usage.ru_stime
-                (args.out / f"{name}.cpu").write_text(f"{cpu:.1f}\n")  # CPU seconds
-                print(
-                    f"{name}: training finished (exit {code}, {cpu / 60:.1f} CPU-min)", flush=True
-                )
+    """`autoint train` per run, ``args.parallel`` processes at a time; logs in OUT/NAME.log,
+    each run's CPU time (seconds) in OUT/NAME.cpu."""
+    jobs = [
+        Job(name, train_command(args, n, sampler), args.out / f"{name}.log", args.threads)
+        for name, (n, sampler) in runs.items()
+    ]
+
+    def started(job: Job) -> None:
+        print(f"training {job.name} ({args.steps} steps) → {args.out / job.name}", flush=True)
+
+    def finished(f: Finished) -> None:
+        (args.out / f"{f.job.name}.cpu").write_text(f"{f.cpu_seconds:.1f}\n")
+        print(f"{f.job.name}: training finished (exit {f.returncode}, "
+              f"{f.cpu_seconds / 60:.1f} CPU-min)", flush=True)  # fmt: skip
+
+    failed = [f.job.name for f in run_jobs(jobs, args.parallel, started, finished) if f.returncode]
     if failed:
         sys.exit(f"training failed for {', '.join(failed)} (see {args.out}/<name>.log)")
 
@@ -155,7 +138,7 @@ def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
         print(f"evaluating {name} (every {args.every}th test view)", flush=True)
         cmd = [sys.executable, __file__, "--worker", str(args.out / name)]
         cmd += ["--every", str(args.every), "--threads", str(args.threads)]
-        done = subprocess.run(cmd, capture_output=True, text=True, env=env(args.threads))
+        done = subprocess.run(cmd, capture_output=True, text=True, env=thread_env(args.threads))
         if done.returncode:
             sys.exit(f"{name}: evaluation failed:\n{done.stderr[-2000:]}")
         return json.loads(done.stdout.strip().splitlines()[-1])

@@ -59,6 +59,12 @@ class OnDevice(torch.Tensor):
         out.inner = inner
         return out
 
+    @property
+    def is_meta(self) -> bool:
+        # Real numbers live here: Module.load_state_dict's copy into them is real (it goes
+        # through the guard), so torch must not warn that copying into meta is a no-op.
+        return False
+
     def __repr__(self) -> str:
         return f"OnDevice({self.inner!r})"
 

@@ -50,6 +50,10 @@ def test_the_guard_has_real_numbers_and_refuses_mixing(second_device):
     with pytest.raises(RuntimeError, match="numpy"):
         x.numpy()
     assert torch.equal(x.cpu(), torch.arange(6.0).reshape(2, 3))
+    # a host checkpoint loads into a model on the device, as on CUDA
+    lin = torch.nn.Linear(2, 2).to(second_device)
+    lin.load_state_dict({"weight": torch.full((2, 2), 7.0), "bias": torch.ones(2)})
+    assert torch.equal(lin.weight.cpu(), torch.full((2, 2), 7.0)) and lin.bias.sum().item() == 2
 
 
 @pytest.mark.parametrize("model", ["autoint", "nerf"])

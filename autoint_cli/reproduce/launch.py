@@ -9,11 +9,11 @@ import os
 import shlex
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..fileio import write_text
+from ..jobs import Finished, Job, run_jobs
 from .plan import DONE_MARKER, PARTS, Run
 
 LOG_NAME = "reproduce.log"  # a run's `autoint train` output under the local launcher
@@ -35,35 +35,35 @@ def collect_commands(runs: list[Run], out: Path, eval_args: list[str] = ()) -> d
     return commands
 
 
-def run_one(run: Run, python: str = sys.executable) -> int:
-    """Train ``run`` to its end (resuming its folder) with output appended to its log; exit
-    status 0 marks it done."""
-    run.folder.mkdir(parents=True, exist_ok=True)
-    command = train_command(run, python)
-    with open(run.folder / LOG_NAME, "ab") as log:
-        log.write(f"$ {shlex.join(command)}\n".encode())
-        log.flush()
-        rc = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT).returncode
-    if rc == 0:
-        write_text(run.folder / DONE_MARKER, shlex.join(command) + "\n")
-    return rc
-
-
 def run_local(runs: list[Run], parallel: int, say, python: str = sys.executable) -> list[Run]:
-    """Train the runs not yet done, ``parallel`` at a time; returns those that failed."""
+    """Train the runs not yet done, ``parallel`` at a time (each resuming its folder, output
+    appended to its log); exit status 0 marks a run done. Returns those that failed."""
     todo = [r for r in runs if r.state() != "done"]
     for r in runs:
         if r not in todo:
             say(f"skip {r.folder}: already trained")
-    failed = []
-    with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
-        jobs = {pool.submit(run_one, r, python): r for r in todo}
-        for done, job in enumerate(as_completed(jobs), 1):
-            r, rc = jobs[job], job.result()
-            status = "trained" if rc == 0 else f"FAILED (exit {rc}; see {r.folder / LOG_NAME})"
-            say(f"[{done}/{len(todo)}] {r.folder}: {status}")
-            if rc:
-                failed.append(r)
+    by_name, jobs = {}, []
+    for r in todo:
+        r.folder.mkdir(parents=True, exist_ok=True)
+        command = train_command(r, python)
+        with open(r.folder / LOG_NAME, "ab") as log:
+            log.write(f"$ {shlex.join(command)}\n".encode())
+        by_name[str(r.folder)] = r
+        jobs.append(Job(str(r.folder), command, r.folder / LOG_NAME))
+    failed, done = [], []
+
+    def finished(f: Finished) -> None:
+        r = by_name[f.job.name]
+        done.append(r)
+        if f.returncode == 0:
+            write_text(r.folder / DONE_MARKER, shlex.join(f.job.command) + "\n")
+            status = "trained"
+        else:
+            failed.append(r)
+            status = f"FAILED (exit {f.returncode}; see {r.folder / LOG_NAME})"
+        say(f"[{len(done)}/{len(todo)}] {r.folder}: {status}")
+
+    run_jobs(jobs, parallel, on_finish=finished)
     return failed
 
 
