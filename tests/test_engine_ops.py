@@ -96,3 +96,28 @@ def test_compiled_kernels_float64_match_autograd_double_backward():
     for p, g in zip(net.parameters(), grads, strict=True):
         ref_g = torch.zeros_like(p) if p.grad is None else p.grad  # the last bias: no effect
         torch.testing.assert_close(g, ref_g, rtol=1e-10, atol=1e-12)
+
+
+def test_compiled_kernels_under_bf16_autocast_match_eager_bf16():
+    torch.manual_seed(2)
+    net = IntegralNetwork(mlp(4, 1, width=32, layers=3, activation="swish"), 4)
+    x = torch.randn(64, 4)
+
+    def run():
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return param_grads(net, x, (0,))
+
+    eager = run()
+    set_compiled_kernels(True)
+    try:
+        compiled = run()
+    finally:
+        set_compiled_kernels(False)
+    # both round to bf16 at the same places; only the order of float32 operations differs, so
+    # single elements may differ by a bf16 step: compare relative L2 errors
+    def rel(u, v):  # 0 for two zero tensors (the last bias: no effect on ∂Φ/∂x)
+        return ((u.float() - v.float()).norm() / v.float().norm().clamp_min(1e-30)).item()
+
+    assert rel(compiled[0], eager[0]) < 5e-3
+    for u, v in zip(compiled[1], eager[1], strict=True):
+        assert rel(u, v) < 2e-2

@@ -126,7 +126,7 @@ def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tenso
         fn.jet1_backward(z, g.to(z.dtype), gz, a)
         return gz, a
     gz, a = _jet1_backward_apart(fn, z, g)
-    return gz, torch.stack(a)
+    return _stacked(gz), torch.stack(a)
 
 
 # Fused kernels: torch.compile turns each of the `_apart` formulas below into one loop over memory
@@ -148,12 +148,13 @@ def _jet1_forward_apart(fn: ElementwiseFunction, z: Tensor) -> tuple[Tensor, Ten
 
 
 def _jet1_backward_apart(fn: ElementwiseFunction, z: Tensor, g: Tensor):
-    """`_jet1_backward` with the recomputed activation's streams apart: (gz, (a0, a1))."""
+    """`_jet1_backward` with the recomputed activation's streams apart: (gz, (a0, a1)); in
+    bf16/fp16 gz apart too, (gz0, gz1) (stacking them afterwards is cheaper there)."""
     zf = z.float() if _lowp(z) else z
     gf = g.float() if _lowp(g) else g
     f0, f1, f2 = fn.derivatives(zf[0], 2)
-    gz = torch.stack((gf[0] * f1 + gf[1] * f2 * zf[1], gf[1] * f1)).to(z.dtype)
-    return gz, (f0.to(z.dtype), (f1 * zf[1]).to(z.dtype))
+    gz = ((gf[0] * f1 + gf[1] * f2 * zf[1]).to(z.dtype), (gf[1] * f1).to(z.dtype))
+    return gz if _lowp(z) else torch.stack(gz), (f0.to(z.dtype), (f1 * zf[1]).to(z.dtype))
 
 
 def _kernels(fn: ElementwiseFunction):
@@ -203,7 +204,8 @@ def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor):
     """(∂L/∂z, f(z) jet: stacked, or a tuple of its streams) for the elementwise map of the jet ``(z, masks)``."""
     with torch.autocast(z.device.type, enabled=False):
         if masks == (0, 1):
-            return _kernels(fn)[1](fn, z, grad)
+            gz, a = _kernels(fn)[1](fn, z, grad)
+            return _stacked(gz), a
         with torch.enable_grad():
             zf = z.detach().float() if _lowp(z) else z.detach()
             zf.requires_grad_(True)
