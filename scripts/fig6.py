@@ -21,6 +21,7 @@ import argparse
 import json
 import subprocess
 import sys
+import textwrap
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -221,7 +222,7 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
     ax.set_xticks(ticks, [str(n) for n in ticks])
     ax.set_xlabel("sections N")
     ax.set_ylabel("test PSNR (dB)")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 80), fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
