@@ -121,3 +121,31 @@ def test_compiled_kernels_under_bf16_autocast_match_eager_bf16():
     assert rel(compiled[0], eager[0]) < 5e-3
     for u, v in zip(compiled[1], eager[1], strict=True):
         assert rel(u, v) < 2e-2
+
+
+def test_a_failing_compile_falls_back_to_eager_kernels_with_a_warning(monkeypatch):
+    import pytest
+
+    from autoint_cli.engine import ops
+
+    def broken_compile(fn, **kwargs):  # as Inductor fails on a machine without a C++ compiler
+        def run(*args):
+            raise RuntimeError("no C++ compiler found\nmore detail")
+
+        return run
+
+    torch.manual_seed(0)
+    net = IntegralNetwork(mlp(4, 1, width=16, layers=3, activation="swish"), 4)  # fresh kernels
+    x = torch.randn(9, 4)
+    eager = param_grads(net, x, (1,))
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    set_compiled_kernels(True)
+    try:
+        with pytest.warns(UserWarning, match="no C\\+\\+ compiler found\\); using the eager"):
+            fallen = param_grads(net, x, (1,))
+        assert not ops._COMPILE["enabled"]  # turned off for the rest of the process
+    finally:
+        set_compiled_kernels(False)
+    torch.testing.assert_close(fallen[0], eager[0], rtol=0, atol=0)
+    for u, v in zip(fallen[1], eager[1], strict=True):
+        torch.testing.assert_close(u, v, rtol=0, atol=0)

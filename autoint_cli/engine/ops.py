@@ -13,6 +13,7 @@ matrix units) and the elementwise derivative formulas in float32.
 from __future__ import annotations
 
 import os
+import warnings
 
 import torch
 from torch import Tensor, nn
@@ -170,11 +171,37 @@ def _kernels(fn: ElementwiseFunction):
         # [2, 8192, 256], fp32 and bf16); the matmuls read the streams apart.
         opts = {"dynamic": True}
         compiled = (
-            torch.compile(_jet1_forward_apart, **opts),
-            torch.compile(_jet1_backward_apart, **opts),
+            _FallBack(torch.compile(_jet1_forward_apart, **opts), _jet1_forward),
+            _FallBack(torch.compile(_jet1_backward_apart, **opts), _jet1_backward),
         )
         fn._compiled_kernels = compiled
     return compiled
+
+
+class _FallBack:
+    """A compiled kernel that, should compiling fail (e.g. no C++ compiler for Inductor on this
+    machine), warns once, turns compiled kernels off and runs ``eager`` instead. Errors after
+    its first successful call are the caller's and propagate."""
+
+    def __init__(self, compiled, eager):
+        self.compiled, self.eager, self.works = compiled, eager, False
+
+    def __call__(self, *args):
+        if self.works:
+            return self.compiled(*args)
+        try:
+            out = self.compiled(*args)
+        except Exception as e:  # noqa: BLE001 — any compile failure: fall back, keep training
+            first = (str(e).strip().splitlines() or [""])[0][:200]
+            warnings.warn(
+                f"fused jet kernels unavailable (torch.compile failed: {type(e).__name__}: "
+                f"{first}); using the eager kernels (train.fused_kernels: false)",
+                stacklevel=2,
+            )
+            set_compiled_kernels(False)
+            return self.eager(*args)
+        self.works = True
+        return out
 
 
 def _stacked(streams) -> Tensor:

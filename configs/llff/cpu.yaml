@@ -34,6 +34,7 @@ train:
   steps: 1000000  # the time budget ends training
   max_minutes: 30
   clock: cpu  # the process's own CPU time: fair between methods on a shared machine
+  fused_kernels: true  # compiled jet kernels: 1.4× the CPU training speed (eager if compiling fails)
   rays_per_step: 512  # screened: 512 beat 1024 at equal CPU time (twice the steps)
   chunk: 512
   lr: 3.0e-3
