@@ -20,9 +20,9 @@ import time
 
 import torch
 
+from autoint_cli.device import keep_freed_memory
 from autoint_cli.engine import IntegralNetwork, Jet
 from autoint_cli.render.field import FieldConfig, RadianceField
-from autoint_cli.device import keep_freed_memory
 from autoint_cli.render.model import RenderOptions, linear_flops
 from autoint_cli.render.rays import Rays
 

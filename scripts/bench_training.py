@@ -100,10 +100,22 @@ def spread(values: list[float], fmt: str) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("config", help="YAML config or preset name")
-    p.add_argument("--variant", nargs="+", action="append", metavar=("NAME", "KEY=VALUE"),
-                   default=[], help="a name, then its --set overrides (repeatable)")
-    p.add_argument("--set", dest="common", action="append", default=[], metavar="KEY=VALUE",
-                   help="an override for every variant (repeatable)")
+    p.add_argument(
+        "--variant",
+        nargs="+",
+        action="append",
+        metavar=("NAME", "KEY=VALUE"),
+        default=[],
+        help="a name, then its --set overrides (repeatable)",
+    )
+    p.add_argument(
+        "--set",
+        dest="common",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an override for every variant (repeatable)",
+    )
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     p.add_argument("--threads", type=int, default=1, help="torch threads per worker (0: all)")

@@ -38,6 +38,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # the workers import autoint_cli from this checkout
 from autoint_cli.jobs import Job, run_jobs, thread_env  # noqa: E402
+
 # The built-in scene is small and Lambertian: tiny networks, no view input, box from the scene.
 BUILTIN = [
     "data.aabb=scene",

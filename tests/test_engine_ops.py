@@ -113,6 +113,7 @@ def test_compiled_kernels_under_bf16_autocast_match_eager_bf16():
         compiled = run()
     finally:
         set_compiled_kernels(False)
+
     # both round to bf16 at the same places; only the order of float32 operations differs, so
     # single elements may differ by a bf16 step: compare relative L2 errors
     def rel(u, v):  # 0 for two zero tensors (the last bias: no effect on ∂Φ/∂x)

@@ -9,10 +9,17 @@ def test_jobs_run_in_order_within_the_limit_with_logs_status_and_cpu_time(tmp_pa
     burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\n"
     jobs = [
         Job("burn", [sys.executable, "-c", burn + "print('burnt')"], tmp_path / "burn.log"),
-        Job("fail", [sys.executable, "-c", "import sys; print('oops'); sys.exit(3)"],
-            tmp_path / "logs" / "fail.log"),  # fmt: skip
-        Job("threads", [sys.executable, "-c", "import os; print(os.environ['OMP_NUM_THREADS'])"],
-            tmp_path / "threads.log", threads=3),  # fmt: skip
+        Job(
+            "fail",
+            [sys.executable, "-c", "import sys; print('oops'); sys.exit(3)"],
+            tmp_path / "logs" / "fail.log",
+        ),  # fmt: skip
+        Job(
+            "threads",
+            [sys.executable, "-c", "import os; print(os.environ['OMP_NUM_THREADS'])"],
+            tmp_path / "threads.log",
+            threads=3,
+        ),  # fmt: skip
     ]
     running, most, started = [], [0], []
 

@@ -228,7 +228,8 @@ class _JetElementwise(torch.autograd.Function):
 
 
 def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor):
-    """(∂L/∂z, f(z) jet: stacked, or a tuple of its streams) for the elementwise map of the jet ``(z, masks)``."""
+    """(∂L/∂z, f(z) jet: stacked, or a tuple of its streams) for the elementwise map of the
+    jet ``(z, masks)``."""
     with torch.autocast(z.device.type, enabled=False):
         if masks == (0, 1):
             gz, a = _kernels(fn)[1](fn, z, grad)
