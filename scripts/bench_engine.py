@@ -37,6 +37,8 @@ import subprocess
 import sys
 import time
 
+from bench_workers import PipeWorker, reply
+
 SIZES = {"paper": (117, 256, 10), "tiny": (117, 128, 6)}  # inputs, width, Linear layers
 VARIANTS = ["explicit", "explicit-bf16", "autograd", "jvp", "integral"]
 # name, numerator variant, denominator variant, target text: ratio = ms(num) / ms(den)
@@ -146,11 +148,6 @@ def serve(args) -> None:
             return
 
 
-def reply(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj) + "\n")
-    sys.stdout.flush()
-
-
 def peak_memory(args) -> None:
     """Fresh process, default allocator: peak memory of two full-size steps (MiB)."""
     v, size, batch = args.memory
@@ -169,27 +166,9 @@ def peak_memory(args) -> None:
     print(json.dumps({"peak_mib": peak}))
 
 
-class Worker:
-    def __init__(self, args, variant: str, size: str, batch: int):
-        cmd = [sys.executable, __file__, "--worker", variant, size, str(batch)]
-        cmd += common_flags(args)
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        self.info = self.ask(None)
-
-    def ask(self, line: str | None) -> dict:
-        if line is not None:
-            self.proc.stdin.write(line + "\n")
-            self.proc.stdin.flush()
-        out = self.proc.stdout.readline()
-        if not out:
-            raise RuntimeError(f"benchmark worker died (exit {self.proc.wait()})")
-        return json.loads(out)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.write("quit\n")
-            self.proc.stdin.close()
-        self.proc.wait()
+def start_worker(args, variant: str, size: str, batch: int) -> PipeWorker:
+    cmd = [sys.executable, __file__, "--worker", variant, size, str(batch)]
+    return PipeWorker(cmd + common_flags(args))
 
 
 def common_flags(args) -> list[str]:
@@ -202,7 +181,7 @@ def run_config(args, size: str, batch: int) -> dict:
     workers = {}
     try:
         for v in args.variants:  # one warm process per variant, alive for all rounds
-            workers[v] = Worker(args, v, size, batch)
+            workers[v] = start_worker(args, v, size, batch)
         rounds = []
         for _ in range(args.rounds):
             rounds.append({v: w.ask(f"time {args.steps}")["ms"] for v, w in workers.items()})

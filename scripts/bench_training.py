@@ -17,10 +17,8 @@ loaded machine.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,6 +26,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from bench_workers import PipeWorker, reply  # noqa: E402
+
+from autoint_cli.jobs import thread_env  # noqa: E402
 
 
 def serve(config: str, overrides: list[str], threads: int) -> None:
@@ -64,33 +65,9 @@ def serve(config: str, overrides: list[str], threads: int) -> None:
             reply({"ms": 1e3 * statistics.median(times)})
 
 
-def reply(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj) + "\n")
-    sys.stdout.flush()
-
-
-class Worker:
-    def __init__(self, config: str, overrides: list[str], threads: int):
-        cmd = [sys.executable, __file__, config, "--worker", *overrides, "--threads", str(threads)]
-        env = {**os.environ, **({"OMP_NUM_THREADS": str(threads)} if threads else {})}
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
-                                     text=True)  # fmt: skip
-        self.info = self.ask(None)
-
-    def ask(self, line: str | None) -> dict:
-        if line is not None:
-            self.proc.stdin.write(line + "\n")
-            self.proc.stdin.flush()
-        out = self.proc.stdout.readline()
-        if not out:
-            raise SystemExit(f"benchmark worker died (exit {self.proc.wait()})")
-        return json.loads(out)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.write("quit\n")
-            self.proc.stdin.close()
-        self.proc.wait()
+def start_worker(config: str, overrides: list[str], threads: int) -> PipeWorker:
+    cmd = [sys.executable, __file__, config, "--worker", *overrides, "--threads", str(threads)]
+    return PipeWorker(cmd, thread_env(threads))
 
 
 def spread(values: list[float], fmt: str) -> str:
@@ -127,7 +104,9 @@ def main() -> None:
         p.error("give at least one --variant NAME [KEY=VALUE ...]")
     print("load average {:.2f} {:.2f} {:.2f} at start".format(*os.getloadavg()), flush=True)
     names = [v[0] for v in args.variant]
-    workers = [Worker(args.config, [*args.common, *v[1:]], args.threads) for v in args.variant]
+    workers = [
+        start_worker(args.config, [*args.common, *v[1:]], args.threads) for v in args.variant
+    ]
     try:
         rows = []
         for r in range(args.rounds):

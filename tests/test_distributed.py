@@ -70,6 +70,20 @@ def validation(record: dict) -> torch.Tensor:
     return torch.tensor([record["val_psnr"], record["val_views"]], dtype=torch.float64)
 
 
+def fit_each_model(root: Path, tag: str) -> tuple[dict, dict]:
+    """`Trainer.fit` of every model in ``root/<model>-<tag>``: ({model: state, model-val:
+    validation}, {model: trainer})."""
+    found, trainers = {}, {}
+    for model in STEPS:
+        cfg = tiny(model)
+        trainer = Trainer(cfg, root / f"{model}-{tag}", scene_source(cfg), CPU)
+        trainer.fit()
+        found[model] = trainer.model.state_dict()
+        found[f"{model}-val"] = validation(trainer.history[-1])
+        trainers[model] = trainer
+    return found, trainers
+
+
 def _worker(rank: int, world: int, port: int, root: Path) -> None:
     """One rank: train both models with `Trainer.fit`, then render the test split with the
     one-process AutoInt weights; rank 0 saves what it got for the test to compare."""
@@ -78,13 +92,7 @@ def _worker(rank: int, world: int, port: int, root: Path) -> None:
         "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world
     )
     try:
-        found = {}
-        for model in STEPS:
-            cfg = tiny(model)
-            trainer = Trainer(cfg, root / f"{model}-ddp", scene_source(cfg), CPU)
-            trainer.fit()
-            found[model] = trainer.model.state_dict()
-            found[f"{model}-val"] = validation(trainer.history[-1])
+        found, _ = fit_each_model(root, "ddp")
         cfg = tiny("autoint")
         model_ = build_model(cfg)
         model_.load_state_dict(torch.load(root / "autoint-ref.pt", weights_only=True))
@@ -100,19 +108,13 @@ def _worker(rank: int, world: int, port: int, root: Path) -> None:
 def runs(tmp_path_factory):
     """One process (in the test) and two spawned processes trained from the same config."""
     root = tmp_path_factory.mktemp("ddp")
-    ref = {}
-    for model in STEPS:
-        cfg = tiny(model)
-        trainer = Trainer(cfg, root / f"{model}-ref", scene_source(cfg), CPU)
-        trainer.fit()
-        ref[model] = trainer.model.state_dict()
-        ref[f"{model}-val"] = validation(trainer.history[-1])
-        if model == "autoint":
-            torch.save(trainer.model.state_dict(), root / "autoint-ref.pt")
-            model_ = trainer.model.eval()
-            res = render_split(model_, cfg, scene_source(cfg), "test", root / "render-1", CPU)
-            ref["rgb"] = torch.from_numpy(np.stack(res.rgb))
-            ref["views"] = torch.tensor(res.views)
+    ref, trainers = fit_each_model(root, "ref")
+    autoint = trainers["autoint"]
+    torch.save(autoint.model.state_dict(), root / "autoint-ref.pt")
+    cfg = tiny("autoint")
+    res = render_split(autoint.model.eval(), cfg, scene_source(cfg), "test", root / "render-1", CPU)
+    ref["rgb"] = torch.from_numpy(np.stack(res.rgb))
+    ref["views"] = torch.tensor(res.views)
     mp.spawn(_worker, args=(2, free_port(), root), nprocs=2, join=True)
     got = torch.load(root / "rank0.pt", weights_only=True)
     got["rank1"] = torch.load(root / "rank1.pt", weights_only=True)["views"]

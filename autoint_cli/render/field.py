@@ -93,6 +93,11 @@ class FieldConfig:
             raise ConfigValueError("activation", f"must be one of {', '.join(ACTIVATIONS)}")
 
 
+def _orientation_features(cfg: FieldConfig) -> int:
+    """Width of the encoded 6-D ray-orientation code (0 without view input)."""
+    return 6 * (1 + 2 * cfg.orientation_bands) if cfg.orientation_bands > 0 else 0
+
+
 def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
     t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
     position = Sequential(Sum(o, Product(t, d)), PositionalEncoding(3, cfg.position_bands))
@@ -102,7 +107,7 @@ def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
             Select(list(range(7, 13))), PositionalEncoding(6, cfg.orientation_bands)
         )
         position = Concat(position, orient)
-        features += 6 * (1 + 2 * cfg.orientation_bands)
+        features += _orientation_features(cfg)
     body = Sequential(position, mlp(features, out_features, cfg.width, cfg.layers, cfg.activation))
     return IntegralNetwork(body, IN_FEATURES)
 
@@ -235,7 +240,7 @@ class RadianceField(nn.Module):
         total = (n + 1) * per_post
         if options.dtype is None and self.cfg.orientation_bands > 0:
             group = max(1, min(options.stop_group, n)) if options.early_stop > 0 else n
-            orient = 2 * 6 * (1 + 2 * self.cfg.orientation_bands) * self.cfg.width
+            orient = 2 * _orientation_features(self.cfg) * self.cfg.width
             total -= len(self.nets) * orient * ((n + 1) - -(-n // group))
         uses = self._uses_sampler(options.n_sections, options.use_sampler)
         return float(total + (linear_flops(self.sampler) if uses else 0))
