@@ -28,17 +28,18 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from bench_workers import PipeWorker, reply  # noqa: E402
 
+from autoint_cli.config import load_config  # noqa: E402
+from autoint_cli.errors import UserError  # noqa: E402
 from autoint_cli.jobs import thread_env  # noqa: E402
+from autoint_cli.presets import resolve_config  # noqa: E402
+from autoint_cli.training.config import RunConfig  # noqa: E402
 
 
 def serve(config: str, overrides: list[str], threads: int) -> None:
     """Worker: build the trainer, then answer 'time N' / 'quit' lines on stdin."""
     import torch
 
-    from autoint_cli.config import load_config
     from autoint_cli.device import keep_freed_memory, pick_device
-    from autoint_cli.presets import resolve_config
-    from autoint_cli.training.config import RunConfig
     from autoint_cli.training.run import scene_source
     from autoint_cli.training.trainer import Trainer
 
@@ -98,10 +99,21 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads per worker (0: all)")
     p.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     args = p.parse_args()  # fmt: skip
-    if args.worker is not None:
-        return serve(args.config, args.worker, args.threads)
-    if not args.variant:
+    if not args.variant and args.worker is None:
         p.error("give at least one --variant NAME [KEY=VALUE ...]")
+    try:
+        if args.worker is not None:
+            return serve(args.config, args.worker, args.threads)
+        return compare(args)
+    except UserError as e:  # a bad config, override or scene: one line, as `autoint` prints it
+        print(f"bench_training.py: error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+def compare(args) -> None:
+    """Interleave the variants' workers and print the table."""
+    for v in args.variant:  # bad configs fail here, in one line, before any worker starts
+        load_config(RunConfig, resolve_config(args.config), [*args.common, *v[1:]])
     print("load average {:.2f} {:.2f} {:.2f} at start".format(*os.getloadavg()), flush=True)
     names = [v[0] for v in args.variant]
     workers = [

@@ -27,6 +27,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # autoint_cli from this checkout
+from autoint_cli.fileio import write_text  # noqa: E402
 from autoint_cli.jobs import Finished, Job, run_jobs, thread_env  # noqa: E402
 
 # ../shared/data next to the repository (or to the worktree folder), else data/.
@@ -90,7 +91,7 @@ def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
         print(f"training {job.name} ({args.steps} steps) → {args.out / job.name}", flush=True)
 
     def finished(f: Finished) -> None:
-        (args.out / f"{f.job.name}.cpu").write_text(f"{f.cpu_seconds:.1f}\n")
+        write_text(args.out / f"{f.job.name}.cpu", f"{f.cpu_seconds:.1f}\n")
         print(f"{f.job.name}: training finished (exit {f.returncode}, "
               f"{f.cpu_seconds / 60:.1f} CPU-min)", flush=True)  # fmt: skip
 
@@ -274,8 +275,8 @@ def main(argv=None) -> int:
     )
     text = "\n".join([f"Figure 6 (CPU): {setting}", "", *table(rows, sections)])
     print(text)
-    (args.out / "table.md").write_text(text + "\n")
-    (args.out / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    write_text(args.out / "table.md", text + "\n")
+    write_text(args.out / "results.json", json.dumps(rows, indent=2) + "\n")
     plot(rows, sections, args.out / "fig6.png", f"Figure 6 at CPU scale: {setting}")
     print(f"wrote {args.out / 'table.md'}, {args.out / 'results.json'}, {args.out / 'fig6.png'}")
     return 0

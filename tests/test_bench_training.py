@@ -25,3 +25,19 @@ def test_two_variants_give_a_table_with_ratios_to_the_first():
 def test_no_variant_is_a_usage_error():
     done = subprocess.run([sys.executable, str(SCRIPT), "builtin"], capture_output=True, text=True)
     assert done.returncode == 2 and "--variant" in done.stderr
+
+
+def test_a_bad_config_is_one_line_and_exit_2_before_any_worker(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("field: [1\n")
+    cases = (
+        (str(bad), [], "bad.yaml:2: invalid YAML"),
+        ("builtin", ["--set", "field.width=-1"], "width"),
+    )
+    for config, sets, named in cases:
+        cmd = [sys.executable, str(SCRIPT), config, *sets, "--variant", "a"]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("bench_training.py: error: "), lines
+        assert named in lines[0]
