@@ -25,16 +25,16 @@ import torch
 from .device import keep_freed_memory, pick_device
 from .errors import UserError
 from .evaluation import SpeedPoint, ViewMetrics
+from .evaluation.evaluate import run_key, speed_point, view_metrics
+from .evaluation.views import RenderResult, read_rgb, render_split
+from .rays import SceneRaySource
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
 from .training import distributed
 from .training.config import RunConfig
-from .training.evaluate import run_key, speed_point, view_metrics
 from .training.logs import TrainLog
 from .training.run import load_run, note, scene_source, training_run
-from .training.sources import SceneRaySource
 from .training.trainer import StepLog, Trainer, build_model
-from .training.views import RenderResult, read_rgb, render_split
 
 SPEED_SECTIONS = (2, 4, 8, 16, 32, 64)  # the N swept by ``evaluate(speed=True)`` (Figure 6)
 

@@ -22,9 +22,9 @@ import torch
 
 from autoint_cli.device import keep_freed_memory
 from autoint_cli.engine import IntegralNetwork, Jet
+from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, RadianceField
 from autoint_cli.render.model import RenderOptions, linear_flops
-from autoint_cli.render.rays import Rays
 
 
 def jet_path(self, x):  # the integral mode before the inference path: stream 0 of the jets

@@ -119,8 +119,8 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
     import numpy as np
     import torch
 
+    from autoint_cli.evaluation.evaluate import make_lpips, view_metrics
     from autoint_cli.runs import open_run
-    from autoint_cli.training.evaluate import make_lpips, view_metrics
 
     if threads:
         torch.set_num_threads(threads)

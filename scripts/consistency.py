@@ -64,7 +64,7 @@ def test_psnr(run, every: int, n: int, sampler: bool) -> float:
     """Mean test PSNR of the integral render at ``n`` sections, with the sampler or uniform."""
     import numpy as np
 
-    from autoint_cli.metrics import psnr
+    from autoint_cli.evaluation.metrics import psnr
 
     res = run.render("test", n, sampler, every, reuse=True)
     return float(np.mean([psnr(np.clip(p, 0, 1), g) for p, g in zip(res.rgb, res.gt, strict=True)]))
@@ -73,7 +73,7 @@ def test_psnr(run, every: int, n: int, sampler: bool) -> float:
 def remedies(args) -> tuple[dict, list[str]]:
     import torch
 
-    from autoint_cli.training.consistency import run_consistency
+    from autoint_cli.evaluation.consistency import run_consistency
 
     config, scene = SCENES[args.scene]
     budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}"]  # the config's steps

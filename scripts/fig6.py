@@ -106,7 +106,7 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     import numpy as np
     import torch
 
-    from autoint_cli.metrics import psnr
+    from autoint_cli.evaluation.metrics import psnr
     from autoint_cli.runs import open_run
 
     if threads:

@@ -20,14 +20,14 @@ from torch import nn
 from autoint_cli.config import load_config
 from autoint_cli.data.builtin import look_at
 from autoint_cli.data.procedural import ProceduralScene
-from autoint_cli.metrics import psnr_from_mse as psnr
+from autoint_cli.evaluation.metrics import psnr_from_mse as psnr
+from autoint_cli.evaluation.views import render_split
 from autoint_cli.render.model import RenderOptions, render_rays
 from autoint_cli.render.nerf import Nerf, NerfConfig
 from autoint_cli.render.registry import model_spec
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
 from autoint_cli.training.trainer import Trainer
-from autoint_cli.training.views import render_split
 
 TOY = [
     "field.samples_per_section=2",

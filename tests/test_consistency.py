@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from autoint_cli.engine import IntegralNetwork, Linear, Product, Select, Sequential
+from autoint_cli.evaluation.consistency import consistency
 from autoint_cli.render.compositing import composite, weights_from_optical_depth
 from autoint_cli.render.field import IN_FEATURES, FieldConfig, RadianceField, Rays
-from autoint_cli.training.consistency import consistency
 
 SMALL = dict(width=16, layers=2, position_bands=2, orientation_bands=0, use_sampler=False)
 

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from autoint_cli import device as devices
-from autoint_cli import ray_batcher, runs
+from autoint_cli import runs
 from autoint_cli.cli import eval as cli_eval
 from autoint_cli.cli import experiment as cli_experiment
 from autoint_cli.cli.main import main
 from autoint_cli.errors import UserError
+from autoint_cli.rays import batcher as ray_batcher
 from autoint_cli.training import trainer
 
 from .device_guard import DEVICE, MixedDevices, OnDevice, on_second_device

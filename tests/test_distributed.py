@@ -25,13 +25,13 @@ import torch.multiprocessing as mp
 
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
+from autoint_cli.evaluation.views import render_split
 from autoint_cli.training import distributed
 from autoint_cli.training.checkpoint import latest_checkpoint
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.logs import read_log
 from autoint_cli.training.run import scene_source
 from autoint_cli.training.trainer import Trainer, build_model
-from autoint_cli.training.views import render_split
 
 CPU = torch.device("cpu")
 TINY = [

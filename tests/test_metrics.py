@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.signal import convolve2d
 
-from autoint_cli.metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
+from autoint_cli.evaluation.metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
 
 
 def grid_image(h=96, w=128):

@@ -13,11 +13,11 @@ from torch import nn
 
 from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_json
-from autoint_cli.metrics import psnr
+from autoint_cli.evaluation.metrics import psnr
+from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, RadianceField
 from autoint_cli.render.model import Model, RenderOptions, RenderOutput, TrainOutput
 from autoint_cli.render.nerf import Nerf, NerfConfig
-from autoint_cli.render.rays import Rays
 from autoint_cli.render.registry import ModelSpec, register, unregister
 from autoint_cli.runs import open_run
 

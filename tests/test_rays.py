@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from autoint_cli.data.scene import Intrinsics
-from autoint_cli.ray_batcher import RayBatcher
-from autoint_cli.rays import ndc_rays, pixel_rays, ray_orientation, rays_at
+from autoint_cli.rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation, rays_at
 
 K = Intrinsics(focal_x=100.0, focal_y=80.0, cx=32.0, cy=24.0, height=48, width=64)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from autoint_cli.render.aabb import ray_box, render_hits
-from autoint_cli.render.rays import Rays
+from autoint_cli.rays import Rays, ray_box
+from autoint_cli.render.aabb import render_hits
 
 BOX = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
 

@@ -10,13 +10,12 @@ import torch
 
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
+from autoint_cli.evaluation.views import render_split
+from autoint_cli.rays import Rays, SceneRaySource
 from autoint_cli.render.nerf import Nerf, NerfConfig, coarse_samples, sample_pdf
-from autoint_cli.render.rays import Rays
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
-from autoint_cli.training.sources import SceneRaySource
 from autoint_cli.training.trainer import Trainer, build_model
-from autoint_cli.training.views import render_split
 
 SMALL = dict(width=16, layers=4, skip=1, position_bands=3, direction_bands=1)
 TINY = [

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from autoint_cli.cli.main import main
-from autoint_cli.metrics import lpips_jax as J
-from autoint_cli.metrics import weights as W
-from autoint_cli.metrics.backbones import alexnet_features, torchvision_standin
+from autoint_cli.evaluation.metrics import lpips_jax as J
+from autoint_cli.evaluation.metrics import weights as W
+from autoint_cli.evaluation.metrics.backbones import alexnet_features, torchvision_standin
 
 
 class Evil:

@@ -22,13 +22,13 @@ from ..evaluation import (
     write_json,
     write_speed_csv,
 )
+from ..evaluation.consistency import run_consistency
+from ..evaluation.evaluate import make_lpips, protocol_for, variants
 from ..fileio import write_json as write_json_file
 from ..fileio import write_text
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
 from ..training import distributed
-from ..training.consistency import run_consistency
-from ..training.evaluate import make_lpips, protocol_for, variants
 from .render import MAX_SECTIONS, check_out, check_range
 
 

@@ -7,9 +7,9 @@ from pathlib import Path
 from rich.console import Console
 
 from ..errors import UserError
+from ..evaluation.views import SPLITS
 from ..runs import open_run
 from ..training import distributed
-from ..training.views import SPLITS
 
 
 def register(sub) -> None:

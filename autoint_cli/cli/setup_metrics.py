@@ -15,7 +15,7 @@ import argparse
 import sys
 import time
 
-from ..metrics.weights import NETS, SPECS, WeightsError, cache_dir, setup_backbones
+from ..evaluation.metrics.weights import NETS, SPECS, WeightsError, cache_dir, setup_backbones
 
 
 def register(subparsers) -> None:
@@ -32,7 +32,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from ..metrics.lpips_metric import LpipsUnavailable, build_lpips
+    from ..evaluation.metrics.lpips_metric import LpipsUnavailable, build_lpips
 
     console = Console(highlight=False, soft_wrap=True)
     t0 = time.perf_counter()

@@ -34,7 +34,7 @@ def enabled() -> bool:
 
 
 def scene_cache_dir() -> Path:
-    from ..metrics.weights import cache_dir  # the one definition of the cache root
+    from ..evaluation.metrics.weights import cache_dir  # the one definition of the cache root
 
     return cache_dir() / "scenes"
 

@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from importlib import resources
 
-from ..metrics.lpips_metric import lpips_protocol
-from ..metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
 from ..stamps import stamp_sentence
+from .metrics.lpips_metric import lpips_protocol
+from .metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
 from .records import SceneMetrics, row_label
 
 METRICS = ("psnr", "ssim", "lpips")

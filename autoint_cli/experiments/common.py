@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ..metrics.quality import psnr_from_mse
+from ..evaluation.metrics.quality import psnr_from_mse
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]

@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from ..engine.blocks import Linear as JetLinear
-from .rays import Rays
+from ..rays import Rays
 
 
 @dataclass(frozen=True)

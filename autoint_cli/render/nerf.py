@@ -19,10 +19,10 @@ import torch
 from torch import Tensor, nn
 
 from ..config import ConfigValueError
+from ..rays import Rays
 from .aabb import render_hits
 from .compositing import composite, weights_from_optical_depth
 from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
-from .rays import Rays
 from .sampling import encode, stratified_samples, uniform_posts
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)

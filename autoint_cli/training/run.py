@@ -21,6 +21,7 @@ from ..data.carve import estimate_box
 from ..device import pick_device
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_text
+from ..rays import SceneRaySource
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
     check_fits,
@@ -33,7 +34,6 @@ from .checkpoint import (
     require_finite,
 )
 from .config import RunConfig
-from .sources import SceneRaySource
 
 CONFIG_NAME = "config.yaml"
 LOCK_NAME = ".lock"  # holds the pid of the `autoint train` writing the folder

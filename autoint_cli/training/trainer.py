@@ -21,9 +21,9 @@ from ..config import to_dict
 from ..device import configure_matmul, make_generator, precision_context
 from ..engine.ops import set_compiled_kernels
 from ..errors import UserError
-from ..metrics.quality import psnr_from_mse
+from ..evaluation.metrics.quality import psnr_from_mse
+from ..rays import Rays
 from ..render.model import render_rays
-from ..render.rays import Rays
 from ..render.registry import model_spec
 from ..stamps import stamps
 from . import distributed

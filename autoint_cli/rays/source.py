@@ -8,10 +8,10 @@ import torch
 
 from ..data.scene import SceneData
 from ..errors import UserError
-from ..ray_batcher import RayBatcher
-from ..rays import ndc_rays, pixel_rays, ray_orientation
-from ..render.aabb import ray_box
-from ..render.rays import Rays
+from .batcher import RayBatcher
+from .box import ray_box
+from .camera import ndc_rays, pixel_rays, ray_orientation
+from .container import Rays
 
 
 class SceneRaySource:

@@ -6,7 +6,7 @@ install beside this project's CPU build of torch are CUDA builds that fail to im
 (``operator torchvision::nms does not exist``), so :func:`torchvision_standin` offers the same two
 layer stacks — copied layer for layer from torchvision 0.29.1's ``models/alexnet.py`` and
 ``models/vgg.py`` (configuration "D", no batch norm) — without any weights: the ImageNet weights
-are loaded strictly afterwards (see :mod:`autoint_cli.metrics.weights`).
+are loaded strictly afterwards (see :mod:`autoint_cli.evaluation.metrics.weights`).
 
 Example::
 
@@ -85,8 +85,8 @@ def torchvision_standin() -> types.ModuleType:
     """A module object named ``torchvision`` whose ``models`` has ``alexnet`` and ``vgg16``.
 
     Only for importing ``lpips`` where torchvision cannot be imported; see
-    :func:`autoint_cli.metrics.lpips_metric.import_lpips`, which puts it in ``sys.modules`` for
-    the duration of that import only.
+    :func:`autoint_cli.evaluation.metrics.lpips_metric.import_lpips`, which puts it in
+    ``sys.modules`` for the duration of that import only.
     """
     tv = types.ModuleType("torchvision", "autoint stand-in: AlexNet/VGG16 `features` only")
     models = types.ModuleType("torchvision.models", "autoint stand-in")

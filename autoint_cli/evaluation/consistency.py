@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import torch
 
-from ..metrics.quality import psnr_from_mse
+from ..rays import Rays
 from ..render.aabb import render_hits
 from ..render.field import RadianceField
-from ..render.rays import Rays
+from .metrics.quality import psnr_from_mse
 
 
 @torch.no_grad()

@@ -1,5 +1,5 @@
 """Camera rays: pixel rays, NeRF's NDC mapping and the paper's 6-D ray orientation (random
-training batches: `autoint_cli.ray_batcher`).
+training batches: `autoint_cli.rays.batcher`).
 
 Conventions. Cameras are camera-to-world [4, 4] in OpenGL axes (x right, y up, looks along −z).
 A pixel (row, col) has its centre at image coordinates (col + 0.5, row + 0.5) with (0, 0) the
@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .data.scene import Intrinsics
+from ..data.scene import Intrinsics
 
 
 def _as_tensor(x, dtype=None, device=None) -> Tensor:

@@ -2,13 +2,13 @@
 
 The model is ``lpips.LPIPS(net=..., pretrained=True, pnet_rand=True)``: lpips's own calibrated
 linear layers (shipped inside the package), an untrained trunk, then the ImageNet trunk weights
-from :func:`autoint_cli.metrics.weights.find_backbone` loaded with ``strict=True``. Inputs are
-[0, 1] images, scaled to [-1, 1] by lpips (``normalize=True``).
+from :func:`autoint_cli.evaluation.metrics.weights.find_backbone` loaded with ``strict=True``.
+Inputs are [0, 1] images, scaled to [-1, 1] by lpips (``normalize=True``).
 
 ``lpips`` imports ``torchvision`` for the trunk's layer definitions only. Where torchvision cannot
 be imported (the usual case here: the CPU build of torch has no matching torchvision build),
 :func:`import_lpips` lends lpips autoint's copies of those definitions
-(:mod:`autoint_cli.metrics.backbones`) for the duration of the import.
+(:mod:`autoint_cli.evaluation.metrics.backbones`) for the duration of the import.
 
 Where no weights (or no lpips) can be had, :class:`LpipsUnavailable` says why; no number is ever
 computed from a random or partial trunk.

@@ -8,9 +8,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .data.scene import SceneData
-from .device import make_generator
-from .rays import _as_tensor, ndc_rays, rays_at
+from ..data.scene import SceneData
+from ..device import make_generator
+from .camera import _as_tensor, ndc_rays, rays_at
 
 
 @dataclass

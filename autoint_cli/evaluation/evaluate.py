@@ -1,7 +1,7 @@
 """Score rendered views: PSNR/SSIM/LPIPS per view, the protocol, and speed points.
 
 Renders come from `runs.Run.render` (fresh, or reused float colours of an earlier render of
-the same checkpoint); metrics from `autoint_cli.metrics`; tables and plots from
+the same checkpoint); metrics from `autoint_cli.evaluation.metrics`; tables and plots from
 `autoint_cli.evaluation`.
 """
 
@@ -13,11 +13,13 @@ import numpy as np
 import torch
 
 from ..config import load_config
-from ..evaluation import EvalProtocol, SpeedPoint, ViewMetrics
-from ..metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
 from ..render.registry import model_spec
-from .config import RunConfig
-from .run import CONFIG_NAME
+from ..training.config import RunConfig
+from ..training.run import CONFIG_NAME
+from .metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
+from .records import ViewMetrics
+from .speed import SpeedPoint
+from .tables import EvalProtocol
 from .views import RenderResult
 
 DATASET_NAMES = {"blender": "Blender", "llff": "LLFF", "deepvoxels": "DeepVoxels"}

@@ -2,7 +2,7 @@
 
 Example::
 
-    from autoint_cli.metrics import psnr, ssim, lpips_distance, LpipsUnavailable
+    from autoint_cli.evaluation.metrics import psnr, ssim, lpips_distance, LpipsUnavailable
     psnr(pred, gt), ssim(pred, gt)          # pred, gt: [H, W, 3] in [0, 1]
     lpips_distance(pred, gt, net="alex")    # or raises LpipsUnavailable
 """

@@ -18,11 +18,11 @@ from ..data.images import colorize_depth
 from ..device import synchronize
 from ..errors import UserError
 from ..fileio import has_openimageio, write_exr, write_json, write_npy, write_png, write_video
+from ..rays import SceneRaySource
 from ..render.model import AS_TRAINED, RenderOptions, render_rays
 from ..stamps import stamps
-from . import distributed
-from .config import RunConfig
-from .sources import SceneRaySource
+from ..training import distributed
+from ..training.config import RunConfig
 
 SPLITS = ("test", "val", "train", "path")
 
