@@ -2,12 +2,12 @@
 the on-device loss sums (one host sync per step) and the batcher move changed no CPU number.
 
 The hashes are sha256 (first 16 hex digits) of the model weights after 4 training steps with
-fixed seeds, recorded with the CPU build of torch 2.13.0 on main at ff144aa (before the
-GPU-readiness change), and re-recorded twice: after the faithful-NeRF change of issue #16 (last
-δ = 1e10, NeRF's skip layout, world view directions: NeRF's numbers change by design), and when
-each chunk's jitter got its own stream keyed by (seed, step, first ray) for data-parallel
-training (`training.distributed.piece_seed`). Another torch version or CPU kernel set may
-legitimately change them: re-record then, from a commit known to be right.
+fixed seeds, recorded with the CPU build of torch 2.13.0, once per CPU kernel set (AVX512 and
+AVX2 kernels round differently). NeRF's numbers changed by design with the faithful-NeRF change
+(last δ = 1e10, NeRF's skip layout, world view directions), and all of them when each chunk's
+jitter got its own stream keyed by (seed, step, first ray) for data-parallel training
+(`training.distributed.piece_seed`). Another torch version or CPU kernel set may legitimately
+change them: re-record then, from a commit known to be right.
 """
 
 from __future__ import annotations
@@ -31,17 +31,36 @@ TINY = [
     "nerf.direction_bands=1", "nerf.skip=0", "train.steps=4",
 ]  # fmt: skip
 BOX = "data.aabb=[[-1,-1,-1],[1,1,1]]"
-CASES = {  # name: (scene, overrides, weights hash, last loss)
-    "autoint": ("blender", [], "47653b769e318ed0", 0.05332620069384575),
-    "autoint_aabb": ("blender", [BOX], "ca5b11c39544d1e7", 0.04776356369256973),
-    "nerf_aabb": ("blender", ["model=nerf", BOX], "6261de41beb2debd", 0.21265383064746857),
-    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], "af1b9be3ab867009", 0.2546497881412506),
+# name: (scene, overrides, {CPU kernel set: (weights hash, last loss)}). The kernel set is
+# torch's dispatch level (`torch.backends.cpu.get_cpu_capability()`): AVX512 and AVX2 kernels
+# round differently, so each has its own record (AVX2 recorded on main at 66af7ee).
+CASES = {
+    "autoint": ("blender", [], {
+        "AVX512": ("47653b769e318ed0", 0.05332620069384575),
+        "AVX2": ("e9922609d2bd2ab9", 0.0533261988312006),
+    }),
+    "autoint_aabb": ("blender", [BOX], {
+        "AVX512": ("ca5b11c39544d1e7", 0.04776356369256973),
+        "AVX2": ("a6c3bba014ae3c6c", 0.04776356369256973),
+    }),
+    "nerf_aabb": ("blender", ["model=nerf", BOX], {
+        "AVX512": ("6261de41beb2debd", 0.21265383064746857),
+        "AVX2": ("72ef62a816e94494", 0.21265383064746857),
+    }),
+    "nerf_llff": ("llff", ["model=nerf", "data.factor=2"], {
+        "AVX512": ("af1b9be3ab867009", 0.2546497881412506),
+        "AVX2": ("aaded1172e1ddd68", 0.2546497881412506),
+    }),
 }  # fmt: skip
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_training_steps_match_the_recorded_cpu_reference(written, tmp_path, name):
-    scene, extra, digest, loss = CASES[name]
+    scene, extra, records = CASES[name]
+    kernels = torch.backends.cpu.get_cpu_capability()
+    if kernels not in records:
+        pytest.skip(f"no reference recorded for {kernels} CPU kernels (only {', '.join(records)})")
+    digest, loss = records[kernels]
     cfg = load_config(RunConfig, None, [*TINY, f"data.path={written['root'] / scene}", *extra])
     trainer = Trainer(cfg, tmp_path, scene_source(cfg), torch.device("cpu"))
     logs = [trainer.train_step() for _ in range(4)]
