@@ -32,13 +32,17 @@ def build_zip() -> bytes:
 
 class Server:
     """Serves ``files`` with HTTP Range support; ``cut_once`` drops the next response after that
-    many bytes (announcing the full length), as a lost connection does."""
+    many bytes (announcing the full length), as a lost connection does. ``types`` sets a
+    file's Content-Type; ``wrong_start`` answers a Range request with a 206 from that byte
+    instead (a misbehaving proxy)."""
 
     def __init__(self):
         self.files: dict[str, bytes] = {}
+        self.types: dict[str, str] = {}
         self.requests: list[tuple[str, str | None]] = []  # (path, Range header)
         self.sent = 0  # body bytes sent in all
         self.cut_once: int | None = None
+        self.wrong_start: int | None = None
         server = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -54,6 +58,7 @@ class Server:
                 start = 0
                 if rng := self.headers.get("Range"):
                     start = int(rng.removeprefix("bytes=").rstrip("-"))
+                    start = start if server.wrong_start is None else server.wrong_start
                     if start >= len(data):
                         self.send_error(416)
                         return
@@ -62,6 +67,8 @@ class Server:
                 else:
                     self.send_response(200)
                 self.send_header("Content-Length", str(len(data) - start))
+                if self.path in server.types:
+                    self.send_header("Content-Type", server.types[self.path])
                 self.end_headers()
                 body = data[start:]
                 if server.cut_once is not None:
