@@ -26,7 +26,7 @@ from .device import keep_freed_memory, pick_device
 from .errors import UserError
 from .evaluation import SpeedPoint, ViewMetrics
 from .evaluation.evaluate import run_key, speed_point, view_metrics
-from .evaluation.views import RenderResult, read_rgb, render_split
+from .evaluation.views import RenderResult, render_split, rendered
 from .rays import SceneRaySource
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
@@ -240,13 +240,7 @@ class Run:
         )
         if not same or not all((folder / f"rgb_{i:03d}.npy").is_file() for i in views):
             return None  # another checkpoint or views, or a render from before float colours
-        return RenderResult(
-            folder,
-            rgb=[read_rgb(folder, i) for i in views],
-            gt=[self.source.view(split, i)[1].numpy() for i in views],
-            views=views,
-            stats=stats,
-        )
+        return rendered(self.source, folder, split, views, stats)
 
     # -- evaluate -----------------------------------------------------------------------------
     def settings(

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 import torch
 
 from autoint_cli.data.scene import Intrinsics
 from autoint_cli.rays import RayBatcher, ndc_rays, pixel_rays, ray_orientation, rays_at
+from autoint_cli.rays.container import NdcCamera
 
 K = Intrinsics(focal_x=100.0, focal_y=80.0, cx=32.0, cy=24.0, height=48, width=64)
 
@@ -122,49 +122,63 @@ def test_ray_orientation_hand_value_and_official_code():
 
 
 def make_batcher(**kw):
+    """3 views of 6×8 whose pixels encode (view, row, col) in their colour."""
     n, H, W = 3, 6, 8
-    images = torch.rand(n, H, W, 3, generator=torch.Generator().manual_seed(1))
+    view, row, col = torch.meshgrid(
+        torch.arange(n), torch.arange(H), torch.arange(W), indexing="ij"
+    )
+    images = torch.stack([view, row, col], -1).float()
     poses = torch.eye(4).repeat(n, 1, 1)
     poses[:, :3, 3] = torch.tensor([[0.0, 0, 4], [1, 0, 4], [0, 1, 4]])
+    poses[2, :3, :3] = torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # rolled camera
     intr = [Intrinsics(10.0, 10.0, W / 2, H / 2, H, W)] * n
-    return RayBatcher(images, poses, intr, 2.0, 6.0, batch_size=64, **kw), images, poses
+    return RayBatcher(images, poses, intr, 2.0, torch.tensor([6.0, 5, 4]), **kw), images, poses
 
 
-@pytest.mark.parametrize("sobol", [False, True])
-def test_ray_batcher_rays_and_targets(sobol):
-    b, images, poses = make_batcher(seed=5, sobol=sobol)
-    batch = b.sample()
-    assert batch.origins.shape == batch.directions.shape == (64, 3)
-    torch.testing.assert_close(batch.rgb, images[batch.view, batch.row, batch.col])
+def test_ray_batcher_rays_and_targets():
+    b, images, poses = make_batcher()
+    rays, rgb = b.sample(64, torch.Generator().manual_seed(5))
+    view, row, col = rgb.long().unbind(-1)
+    assert rays.origins.shape == rays.directions.shape == (64, 3) and rgb.shape == (64, 3)
+    assert len(view.unique()) == 3  # every view drawn
     k = Intrinsics(10.0, 10.0, 4.0, 3.0, 6, 8)
-    for i in range(5):
-        o, d = pixel_rays(6, 8, k, poses[batch.view[i]])
-        torch.testing.assert_close(batch.directions[i], d[batch.row[i], batch.col[i]])
-        torch.testing.assert_close(batch.origins[i], o[batch.row[i], batch.col[i]])
-    torch.testing.assert_close(batch.near, torch.full((64,), 2.0))
-    torch.testing.assert_close(batch.viewdirs.norm(dim=-1), torch.ones(64))
-    # seeded: the same seed reproduces the batch, another seed does not
-    again = make_batcher(seed=5, sobol=sobol)[0].sample()
-    assert torch.equal(again.view, batch.view) and torch.equal(again.col, batch.col)
-    other = make_batcher(seed=6, sobol=sobol)[0].sample()
-    assert not torch.equal(other.col, batch.col)
+    for i in range(64):
+        o, d = pixel_rays(6, 8, k, poses[view[i]])
+        d = d[row[i], col[i]]
+        torch.testing.assert_close(rays.directions[i], d / d.norm())  # unit: t is metric
+        torch.testing.assert_close(rays.viewdirs[i], d / d.norm())
+        torch.testing.assert_close(rays.origins[i], o[row[i], col[i]])
+        up = poses[view[i], :3, 1]
+        torch.testing.assert_close(rays.orientation[i], ray_orientation(d[None], up[None])[0])
+    torch.testing.assert_close(rays.near, torch.full((64,), 2.0))
+    torch.testing.assert_close(rays.far, torch.tensor([6.0, 5, 4])[view])
+    # the caller's generator decides: the same seed reproduces the batch, another does not
+    again = b.sample(64, torch.Generator().manual_seed(5))[1]
+    other = b.sample(64, torch.Generator().manual_seed(6))[1]
+    assert torch.equal(again, rgb) and not torch.equal(other, rgb)
 
 
-def test_sobol_batches_cover_views_evenly():
-    b, _, _ = make_batcher(seed=0, sobol=True)
-    views = torch.cat([b.sample(256).view for _ in range(4)])
-    counts = torch.bincount(views, minlength=3)
-    assert counts.min() >= 330 and counts.max() <= 355  # 1024 / 3 ≈ 341, low discrepancy
-
-
-def test_ray_batcher_ndc_and_memory():
-    b, images, _ = make_batcher(seed=0, ndc=True)
-    batch = b.sample()
-    world = make_batcher(seed=0)[0].sample()
-    o, d = ndc_rays(6, 8, 10.0, 1.0, world.origins, world.directions)
-    torch.testing.assert_close(batch.origins, o)
-    torch.testing.assert_close(batch.directions, d)
-    torch.testing.assert_close(batch.viewdirs, world.viewdirs)  # orientation stays world-space
+def test_ray_batcher_ndc_box_and_memory():
+    ndc = NdcCamera(6, 8, 10.0, 1.0)
+    b, images, _ = make_batcher(ndc=ndc)
+    rays, rgb = b.sample(64, torch.Generator().manual_seed(0))
+    world, rgb_w = make_batcher()[0].sample(64, torch.Generator().manual_seed(0))
+    assert torch.equal(rgb, rgb_w)  # the same pixels
+    view, row, col = rgb.long().unbind(-1)
+    o, d = rays_at(row, col, b.intrinsics[view], b.poses[view])
+    o, d = ndc_rays(6, 8, 10.0, 1.0, o, d)
+    torch.testing.assert_close(rays.origins, o)
+    torch.testing.assert_close(rays.directions, d)
+    torch.testing.assert_close(rays.viewdirs, world.viewdirs)  # orientation stays world-space
+    torch.testing.assert_close(rays.orientation, world.orientation)
+    # a box [-0.5, 0.5]³ around the origin: rays through it get [near, far] inside it
+    box = torch.tensor([[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]])
+    clipped, _ = make_batcher(box=box)[0].sample(64, torch.Generator().manual_seed(0))
+    hit = clipped.far > clipped.near
+    assert 0 < int(hit.sum()) < 64
+    inside = clipped.origins + clipped.near[:, None] * clipped.directions
+    assert (inside[hit].abs() <= 0.5 + 1e-5).all()
+    torch.testing.assert_close(clipped.near[~hit], world.near[~hit])  # misses: near = far
     # nothing per-ray is stored: the batcher holds the images and per-view tensors only
     held = sum(t.numel() for t in vars(b).values() if isinstance(t, torch.Tensor))
     assert held <= images.numel() + 3 * (16 + 4 + 2)

@@ -3,15 +3,14 @@
 directions, inverse-CDF sampling, evaluation counts, training through the real Trainer (coarse +
 fine loss), rendering through render_split, config errors."""
 
-from types import SimpleNamespace
-
 import pytest
 import torch
 
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
 from autoint_cli.evaluation.views import render_split
-from autoint_cli.rays import Rays, SceneRaySource
+from autoint_cli.rays import Rays
+from autoint_cli.rays.container import NdcCamera
 from autoint_cli.render.nerf import Nerf, NerfConfig, coarse_samples, sample_pdf
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
@@ -199,10 +198,8 @@ def test_sigma_noise_only_in_training():
 
 
 def world_rays(o, d, up, near, far, ndc: bool):
-    """`SceneRaySource.field_rays` for a 40×60 camera of focal 50 (NDC near plane 1)."""
-    scene = SimpleNamespace(ndc=ndc, height=40, width=60, ndc_near=1.0)
-    source = SimpleNamespace(scene=scene, focal=50.0, box=None)
-    return SceneRaySource.field_rays(source, o, d, up, near, far)
+    """`Rays.from_world` for a 40×60 camera of focal 50 (NDC near plane 1)."""
+    return Rays.from_world(o, d, up, near, far, NdcCamera(40, 60, 50.0, 1.0) if ndc else None)
 
 
 def test_ndc_rays_carry_the_unit_world_direction():

@@ -8,25 +8,27 @@ of sections with ΔΦσ < 0 and the PSNR of the grad-mode render against the int
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import torch
 
 from ..rays import Rays
 from ..render.aabb import render_hits
-from ..render.field import RadianceField
+from ..render.field import FieldRenderOptions, RadianceField
 from .metrics.quality import psnr_from_mse
 
 
 @torch.no_grad()
 def consistency(
     model: RadianceField,
-    rays: Rays | list[Rays],
+    rays: Rays | Iterable[Rays],
     background,
     chunk: int,
     n_sections: int | None = None,
 ) -> dict:
     """Grad-mode against integral-mode render of ``rays`` at ``n_sections`` (None: trained N).
 
-    rays: Rays  # [n_rays], or a list of them (e.g. one per view), pooled
+    rays: Rays  # [n_rays], or an iterable of them (e.g. one per view), pooled
     background: [3], a scalar or None (black)
     The grad render takes the K samples of each section at their stratum midpoints (no jitter)
     and the integral render runs without early termination, so every section is counted.
@@ -39,7 +41,7 @@ def consistency(
     for batch in [rays] if isinstance(rays, Rays) else rays:
         for i in range(0, len(batch), chunk):
             part = batch[i : i + chunk]
-            integral = model.render_integral(part, background, n_sections, None, 0.0)
+            integral = model.render_integral(part, background, FieldRenderOptions(n_sections))
             grad = render_hits(
                 model.render_grad, part, background, None, False, n_sections=n_sections
             )
@@ -62,7 +64,7 @@ def run_consistency(run, split: str, every: int, device: torch.device) -> dict |
     if not isinstance(run.model, RadianceField):
         return None
     views = range(0, run.source.num_views(split), every)
-    rays = [run.source.view(split, i)[0].to(device) for i in views]
+    rays = (run.source.view_rays(split, i).to(device) for i in views)  # one view at a time
     bg = run.source.background
     report = consistency(
         run.model, rays, None if bg is None else bg.to(device), run.cfg.render.chunk

@@ -3,11 +3,16 @@
 A render folder holds per view ``rgb_XXX.png`` (8-bit, to look at), ``rgb_XXX.npy`` (the float
 colours, what metrics read back), ``depth_XXX.png`` (+ ``depth_XXX.exr`` with OpenImageIO),
 ``video.mp4`` for the render path, and ``stats.json``. Folders are named by `runs.Run`.
+
+Views are rendered one at a time: a view's rays are built when it is rendered and dropped
+after, its colours go to the folder, and a `RenderResult` reads them (and the ground truth)
+back one view at a time, so memory does not grow with the number of views.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,36 +32,77 @@ from ..training.config import RunConfig
 SPLITS = ("test", "val", "train", "path")
 
 
+class ViewImages(Sequence):
+    """Per-view images [H, W, 3] float32 (or None), each loaded when it is asked for and not
+    kept: iterating holds one view at a time, however many views there are."""
+
+    def __init__(self, views: Sequence[int], load: Callable[[int], np.ndarray | None]):
+        self.views, self._load = list(views), load
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self._load(v) for v in self.views[k]]
+        return self._load(self.views[k])
+
+
 @dataclass
 class RenderResult:
-    """What `render_split` produced: per-view images (kept for evaluation) and statistics."""
+    """What `render_split` produced: the views rendered, their statistics, and their images
+    (``rgb`` read back from the folder's float colours, ``gt`` from the scene, one view at a
+    time; a render with ``write=False`` keeps its ``rgb`` in memory instead)."""
 
     folder: Path
-    rgb: list[np.ndarray] = field(default_factory=list)  # [H, W, 3] float32, clipped to [0, 1]
-    gt: list[np.ndarray | None] = field(default_factory=list)  # ground truth (None on path)
     views: list[int] = field(default_factory=list)  # indices within the split
     stats: dict = field(default_factory=dict)
+    rgb: Sequence = ()  # [H, W, 3] float32 per view, clipped to [0, 1]
+    gt: Sequence = ()  # ground truth [H, W, 3] per view (None on the render path)
 
 
 def split_views(source: SceneRaySource, split: str, every: int = 1, limit: int | None = None):
-    """[(index, rays, image [H, W, 3] or None)] of every ``every``-th view of ``split`` ('path':
-    the scene's render path), at most ``limit``."""
+    """The indices of every ``every``-th view of ``split`` ('path': the scene's render path),
+    at most ``limit``; nothing is built yet (`view_rays`, `view_truth` build one view)."""
     scene = source.scene
     if split == "path":
         if scene.render_poses is None or not len(scene.render_poses):
             raise UserError(f"{scene.source}: this scene has no render path")
-        items = [(i, source.pose_rays(p), None) for i, p in enumerate(scene.render_poses)]
-        items = items[::every]
+        count = len(scene.render_poses)
     else:
         if split not in scene.splits:
             raise UserError(
                 f"split {split!r}: not in {scene.source} (has {', '.join(scene.splits)})"
             )
-        items = [(i, *source.view(split, i)) for i in range(0, source.num_views(split), every)]
-    items = items[:limit] if limit else items
-    if not items:
+        count = source.num_views(split)
+    views = list(range(0, count, every))[: limit or None]
+    if not views:
         raise UserError(f"split {split!r} of {scene.source} has no views to render")
-    return items
+    return views
+
+
+def view_rays(source: SceneRaySource, split: str, view: int):
+    """The rays [H·W] of one view of ``split`` (on the CPU)."""
+    if split == "path":
+        return source.pose_rays(source.scene.render_poses[view])
+    return source.view_rays(split, view)
+
+
+def view_truth(source: SceneRaySource, split: str, view: int) -> np.ndarray | None:
+    """The ground truth [H, W, 3] float32 of one view (None on the render path)."""
+    return None if split == "path" else source.view_image(split, view).numpy()
+
+
+def rendered(source: SceneRaySource, folder: Path, split: str, views, stats) -> RenderResult:
+    """A `RenderResult` over a render folder written earlier (its float colours)."""
+    return _result(source, Path(folder), split, views, stats)
+
+
+def _result(source, folder: Path, split: str, views, stats, kept=None) -> RenderResult:
+    """``kept``: the colours of a render that wrote no files (else read from ``folder``)."""
+    rgb = ViewImages(views, lambda v: read_rgb(folder, v)) if kept is None else kept
+    truth = ViewImages(views, lambda v: view_truth(source, split, v))
+    return RenderResult(folder, list(views), stats, rgb, truth)
 
 
 def read_rgb(folder: Path, view: int) -> np.ndarray:
@@ -94,55 +140,55 @@ def render_split(
     their own views only.
     """
     scene = source.scene
-    items = split_views(source, split, every, limit)
+    everything = split_views(source, split, every, limit)
+    views = distributed.shard(everything)
     bg = None if source.background is None else source.background.to(device)
     k = scene.intrinsics[0]
-    result = RenderResult(Path(out_dir))
+    folder = Path(out_dir)
     exr = has_openimageio() and write
     chunk = cfg.render.chunk
-    everything, items = items, distributed.shard(items)
-    if items:  # warm-up
-        first = items[0][1][: min(len(items[0][1]), chunk)].to(device)
-        render_rays(model, first, bg, chunk, options)
-    times, negatives, actual, out = [], 0, [], None
-    for i, rays, image in items:
-        rays = rays.to(device)  # the host→device copy is not part of ms/frame
+    if views:  # warm-up
+        first = view_rays(source, split, views[0])
+        render_rays(model, first[: min(len(first), chunk)].to(device), bg, chunk, options)
+        del first
+    times, negatives, actual, out, kept = [], 0, [], None, []
+    for i in views:  # one view at a time: its rays exist only while it renders
+        rays = view_rays(source, split, i).to(device)  # not part of ms/frame
         synchronize(device)
         t0 = time.perf_counter()
         out = render_rays(model, rays, bg, chunk, options)
         synchronize(device)
         times.append(time.perf_counter() - t0)
+        del rays
         negatives += int(out.negative_sections)
         actual.append(float(out.evals_per_ray_actual))
         rgb = out.rgb.clamp(0, 1).view(k.height, k.width, 3).cpu().numpy()
-        result.rgb.append(rgb)
-        result.gt.append(None if image is None else image.numpy())
-        result.views.append(i)
         if write:
             depth = out.depth.view(k.height, k.width).cpu().numpy()
             acc = out.acc.view(k.height, k.width).cpu().numpy()
-            _write_view(result.folder, i, rgb, depth, acc, scene.view_near_far(0), exr)
+            _write_view(folder, i, rgb, depth, acc, scene.view_near_far(0), exr)
+        else:
+            kept.append(rgb)
     meta = None if out is None else (out.n_sections, out.sampler, out.evals_per_ray)
     if distributed.active():
-        mine = (result.views, result.rgb, result.gt, times, negatives, actual, meta)
-        parts = distributed.gather(mine)
+        # Images stay in the folder (every rank wrote its views before gathering); only
+        # their numbers travel, and the in-memory colours of a render without files.
+        parts = distributed.gather((views, kept, times, negatives, actual, meta))
         if parts is None:
-            return result
-        result.views, result.rgb, result.gt, times, actual = [], [], [], [], []
-        for views, rgbs, gts, ts, _, act, m in parts:  # rank order = view order
-            result.views += views
-            result.rgb += rgbs
-            result.gt += gts
+            return _result(source, folder, split, views, {}, None if write else kept)
+        views, kept, times, actual = [], [], [], []
+        for vs, ks, ts, _, act, m in parts:  # rank order = view order
+            views += vs
+            kept += ks
             times += ts
             actual += act
             meta = meta or m  # None from a rank without views
-        negatives = sum(part[4] for part in parts)
-        items = everything
+        negatives = sum(part[3] for part in parts)
     n_sections, sampler, evals = meta
     ms = 1e3 * np.array(times)
-    result.stats = {
+    stats = {
         "split": split,
-        "views": len(items),
+        "views": len(everything),
         "every": every,
         "height": k.height,
         "width": k.width,
@@ -151,7 +197,7 @@ def render_split(
         "sampler": sampler,
         "evals_per_ray": evals,  # nominal
         "evals_per_ray_actual": float(np.mean(actual)),  # box misses, early termination
-        "early_stop": options.early_stop,
+        "early_stop": getattr(options, "early_stop", 0.0),  # a model's own option (AutoInt)
         "negative_sections": negatives,
         "ms_per_frame_mean": float(ms.mean()),
         "ms_per_frame_std": float(ms.std()),
@@ -161,8 +207,10 @@ def render_split(
         "step": step,
         "stamps": stamps(device, cfg.train.seed),
     }
-    if write:
-        if split == "path":
-            write_video(result.folder / "video.mp4", result.rgb, cfg.render.fps)
-        write_json(result.folder / "stats.json", result.stats)
+    result = _result(source, folder, split, views, stats, None if write else kept)
+    if not write:
+        return result
+    if split == "path":
+        write_video(folder / "video.mp4", result.rgb, cfg.render.fps)
+    write_json(folder / "stats.json", stats)
     return result

@@ -19,17 +19,19 @@ scenes): NeRF's normalised device coordinates (`ndc_rays`), where t ∈ [0, 1] c
 near → ∞ and d is not unit.
 
 Modules: `camera` (pixel rays, NDC, orientation code), `container` (`Rays`, the one ray
-container), `box` (ray–box clipping), `batcher` (random training rays on the training device),
-`source` (`SceneRaySource`: training and whole-view rays of a loaded scene).
+container, and `Rays.from_world`, the one conversion from camera rays to it), `box` (ray–box
+clipping), `batcher` (random training rays on the training device), `source`
+(`SceneRaySource`: training rays and, one view at a time, whole-view rays of a loaded scene).
 """
 
 from .batcher import RayBatcher
 from .box import ray_box
 from .camera import camera_directions, ndc_rays, pixel_rays, ray_orientation, rays_at
-from .container import Rays
+from .container import NdcCamera, Rays
 from .source import SceneRaySource
 
 __all__ = [
+    "NdcCamera",
     "RayBatcher",
     "Rays",
     "SceneRaySource",
