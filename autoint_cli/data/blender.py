@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,13 @@ def _frame_image(root: Path, js: Path, i: int, frame: dict) -> Path:
     fp = frame.get("file_path")
     if not isinstance(fp, str):
         raise UserError(f"{js}: frame {i} has no 'file_path' string")
+    # A transforms file may come from anywhere: its paths must name files of this scene, not
+    # of the machine (absolute, or climbing out with ".."). Checked on the normalised name, so
+    # a symlink the scene's owner put inside the folder still works.
+    if os.path.isabs(fp) or os.path.normpath(fp).split(os.sep)[0] == "..":
+        raise UserError(
+            f"{js}: frame {i} 'file_path' {fp!r} points outside the scene folder {root}"
+        )
     p = root / fp
     # NeRF appends ".png"; datasets written by other tools often store the extension already.
     if not (p.suffix.lower() in imgs.IMAGE_EXTENSIONS and p.is_file()):

@@ -97,6 +97,18 @@ def _requested(config, overrides: list[str], run_dir) -> RunConfig:
     return load_config(RunConfig, config, overrides)
 
 
+def default_run_dir(name: str) -> Path:
+    """``runs/<name>``, for a ``name`` that is one plain folder name (never a path that would
+    put the run elsewhere: absolute, with a separator, or ``..``)."""
+    seps = {os.sep, os.altsep} - {None}
+    if not name or name in (".", "..") or any(s in name for s in seps) or "\0" in name:
+        raise UserError(
+            f"name: {name!r} must be a plain folder name (the run goes in runs/<name>); "
+            "use --run-dir to choose a place"
+        )
+    return Path("runs") / name
+
+
 @contextlib.contextmanager
 def training_run(
     config: str | None, overrides: list[str], run_dir: str | None, restart: bool = False
@@ -109,7 +121,7 @@ def training_run(
     renders and eval results and trains from step 0. A folder this call created is removed
     again if the run fails before its first checkpoint."""
     cfg = _requested(config, overrides, run_dir)
-    folder = Path(run_dir) if run_dir else Path("runs") / cfg.name
+    folder = Path(run_dir) if run_dir else default_run_dir(cfg.name)
     created = not folder.exists()
     with RunLock(folder):
         remove_temporaries(folder)
