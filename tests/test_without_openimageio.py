@@ -1,5 +1,6 @@
-"""Machines without OpenImageIO (many GPU containers): everything but EXR output and
-downscaling works, and those two say what is missing in one line."""
+"""Machines without OpenImageIO (an optional extra, ``autoint[exr]``; many GPU containers lack
+it): everything but depth EXR output works, downscaling (data.factor) included, and EXR output
+says what is missing in one line."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ import numpy as np
 import pytest
 
 from autoint_cli.cli.main import main
-from autoint_cli.data.images import downscale
+from autoint_cli.data.images import downscale, load_stack
 from autoint_cli.errors import UserError
-from autoint_cli.fileio import has_openimageio
+from autoint_cli.fileio import has_openimageio, write_exr, write_png
 
 BLOCK = "import sys; sys.modules['OpenImageIO'] = None  # import fails as if not installed\n"
 
@@ -50,12 +51,22 @@ def test_train_and_render_without_openimageio(written, tmp_path, no_openimageio,
     assert (folder / "depth_000.png").is_file() and not list(folder.glob("*.exr"))
 
 
-def test_downscale_without_openimageio_is_one_line(no_openimageio):
-    img = np.zeros((4, 4, 3), np.float32)
-    assert downscale(img, 1) is img  # factor 1 needs nothing
+def test_downscaled_images_load_without_openimageio(tmp_path, no_openimageio):
+    img = np.random.default_rng(0).integers(0, 256, (8, 12, 4), dtype=np.uint8)
+    write_png(tmp_path / "a.png", img)
+    alpha = []
+    out = load_stack([tmp_path / "a.png"], 2, 1.0, alpha=alpha)
+    f = img.astype(np.float32) / 255
+    want = downscale(f[..., :3] * f[..., 3:] + (1 - f[..., 3:]), 2)  # composited, then averaged
+    assert out.shape == (1, 4, 6, 3) and np.allclose(out[0], want, atol=1e-6)
+    assert np.allclose(alpha[0][0], f[..., 3].reshape(4, 2, 6, 2).mean(axis=(1, 3)), atol=1e-6)
+
+
+def test_exr_without_openimageio_is_one_line(tmp_path, no_openimageio):
+    path = tmp_path / "depth.exr"
     with pytest.raises(UserError) as e:
-        downscale(img, 2)
+        write_exr(path, np.zeros((4, 4), np.float32))
     assert str(e.value) == (
-        "downscaling by 2 (data.factor) needs OpenImageIO, which is not installed "
-        "(pip install OpenImageIO)"
+        f"{path}: writing EXR needs OpenImageIO, which is not installed (pip install OpenImageIO)"
     )
+    assert not path.exists()

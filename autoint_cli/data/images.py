@@ -1,8 +1,5 @@
-"""Image files in and out: reading (imageio), integer-factor area downscaling (OpenImageIO's box
-filter), background compositing, and writing PNGs for the built-in scene.
-
-OpenImageIO is imported only where it is needed (downscaling here, EXR output in
-`autoint_cli.fileio`): machines without it (many GPU containers) run everything else.
+"""Image files in and out: reading (imageio), integer-factor area downscaling (numpy block means),
+background compositing, and writing PNGs for the built-in scene.
 
 Every problem with a file becomes a one-line :class:`~autoint_cli.errors.UserError` that names
 the file, so loaders never leak a decoder traceback to the user.
@@ -19,7 +16,6 @@ import imageio.v3 as iio
 import numpy as np
 
 from ..errors import UserError
-from ..fileio import openimageio
 from .cache import cached_arrays
 
 #: Extensions accepted as images when a loader lists a folder (case-insensitive), as NeRF's LLFF
@@ -80,19 +76,25 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
 def downscale(img: np.ndarray, factor: int) -> np.ndarray:
     """Area (box-filter) downscale of [H, W, C] float32 by an integer factor that divides H and W.
 
-    Each output pixel is the exact mean of a ``factor``×``factor`` block (OpenImageIO's ``box``
-    filter at an integer ratio), so no aliasing and no blur beyond the block. Callers check the
-    factor first with :func:`check_factor`.
+    Each output pixel [H/factor, W/factor, C] is the mean of a ``factor``×``factor`` block, so no
+    aliasing and no blur beyond the block. Callers check the factor first with
+    :func:`check_factor` (a factor that does not divide the size is refused, not cropped).
     """
     if factor == 1:
         return img
-    oiio = openimageio(f"downscaling by {factor} (data.factor)")
     h, w, c = img.shape
-    roi = oiio.ROI(0, w // factor, 0, h // factor, 0, 1, 0, c)
-    out = oiio.ImageBufAlgo.resize(oiio.ImageBuf(np.ascontiguousarray(img)), "box", roi=roi)
-    if out.has_error:
-        raise RuntimeError(f"OpenImageIO resize failed: {out.geterror()}")
-    return out.get_pixels(oiio.FLOAT).reshape(h // factor, w // factor, c)
+    if h % factor or w % factor:
+        raise ValueError(f"downscale factor {factor} does not divide {w}x{h} (use check_factor)")
+    blocks = np.asarray(img, np.float32).reshape(h // factor, factor, w // factor, factor, c)
+    # Summed one block pixel at a time in row-major order, in float32, then divided: the order
+    # OpenImageIO's box resize uses, so the result is bit-identical to it at power-of-two factors
+    # (what earlier versions computed with OpenImageIO); numpy's own sum may reorder (pairwise).
+    acc = np.zeros((h // factor, w // factor, c), np.float32)
+    for dy in range(factor):
+        for dx in range(factor):
+            acc += blocks[:, dy, :, dx]
+    acc /= np.float32(factor * factor)
+    return acc
 
 
 def composite(img: np.ndarray, background: float | None) -> np.ndarray:
