@@ -1,13 +1,16 @@
 """Data-parallel training and rendering under torch.distributed (gloo, 2 CPU processes).
 
 Two processes with global batch B must compute what one process computes with batch B from
-the same rays (`distributed.batch_pieces`: the same pieces, each with its own jitter stream),
-a 2-process `autoint train` stopped by SIGTERM to its launcher must resume to the result of an
-uninterrupted run, and a 2-process render must give the images of a 1-process render.
+the same rays (`distributed.batch_pieces`: the same pieces, each with its own jitter stream,
+several per rank, their gradients summed in global piece order: bit-identical parameters),
+a 2-process `autoint train` stopped by SIGTERMs to all its processes (as SLURM sends them) must
+resume to the result of an uninterrupted run, and a 2-process render must give the images of a
+1-process render.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -40,11 +43,14 @@ TINY = [
     "field.position_bands=3", "field.orientation_bands=0", "field.sampler_width=16",
     "field.sampler_layers=2", "nerf.width=16", "nerf.layers=3", "nerf.coarse_samples=6",
     "nerf.fine_samples=6", "nerf.position_bands=3", "nerf.direction_bands=1", "nerf.skip=0",
-    "nerf.raw_noise_std=1.0", "train.rays_per_step=64", "train.chunk=32", "train.lr=3e-3",
+    "nerf.raw_noise_std=1.0", "train.rays_per_step=128", "train.chunk=32", "train.lr=3e-3",
     "train.threads=1", "train.log_every=1", "render.chunk=4096", "device=cpu",
 ]  # fmt: skip
 STEPS = {"autoint": 3, "nerf": 3}
-TOL = 1e-6  # float tolerance on the parameters, 1 vs 2 processes
+# 128 rays in pieces of 32: each of 2 ranks renders 2 pieces, so the step gradient is a sum of
+# 4 pieces that 1 and 2 processes must add in the same order (`distributed.PieceSum`) to agree
+# bit for bit; DDP's per-rank sums differed by ~3e-7 here.
+TOL = 0.0
 
 
 def tiny(model: str, *extra: str) -> RunConfig:
@@ -165,6 +171,17 @@ def _checkpoint_step(folder: Path) -> int:
     return 0 if path is None else torch.load(path, weights_only=True)["step"]
 
 
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid:
+                found.append(int(stat.parent.name))
+    return found
+
+
 def test_sigterm_and_resume_of_a_two_process_run_match_an_uninterrupted_run(tmp_path):
     steps = 16
     sets = [*TINY, f"train.steps={steps}", "train.ckpt_every=2", "train.val_every=0"]
@@ -181,12 +198,21 @@ def test_sigterm_and_resume_of_a_two_process_run_match_an_uninterrupted_run(tmp_
     while latest_checkpoint(run) is None and launcher.poll() is None:
         assert time.monotonic() < deadline, "no checkpoint within 2 minutes"
         time.sleep(0.02)
-    launcher.send_signal(signal.SIGTERM)  # as a scheduler preempting the job
+    # as SLURM preempting the job step: SIGTERM to every process (launcher and workers); the
+    # launcher forwards another to each worker: repeated SIGTERMs are one stop request
+    workers = _children(launcher.pid)
+    assert len(workers) == 2
+    for pid in [launcher.pid, *workers]:
+        os.kill(pid, signal.SIGTERM)
     _, err = launcher.communicate(timeout=120)
     stopped = _checkpoint_step(run)
-    assert launcher.returncode != 0, err
+    assert launcher.returncode != 0, err  # torchrun's own status for "I was signalled"
     assert 2 <= stopped < steps, err
-    assert "saved checkpoint at step" in err
+    # rank 0 alone reports, once; no rank crashed on the way out
+    said = " ".join(err.split())  # rich wraps long lines
+    assert said.count(f"SIGTERM: saved checkpoint at step {stopped} in {run};") == 1, err
+    for crash in ("IndexError", "autoint: error", "Connection closed", "KeyboardInterrupt"):
+        assert crash not in err, err
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"resuming {run} at step {stopped}/{steps}" in " ".join(done.stderr.split())

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import os
 import signal
 import sys
 
@@ -56,6 +57,18 @@ def build_parser() -> argparse.ArgumentParser:
 WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
+def _says_errors() -> bool:
+    """False on the ranks > 0 of a torchrun launch: every rank meets the same bad input, and
+    rank 0 alone reports it (one line, not one per process); the exit status still says."""
+    launched = int(os.environ.get("WORLD_SIZE", "1") or 1) > 1
+    return not launched or os.environ.get("RANK", "0") in ("", "0")
+
+
+def error(text: str) -> None:
+    if _says_errors():
+        print(f"autoint: error: {text}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -68,18 +81,18 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except UserError as e:
-        print(f"autoint: error: {e}", file=sys.stderr)
+        error(str(e))
         return 2
     except OSError as e:
         if e.errno not in WRITE_ERRORS:
             raise
-        print(f"autoint: error: {e.filename or 'write'}: {e.strerror}", file=sys.stderr)
+        error(f"{e.filename or 'write'}: {e.strerror}")
         return 2
     except KeyboardInterrupt as e:
         for s in (signal.SIGINT, signal.SIGTERM):  # exiting: another Ctrl-C must stay quiet
             signal.signal(s, signal.SIG_IGN)
         signum = getattr(e, "signum", None)  # `Interrupted`: stopped and saved on a signal
-        if signum is None:
+        if signum is None and _says_errors():
             print("autoint: interrupted", file=sys.stderr)
         return 128 + (signum or signal.SIGINT)  # the shell's code for death by that signal
 

@@ -14,7 +14,8 @@ from ..runs import Run, open_run
 from ..training import distributed
 from ..training.config import RunConfig
 from ..training.run import RESUMABLE_KEYS
-from ..training.trainer import Interrupted, Trainer
+from ..training.signals import Interrupted
+from ..training.trainer import Trainer
 from . import add_set_argument
 
 
@@ -70,11 +71,10 @@ def train_with_progress(
         TimeRemainingColumn(),
         console=console,
     )
-    task, steps, started = None, 0, []
+    task, steps = None, 0
 
     def on_start(trainer: Trainer, resuming: bool) -> None:
         nonlocal task, steps
-        started.append(trainer)
         cfg, scene = trainer.cfg, trainer.source.scene
         steps = cfg.train.steps
         console.print(
@@ -106,10 +106,11 @@ def train_with_progress(
         trainer = run_.train(config, overrides, restart, on_start, on_log, on_val)
     except Interrupted as stop:
         bar.stop()
-        console.print(
-            f"{stop}: saved checkpoint at step {started[0].step} in {run_.folder}; run the same "
-            "command to resume"
-        )
+        if distributed.is_main():  # every rank stopped at the same step; rank 0 saved it
+            console.print(
+                f"{stop}: saved checkpoint at step {stop.step} in {run_.folder}; run the same "
+                "command to resume"
+            )
         raise
     finally:
         bar.stop()

@@ -111,26 +111,92 @@ def piece_seed(seed: int, step: int, start: int) -> int:
     return int(state[0]) >> 1  # 63 bits: a valid manual_seed on every device
 
 
-def wrap(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
-    """``model`` in `DistributedDataParallel` when the group is active (it broadcasts rank 0's
-    weights; gradients are averaged over ranks in backward), else ``model`` itself.
+class PieceSum(torch.nn.Module):
+    """``module`` for data-parallel training whose step gradient is bit-identical to one
+    process's: the sum of the pieces' gradients in global piece order.
 
-    Both models use every parameter in every training render (a chunk whose rays all miss
-    the scene box still calls the networks, on no rays), so DDP need not search the graph for
-    unused ones; their buffers are constants (input indices, encoding frequencies), so none are
-    re-broadcast at every forward."""
+    One process accumulates its pieces' gradients into ``.grad`` one after another (autograd:
+    ``g = g0; g += g1; ...``), in float32. DDP instead adds each rank's local sum and then the
+    ranks' sums, another order, whose rounding differs (about 3e-7 after a few steps when a
+    rank renders several pieces). So after each piece's backward (`no_sync` exit) its gradients
+    are moved out of ``.grad`` into a flat float32 vector [P] (P: number of parameter values);
+    after the step's last piece every rank gathers all ranks' vectors [K, max pieces, P] (the
+    shares are contiguous in rank order, so rank-major order is global piece order) and sums
+    them in that order, as one process would, then divides by K (the trainer scales each
+    rank's loss by K, as for DDP's average). Exact when K is a power of two (the scaling by K
+    is then exact); otherwise within float32 rounding. Costs K × pieces × P floats of traffic
+    per step instead of an all-reduce of P: small for these networks (a few MB a step)."""
+
+    def __init__(self, module: torch.nn.Module):
+        super().__init__()
+        self.module = module
+        self.params = [p for p in module.parameters() if p.requires_grad]
+        self.pieces: list[torch.Tensor] = []  # this step's local pieces, [P] each
+        with torch.no_grad():  # rank 0's weights everywhere, as DDP starts
+            for t in [*self.params, *module.buffers()]:
+                dist.broadcast(t.data, src=0)
+
+    def forward(self, *args, **kwargs):
+        return self.module(*args, **kwargs)
+
+    def take_piece(self) -> None:
+        """Move the gradients of the piece just back-propagated out of ``.grad``."""
+        flat = [
+            torch.zeros(p.numel(), dtype=torch.float32, device=p.device)
+            if p.grad is None
+            else p.grad.detach().reshape(-1).float()
+            for p in self.params
+        ]
+        self.pieces.append(torch.cat(flat))
+        for p in self.params:
+            p.grad = None
+
+    def reduce(self) -> None:
+        """Sum all ranks' pieces in global order into ``.grad`` (every rank the same)."""
+        local, self.pieces = torch.stack(self.pieces), []  # [n, P]
+        counts = torch.zeros(world_size(), dtype=torch.int64)
+        counts[rank()] = len(local)
+        dist.all_reduce(counts)  # on the CPU: gloo
+        most = int(counts.max())
+        if len(local) < most:  # all_gather needs equal shapes
+            local = torch.cat([local, local.new_zeros(most - len(local), local.shape[1])])
+        gathered = [torch.empty_like(local) for _ in range(world_size())]
+        dist.all_gather(gathered, local)
+        rows = [g[i] for g, n in zip(gathered, counts.tolist()) for i in range(n)]
+        total = rows[0].clone()
+        for row in rows[1:]:  # one process's order of accumulation, piece by piece
+            total += row
+        total /= world_size()
+        offset = 0
+        for p in self.params:
+            p.grad = total[offset : offset + p.numel()].view_as(p).to(p.dtype)
+            offset += p.numel()
+
+
+def wrap(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``model`` in a `PieceSum` when the group is active (it broadcasts rank 0's weights;
+    gradients are summed over all ranks' pieces in global order, then divided by the number
+    of ranks), else ``model`` itself. The trainer renders each piece inside `no_sync`."""
     if not active():
         return model
-    ids = [device.index] if device.type == "cuda" else None
-    return torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, broadcast_buffers=False)
+    return PieceSum(model)
 
 
 def no_sync(model: torch.nn.Module, sync: bool):
-    """Skip DDP's gradient all-reduce in this backward unless ``sync`` (the last chunk of a
-    step): accumulated chunks are reduced once."""
-    if sync or not isinstance(model, torch.nn.parallel.DistributedDataParallel):
+    """Around one piece's forward and backward: with a `PieceSum`, set the piece's gradients
+    aside, and after the step's last piece (``sync``) sum every rank's pieces into
+    ``.grad``. With a plain model (one process) gradients simply accumulate."""
+    if not isinstance(model, PieceSum):
         return contextlib.nullcontext()
-    return model.no_sync()
+    return _piece(model, sync)
+
+
+@contextlib.contextmanager
+def _piece(model: PieceSum, sync: bool) -> Iterator[None]:
+    yield
+    model.take_piece()
+    if sync:
+        model.reduce()
 
 
 def all_sum(values: torch.Tensor) -> torch.Tensor:

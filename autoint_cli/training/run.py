@@ -4,9 +4,10 @@ Shared by `autoint train`, `render` and `eval`."""
 from __future__ import annotations
 
 import contextlib
-import fcntl
+import errno
 import os
 import shutil
+import socket
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -35,8 +36,17 @@ from .checkpoint import (
 )
 from .config import RunConfig
 
+try:  # POSIX; Windows has no fcntl (the lock then uses an O_EXCL file; other commands need none)
+    import fcntl
+except ImportError:
+    fcntl = None
+
 CONFIG_NAME = "config.yaml"
 LOCK_NAME = ".lock"  # holds the pid of the `autoint train` writing the folder
+PID_LOCK_NAME = ".lock-pid"  # the same, created with O_EXCL where flock is missing
+#: flock failures that mean "no flock on this filesystem" (Lustre mounted noflock: ENOSYS;
+#: NFS without a lock manager: ENOLCK; others: EOPNOTSUPP, EINVAL), not "locked".
+NO_FLOCK = {errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOLCK, errno.EINVAL}
 
 #: Keys that may change when a run is resumed: they extend the run or change how it is run,
 #: not what it computes (train.steps with lr_decay_steps=0 stretches the decay horizon).
@@ -54,11 +64,17 @@ DERIVED = ("checkpoints", "renders", "eval")
 
 
 class RunLock:
-    """An advisory ``flock`` on ``RUN/.lock``: one `autoint train` per run folder. The kernel
-    drops the lock when the process ends however it ends (kill -9 too), so it is never stale."""
+    """One `autoint train` per run folder.
+
+    An advisory ``flock`` on ``RUN/.lock`` where the filesystem has one: the kernel drops it
+    when the process ends however it ends (kill -9 too), so it is never stale. Where it has none
+    (Lustre mounted ``noflock``, some NFS, or no ``fcntl`` at all on Windows): ``RUN/.lock-pid``
+    created with ``O_EXCL``, holding "pid host", removed on exit. One left behind by a killed
+    process of this host (no such pid any more) is taken over; one from another host is named
+    in the error, to be deleted by hand once that run is gone."""
 
     def __init__(self, folder: Path):
-        self.folder, self.fd = Path(folder), None
+        self.folder, self.fd, self.pid_file = Path(folder), None, None
 
     def __enter__(self) -> RunLock:
         try:
@@ -67,18 +83,73 @@ class RunLock:
         except OSError as e:
             raise UserError(f"{self.folder}: cannot write the run folder ({e.strerror})") from None
         try:
+            if fcntl is None:
+                raise OSError(errno.ENOSYS, "no fcntl")
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
             os.close(fd)
             raise UserError(f"{self.folder}: in use by autoint train (pid {holder})") from None
+        except OSError as e:
+            os.close(fd)
+            if e.errno not in NO_FLOCK:
+                raise UserError(f"{self.folder}: cannot lock it ({e.strerror})") from None
+            self._lock_pid_file()
+            return self
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self.fd = fd
         return self
 
+    def _lock_pid_file(self) -> None:
+        path = self.folder / PID_LOCK_NAME
+        me = f"{os.getpid()} {socket.gethostname()}\n"
+        for _ in range(2):  # a second try after removing a stale file
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                try:
+                    holder = path.read_text(errors="replace")
+                except FileNotFoundError:
+                    continue  # its owner just finished
+                if not _stale(holder):
+                    pid, _, host = holder.strip().partition(" ")
+                    raise UserError(
+                        f"{self.folder}: in use by autoint train (pid {pid or 'unknown'} on "
+                        f"{host or 'unknown host'}; this filesystem has no flock: if that run "
+                        f"is gone, delete {path})"
+                    ) from None
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()  # left by a process killed on this host
+                continue
+            except OSError as e:
+                raise UserError(f"{self.folder}: cannot lock it ({e.strerror})") from None
+            with os.fdopen(fd, "w") as f:
+                f.write(me)
+            self.pid_file = path
+            return
+        raise UserError(f"{self.folder}: cannot lock it ({path} keeps changing)")
+
     def __exit__(self, *exc) -> None:
-        os.close(self.fd)  # releases the flock; the file stays (deleting it would race)
+        if self.fd is not None:
+            os.close(self.fd)  # releases the flock; the file stays (deleting it would race)
+        if self.pid_file is not None:
+            with contextlib.suppress(OSError):
+                self.pid_file.unlink()
+
+
+def _stale(holder: str) -> bool:
+    """True if a pid-file lock's holder ("pid host") was a process of this host that is gone."""
+    pid, _, host = holder.strip().partition(" ")
+    if host != socket.gethostname() or not pid.isdigit() or os.name != "posix":
+        return False  # another machine's process (or no way to ask): assume it still runs
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False  # alive, another user's
+    return False
 
 
 def _require_writable(folder: Path) -> None:

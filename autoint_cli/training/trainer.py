@@ -5,13 +5,10 @@ The loop is independent of file formats: it draws rays from a `RaySource` (see `
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -37,6 +34,7 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .config import RunConfig
+from .signals import Interrupted, stop_requests
 
 
 class RaySource(Protocol):
@@ -275,7 +273,7 @@ class Trainer:
             tick()
             if signum:
                 self.save()
-                raise Interrupted(signum)
+                raise Interrupted(signum, self.step)
         stopped = {"step": self.step, "stopped": "max_minutes"}
         if self.step < tc.steps and self.history[-1:] != [stopped]:
             self.history.append(stopped)
@@ -289,33 +287,3 @@ class Trainer:
         rank's clock or signal stops every rank at the same step; none waits alone)."""
         signum, late = distributed.all_max([stop[0] if stop else 0, float(self.out_of_time())])
         return int(signum), bool(late)
-
-
-class Interrupted(KeyboardInterrupt):
-    """`Trainer.fit` stopped on a signal (``signum``) after checkpointing a step boundary."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def stop_requests() -> Iterator[list[int]]:
-    """Yield a list that SIGINT and SIGTERM append their number to instead of interrupting (the
-    training loop polls it between steps); a second signal raises KeyboardInterrupt at once."""
-    received: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield received  # signal handlers can only be set from the main thread
-        return
-
-    def request(signum, frame) -> None:
-        if received:
-            raise KeyboardInterrupt
-        received.append(signum)
-
-    previous = {s: signal.signal(s, request) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield received
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
