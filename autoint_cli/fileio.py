@@ -21,6 +21,7 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import os
@@ -35,6 +36,15 @@ from .errors import UserError
 TEMP_PREFIX = ".tmp-"  # temporaries of atomic writes; a kill -9 mid-write can leave one
 
 
+def sha256_file(path: str | os.PathLike) -> str:
+    """The hex sha256 of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
     """Write ``data`` (str: UTF-8) to ``path`` atomically; creates the folder if needed."""
     if isinstance(data, str):
@@ -46,6 +56,25 @@ def write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8, newlines as given) to ``path`` atomically."""
     write_atomic(path, text)
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """Parse a JSON file holding an object, turning every failure into a one-line
+    ``UserError``."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: file not found")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise UserError(
+            f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
+        ) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: cannot read ({e})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a JSON object at the top level")
+    return data
 
 
 def write_json(path: str | os.PathLike, obj, **dumps) -> None:

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from autoint_cli.cli.main import main
-from autoint_cli.evaluation import read_json
+from autoint_cli.evaluation import read_metrics_json
 
 from .test_training import TINY
 
@@ -29,7 +29,7 @@ def test_eval_tables_and_files(trained, tmp_path, capsys):
         main(["eval", str(trained), "--lpips", "none", "--compare", "paper", "--out", str(out)])
         == 0
     )
-    views, scenes, protocol = read_json(out / "metrics.json")
+    views, scenes, protocol = read_metrics_json(out / "metrics.json")
     assert len(views) == 2 and len(scenes) == 1  # the fixture scene has 2 test views
     assert scenes[0].method == "AutoInt" and scenes[0].sections == 4
     assert scenes[0].lpips is None and "not computed" in scenes[0].lpips_note
@@ -85,7 +85,10 @@ def test_eval_reuses_renders_of_the_same_checkpoint(trained, tmp_path):
     assert main(["eval", str(trained), "--lpips", "none", "--out", str(first)]) == 0
     again = tmp_path / "b"
     assert main(["eval", str(trained), "--lpips", "none", "--out", str(again)]) == 0
-    a, b = read_json(first / "metrics.json")[1], read_json(again / "metrics.json")[1]
+    a, b = (
+        read_metrics_json(first / "metrics.json")[1],
+        read_metrics_json(again / "metrics.json")[1],
+    )
     assert abs(a[0].psnr - b[0].psnr) < 0.05  # second from 8-bit PNGs of the same renders
 
 
@@ -97,7 +100,7 @@ def test_eval_keeps_runs_of_the_same_method_apart(trained, written, tmp_path):
     assert main(["train", "--run-dir", str(other), *[x for s in sets for x in ("--set", s)]]) == 0
     out = tmp_path / "eval"
     assert main(["eval", str(trained), str(other), "--lpips", "none", "--out", str(out)]) == 0
-    scenes = read_json(out / "metrics.json")[1]
+    scenes = read_metrics_json(out / "metrics.json")[1]
     assert [s.method for s in scenes] == ["AutoInt [run]", "AutoInt [lr1e-2]"]
     assert scenes[0].psnr != scenes[1].psnr
     assert "AutoInt [lr1e-2] N=4" in (out / "tables.md").read_text()

@@ -16,7 +16,7 @@ from autoint_cli.evaluation import (
     pareto_front,
     plot_speed,
     read_csv,
-    read_json,
+    read_metrics_json,
     read_speed_csv,
     render_rich_text,
     scene_tables,
@@ -24,7 +24,7 @@ from autoint_cli.evaluation import (
     to_latex,
     to_markdown,
     write_csv,
-    write_json,
+    write_metrics_json,
     write_speed_csv,
 )
 
@@ -58,9 +58,9 @@ def test_aggregate_means_per_scene_and_keeps_inf_and_missing_lpips():
 def test_json_and_csv_round_trip(tmp_path):
     v = views()
     s = aggregate(v)
-    write_json(tmp_path / "m.json", views=v, scenes=s, protocol=PROTOCOL.as_dict())
+    write_metrics_json(tmp_path / "m.json", views=v, scenes=s, protocol=PROTOCOL.as_dict())
     assert '"inf"' in (tmp_path / "m.json").read_text()  # valid JSON, no bare Infinity
-    v2, s2, proto = read_json(tmp_path / "m.json")
+    v2, s2, proto = read_metrics_json(tmp_path / "m.json")
     assert (v2, s2, proto["resolution"]) == (v, s, "100×100")
     write_csv(tmp_path / "views.csv", v)
     write_csv(tmp_path / "scenes.csv", s)

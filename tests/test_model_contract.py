@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from autoint_cli.cli.main import main
-from autoint_cli.evaluation import read_json
+from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.evaluation.metrics import psnr
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, RadianceField
@@ -69,7 +69,7 @@ def test_a_registered_third_model_trains_renders_and_evaluates(constant_model, w
     np.testing.assert_allclose(learned, images.reshape(-1, 3).mean(0), atol=0.03)
     rgb = np.load(run / "renders" / "test" / "rgb_000.npy", allow_pickle=False)
     np.testing.assert_allclose(rgb, np.broadcast_to(learned, rgb.shape), atol=1e-6)
-    views, scenes, _ = read_json(run / "eval" / "metrics.json")
+    views, scenes, _ = read_metrics_json(run / "eval" / "metrics.json")
     gt = r.source.view("test", 0)[1].numpy()
     assert scenes[0].method == "Constant" and scenes[0].sections is None
     assert views[0].psnr == pytest.approx(psnr(rgb, gt), abs=1e-9)
@@ -94,7 +94,8 @@ def test_eval_after_render_equals_eval_without_reuse(trained, tmp_path):
     assert main(["eval", str(trained), "--lpips", "none", "--out", str(reused)]) == 0
     assert (folder / "stats.json").stat().st_mtime_ns == written_at  # reused, not rendered
     assert main(["eval", str(trained), "--lpips", "none", "--no-reuse", "--out", str(fresh)]) == 0
-    a, b = read_json(reused / "metrics.json")[0], read_json(fresh / "metrics.json")[0]
+    a = read_metrics_json(reused / "metrics.json")[0]
+    b = read_metrics_json(fresh / "metrics.json")[0]
     assert [v.view for v in a] == [v.view for v in b] == ["0", "1"]
     for x, y in zip(a, b, strict=True):
         assert abs(x.psnr - y.psnr) < 1e-6 and abs(x.ssim - y.ssim) < 1e-9

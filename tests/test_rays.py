@@ -182,3 +182,17 @@ def test_ray_batcher_ndc_box_and_memory():
     # nothing per-ray is stored: the batcher holds the images and per-view tensors only
     held = sum(t.numel() for t in vars(b).values() if isinstance(t, torch.Tensor))
     assert held <= images.numel() + 3 * (16 + 4 + 2)
+
+
+def test_the_procedural_scenes_camera_rays_are_pixel_rays():
+    """The built-in scene renders its views with its own copy of the camera model (datasets sit
+    below the rays layer): it must be `pixel_rays`, bit for bit."""
+    from autoint_cli.data.procedural import camera_rays
+
+    c2w = torch.eye(4)
+    c2w[:3, :3] = torch.linalg.qr(torch.randn(3, 3, generator=torch.Generator().manual_seed(2)))[0]
+    c2w[:3, 3] = torch.tensor([0.5, -1.0, 4.0])
+    for k in (K, Intrinsics(37.3, 41.9, 11.2, 7.7, 15, 21)):
+        o, d = camera_rays(k, c2w)
+        o_ref, d_ref = pixel_rays(k.height, k.width, k, c2w)
+        assert torch.equal(o, o_ref) and torch.equal(d, d_ref)

@@ -19,13 +19,12 @@ from ..evaluation import (
     to_latex,
     to_markdown,
     write_csv,
-    write_json,
+    write_metrics_json,
     write_speed_csv,
 )
 from ..evaluation.consistency import run_consistency
 from ..evaluation.evaluate import make_lpips, protocol_for, variants
-from ..fileio import write_json as write_json_file
-from ..fileio import write_text
+from ..fileio import write_json, write_text
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
 from ..training import distributed
@@ -133,13 +132,15 @@ def eval_run(args) -> int:
     scenes = aggregate(views, lpips_text if lpips_model is None else "")
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
     tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
-    write_json(out / "metrics.json", views=views, scenes=scenes, protocol=protocol.as_dict())
+    write_metrics_json(
+        out / "metrics.json", views=views, scenes=scenes, protocol=protocol.as_dict()
+    )
     write_csv(out / "views.csv", views)
     write_csv(out / "scenes.csv", scenes)
     markdown = to_markdown(tables, protocol)
     write_text(out / "tables.md", markdown)
     if reports:
-        write_json_file(out / "consistency.json", reports)
+        write_json(out / "consistency.json", reports)
     write_text(out / "tables.tex", to_latex(tables, protocol))
     print_rich(tables, protocol, Console())
     if args.speed:

@@ -15,7 +15,8 @@ import argparse
 import sys
 import time
 
-from ..evaluation.metrics.weights import NETS, SPECS, WeightsError, cache_dir, setup_backbones
+from ..evaluation.metrics.setup import setup_backbones
+from ..evaluation.metrics.weights import NETS, SPECS, WeightsError, cache_dir
 
 
 def register(subparsers) -> None:

@@ -10,7 +10,6 @@ Differences from NeRF, on purpose: compositing happens *before* area downscaling
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -18,27 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..fileio import read_json
 from . import images as imgs
 from .scene import Intrinsics, SceneData, require_finite, require_folder
 
 SPLITS = ("train", "val", "test")
-
-
-def read_json(path: Path) -> dict:
-    """Parse a JSON file, turning every failure into a one-line ``UserError``."""
-    if not path.is_file():
-        raise UserError(f"{path}: file not found")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise UserError(
-            f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
-        ) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"{path}: cannot read ({e})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: expected a JSON object at the top level")
-    return data
 
 
 def _frame_image(root: Path, js: Path, i: int, frame: dict) -> Path:

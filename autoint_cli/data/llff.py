@@ -172,7 +172,7 @@ def _image_files(root: Path, factor: int, n_poses: int, npy: Path) -> tuple[list
 def _scene_info(root: Path) -> dict:
     """Optional ``autoint_scene.json`` (written by ``autoint make-scene``): background and
     bounding box in the *original* world frame (before rescaling and recentring)."""
-    from .blender import read_json
+    from ..fileio import read_json
 
     p = root / "autoint_scene.json"
     if not p.is_file():

@@ -28,7 +28,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .. import rays
 from .scene import Intrinsics
 
 #: NeRF-synthetic's horizontal field of view (lego), used by default for the built-in cameras.
@@ -272,7 +271,7 @@ class ProceduralScene:
 
         Example::
 
-            o, d = rays.pixel_rays(64, 64, k, c2w)
+            o, d = camera_rays(k, c2w)
             out = scene.render_rays(o.reshape(-1, 3), d.reshape(-1, 3), 2.0, 6.0)
         """
         with single_thread():
@@ -308,9 +307,29 @@ class ProceduralScene:
         """Render one camera: (premultiplied rgb [H, W, 3], alpha [H, W]) as float32 numpy.
         Composite on a background ``bg`` with ``rgb + (1 − alpha)·bg``."""
         h, w = intrinsics.height, intrinsics.width
-        o, d = rays.pixel_rays(
-            h, w, intrinsics, torch.as_tensor(np.asarray(c2w), dtype=torch.float32)
-        )
+        o, d = camera_rays(intrinsics, torch.as_tensor(np.asarray(c2w), dtype=torch.float32))
         out = self.render_rays(o.reshape(-1, 3), d.reshape(-1, 3), near, far, n_samples, 0.0)
         rgb = out["rgb"].reshape(h, w, 3).clamp(0, 1).numpy().astype(np.float32)
         return rgb, out["opacity"].reshape(h, w).clamp(0, 1).numpy().astype(np.float32)
+
+
+def camera_rays(k: Intrinsics, c2w: Tensor) -> tuple[Tensor, Tensor]:
+    """Rays through every pixel centre of a pinhole camera, in the convention of
+    `autoint_cli.rays.pixel_rays` (which the tests check this against, bit for bit). Computed
+    here so that the datasets, below the rays layer, import nothing of it.
+
+    Args:
+        c2w: Tensor  # [4, 4] camera-to-world, OpenGL axes
+    Returns:
+        origins, directions: Tensor  # [H, W, 3], directions with camera-frame z = −1
+    """
+    rows, cols = torch.meshgrid(
+        torch.arange(k.height, dtype=c2w.dtype), torch.arange(k.width, dtype=c2w.dtype),
+        indexing="ij",
+    )  # fmt: skip
+    fx, fy, cx, cy = torch.tensor([k.focal_x, k.focal_y, k.cx, k.cy], dtype=c2w.dtype).unbind()
+    x = (cols + 0.5 - cx) / fx
+    y = -(rows + 0.5 - cy) / fy
+    dirs = torch.stack([x, y, -torch.ones_like(x)], -1)
+    directions = torch.einsum("...ij,...j->...i", c2w[:3, :3], dirs)
+    return c2w[:3, 3].expand(directions.shape), directions

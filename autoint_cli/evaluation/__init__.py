@@ -8,10 +8,10 @@ from .records import (
     ViewMetrics,
     aggregate,
     read_csv,
-    read_json,
+    read_metrics_json,
     row_label,
     write_csv,
-    write_json,
+    write_metrics_json,
 )
 from .speed import (
     MatmulThroughput,
@@ -49,7 +49,7 @@ __all__ = [
     "plot_speed",
     "print_rich",
     "read_csv",
-    "read_json",
+    "read_metrics_json",
     "read_speed_csv",
     "render_rich_text",
     "row_label",
@@ -59,6 +59,6 @@ __all__ = [
     "to_markdown",
     "to_rich",
     "write_csv",
-    "write_json",
+    "write_metrics_json",
     "write_speed_csv",
 ]

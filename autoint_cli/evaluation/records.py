@@ -9,7 +9,7 @@ Example::
 
     views = [ViewMetrics("lego", "AutoInt", 8, "r_0", psnr=25.1, ssim=0.91, lpips=0.17)]
     scenes = aggregate(views)
-    write_json(path, views=views, scenes=scenes, protocol=protocol.as_dict())
+    write_metrics_json(path, views=views, scenes=scenes, protocol=protocol.as_dict())
     write_csv(path.with_suffix(".csv"), scenes)
 """
 
@@ -108,7 +108,7 @@ def _decode_float(x) -> float | None:
     return float(x)  # float("inf") works for the strings written by _encode
 
 
-def write_json(
+def write_metrics_json(
     path: Path,
     *,
     views: Sequence[ViewMetrics] = (),
@@ -125,8 +125,8 @@ def write_json(
     return Path(path)
 
 
-def read_json(path: Path) -> tuple[list[ViewMetrics], list[SceneMetrics], dict]:
-    """Inverse of write_json: (views, scenes, protocol)."""
+def read_metrics_json(path: Path) -> tuple[list[ViewMetrics], list[SceneMetrics], dict]:
+    """Inverse of `write_metrics_json`: (views, scenes, protocol)."""
     doc = json.loads(Path(path).read_text(encoding="utf-8"))
     return (
         [_record(ViewMetrics, d) for d in doc.get("views", [])],

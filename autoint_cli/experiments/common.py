@@ -1,13 +1,11 @@
-"""Helpers shared by the experiments: optimisation, metrics, figures, table cells."""
+"""Helpers shared by the experiments: optimisation, figures, table cells (PSNR:
+`autoint_cli.evaluation.metrics.psnr` with a ``data_range``)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
 import torch
-
-from ..evaluation.metrics.quality import psnr_from_mse
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]
@@ -19,12 +17,6 @@ def adam_cosine(params, lr: float, steps: int) -> tuple[torch.optim.Optimizer, o
     opt = torch.optim.Adam(params, lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1), eta_min=lr * 0.01)
     return opt, sched
-
-
-def psnr(estimate: np.ndarray, target: np.ndarray, data_range: float) -> float:
-    """Peak signal-to-noise ratio in dB (``data_range``: the target's peak-to-peak range)."""
-    mse = float(np.mean((np.asarray(estimate) - np.asarray(target)) ** 2))
-    return psnr_from_mse(mse, data_range)
 
 
 def pyplot():

@@ -54,14 +54,19 @@ def _pair(pred, gt) -> tuple[np.ndarray, np.ndarray]:
     return p, g
 
 
-def psnr(pred, gt) -> float:
-    """Peak signal-to-noise ratio in dB for images on [0, 1]; ``math.inf`` when identical.
+def psnr(pred, gt, data_range: float | None = None) -> float:
+    """Peak signal-to-noise ratio in dB; ``math.inf`` when identical.
 
     pred, gt: np.ndarray  # [H, W, 3] (or [H, W]) in [0, 1], same shape
+    data_range: None for images on [0, 1] (checked, the protocol above); else any arrays of
+        one shape with this peak-to-peak range (e.g. a sinogram's), unchecked
 
     Example: ``psnr(np.full((2, 2), 0.5), np.full((2, 2), 0.6))`` is 20.0 dB (MSE 0.01), up to
     rounding.
     """
+    if data_range is not None:
+        mse = float(np.mean((np.asarray(pred) - np.asarray(gt)) ** 2))
+        return psnr_from_mse(mse, data_range)
     p, g = _pair(pred, gt)
     return psnr_from_mse(float(np.mean((p - g) ** 2)))
 
