@@ -3,7 +3,7 @@ higher one (function-level imports count too: a lazy import still couples the tw
 
 Layers, low → high (peers in one layer may import each other, without a cycle)::
 
-    base utilities (errors, fileio, paths, config, stamps, device, presets, jobs)
+    base utilities (errors, fileio, paths, config, stamps, device, presets, jobs, threads)
     < engine < data < rays < render < {training, evaluation, experiments}
     < runs < reproduce < download < cli
 
@@ -21,7 +21,8 @@ import autoint_cli
 
 ROOT = Path(autoint_cli.__file__).parent
 LAYERS = [
-    {"errors", "fileio", "paths", "config", "stamps", "device", "presets", "jobs", "__init__"},
+    {"errors", "fileio", "paths", "config", "stamps", "device", "presets", "jobs", "threads"}
+    | {"__init__"},
     {"engine"},
     {"data"},
     {"rays"},
