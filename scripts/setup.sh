@@ -25,7 +25,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 say() { echo "setup.sh: $*"; }
 die() { echo "setup.sh: error: $*" >&2; exit 1; }
-PURE_DEPS=(numpy pyyaml rich scikit-image matplotlib imageio imageio-ffmpeg)
+# setup.cfg's install_requires but torch (scipy and tqdm: lpips imports them)
+PURE_DEPS=(numpy pyyaml rich scikit-image matplotlib imageio imageio-ffmpeg scipy tqdm)
 TORCH_PIN=torch==2.13.0
 CPU_INDEX=https://download.pytorch.org/whl/cpu
 
@@ -99,7 +100,7 @@ if [[ "${AUTOINT_KEEP_TORCH:-0}" == 1 ]]; then
     .venv/bin/pip install -q --no-deps -e ".[dev]"
     .venv/bin/pip install -q "OpenImageIO>=3.0" \
         || say "warning: OpenImageIO not installed: no depth EXRs (depth PNGs are still written)"
-    .venv/bin/pip install -q "${PURE_DEPS[@]}" "scipy>=1.11" "pytest>=8" "ruff>=0.6"
+    .venv/bin/pip install -q "${PURE_DEPS[@]}" "pytest>=8" "ruff>=0.6"
 else
     "$PY" -m venv .venv
     spec="${TORCH_SPEC:-$TORCH_PIN}"
