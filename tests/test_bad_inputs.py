@@ -172,7 +172,12 @@ CONFIG_VALUES = [
     ("unknown key", "train.stepz=3", "train.stepz"),
     ("nerf.layers=0", "nerf.layers=0", "nerf.layers"),
 ]
-CASES = [(f"config {n}", train_set(item), [name], 2) for n, item, name in CONFIG_VALUES]
+# a model's section is checked in runs of that model (other models' sections are ignored)
+MODEL_OF = {"nerf.layers": "model=nerf"}
+CASES = [
+    (f"config {n}", train_set(*filter(None, [MODEL_OF.get(name), item])), [name], 2)
+    for n, item, name in CONFIG_VALUES
+]
 
 CASES += [
     ("yaml not UTF-8", train_file(b"train:\n  lr: 1e-3 # \xff\xfe\n"), ["bad.yaml", "UTF-8"], 2),

@@ -22,7 +22,8 @@ from autoint_cli.data.builtin import look_at
 from autoint_cli.data.procedural import ProceduralScene
 from autoint_cli.evaluation.metrics import psnr_from_mse as psnr
 from autoint_cli.evaluation.views import render_split
-from autoint_cli.render.model import RenderOptions, render_rays
+from autoint_cli.render.field import FieldRenderOptions
+from autoint_cli.render.model import render_rays
 from autoint_cli.render.nerf import Nerf, NerfConfig
 from autoint_cli.render.registry import model_spec
 from autoint_cli.training.config import RunConfig
@@ -119,7 +120,7 @@ def test_early_termination_error_is_below_the_threshold(trained, eps):
     opaque.load_state_dict(model.state_dict())
     for field in (model, _opaque(opaque)):
         full = render_rays(field, rays, bg, 4096)
-        stop = render_rays(field, rays, bg, 4096, RenderOptions(early_stop=eps, stop_group=8))
+        stop = render_rays(field, rays, bg, 4096, FieldRenderOptions(early_stop=eps, stop_group=8))
         delta = (full.rgb - stop.rgb).abs().max().item()
         assert delta <= eps + 1e-6  # the bound derived in the module docstring
         assert full.evals_per_ray_actual == full.evals_per_ray == 67

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from autoint_cli.engine import IntegralNetwork, Jet, evaluate, mlp
-from autoint_cli.render.field import FieldConfig, RadianceField, Rays
+from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField, Rays
 
 
 def field_net(activation="swish"):
@@ -46,8 +46,12 @@ def test_integral_render_inference_matches_autograd_path():
     rays = Rays(torch.randn(n, 3) * 0.1, d, torch.full((n,), 2.0), torch.full((n,), 6.0),
                 torch.zeros(n, 6))  # fmt: skip
     with torch.no_grad():
-        fast = field.render_integral(rays, torch.ones(3), early_stop=1e-3, stop_group=2)
-    slow = field.render_integral(rays, torch.ones(3), early_stop=1e-3, stop_group=2)
+        fast = field.render_integral(
+            rays, torch.ones(3), FieldRenderOptions(early_stop=1e-3, stop_group=2)
+        )
+    slow = field.render_integral(
+        rays, torch.ones(3), FieldRenderOptions(early_stop=1e-3, stop_group=2)
+    )
     for key in ("rgb", "acc", "depth"):
         torch.testing.assert_close(fast[key], slow[key].detach(), rtol=1e-4, atol=1e-5)
 
@@ -71,8 +75,6 @@ def test_blocked_encoding_with_blocked_weight_is_the_same_linear_map(include_inp
 def test_orientation_once_per_ray_matches_the_network():
     """The fp32 inference path computes the orientation code's share of the first layer once
     per ray; Φ must equal the plain network at every post (different rays, different ω)."""
-    from autoint_cli.render.field import _phi_orientation_once
-
     torch.manual_seed(3)
     field = RadianceField(FieldConfig(width=32, layers=4, use_sampler=False)).double()
     n, posts = 12, 9
@@ -82,18 +84,18 @@ def test_orientation_once_per_ray_matches_the_network():
     for net in field.nets:
         with torch.inference_mode():
             torch.testing.assert_close(
-                _phi_orientation_once(net, x), jet_path(net, x), rtol=1e-12, atol=1e-12
+                net.phi_orientation_once(x), jet_path(net, x), rtol=1e-12, atol=1e-12
             )
 
 
 def test_flops_per_ray_counts_the_orientation_share_once_per_ray_and_group():
-    from autoint_cli.render.model import RenderOptions, linear_flops
+    from autoint_cli.render.model import linear_flops
 
     cfg = FieldConfig(n_sections=8, width=32, layers=4, use_sampler=False)
     field = RadianceField(cfg)
     nominal = 9 * sum(linear_flops(net) for net in field.nets)
     orient = 2 * 6 * (1 + 2 * cfg.orientation_bands) * cfg.width  # FLOPs of ω's columns
-    assert field.flops_per_ray(RenderOptions(dtype=torch.float64)) == nominal  # every post
-    assert field.flops_per_ray(RenderOptions()) == nominal - 2 * orient * (9 - 1)  # once a ray
-    grouped = RenderOptions(early_stop=1e-4, stop_group=4)  # two groups of posts → twice
+    assert field.flops_per_ray(FieldRenderOptions(dtype=torch.float64)) == nominal  # every post
+    assert field.flops_per_ray(FieldRenderOptions()) == nominal - 2 * orient * (9 - 1)  # once a ray
+    grouped = FieldRenderOptions(early_stop=1e-4, stop_group=4)  # two groups of posts → twice
     assert field.flops_per_ray(grouped) == nominal - 2 * orient * (9 - 2)

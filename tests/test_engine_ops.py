@@ -36,12 +36,12 @@ def test_compiled_kernels_match_eager():
     net = IntegralNetwork(mlp(4, 1, width=16, layers=3, activation="swish"), 4)
     x = torch.randn(33, 4)
     eager = param_grads(net, x, (1,))
-    set_compiled_kernels(True)
+    set_compiled_kernels(net, True)
     try:
         compiled = param_grads(net, x, (1,))
         compiled_other_shape = net.grad(torch.randn(7, 4), (1,))  # dynamic shapes: no failure
     finally:
-        set_compiled_kernels(False)
+        set_compiled_kernels(net, False)
     torch.testing.assert_close(compiled[0], eager[0], rtol=1e-5, atol=1e-6)
     for u, v in zip(compiled[1], eager[1], strict=True):
         torch.testing.assert_close(u, v, rtol=1e-4, atol=1e-6)
@@ -79,11 +79,11 @@ def test_compiled_kernels_float64_match_autograd_double_backward():
     torch.manual_seed(1)
     net = IntegralNetwork(mlp(3, 2, width=12, layers=4, activation="swish"), 3).double()
     x = torch.randn(21, 3, dtype=torch.float64)
-    set_compiled_kernels(True)
+    set_compiled_kernels(net, True)
     try:
         out, grads = param_grads(net, x, (0,))
     finally:
-        set_compiled_kernels(False)
+        set_compiled_kernels(net, False)
     net.zero_grad()
     xr = x.clone().requires_grad_(True)
     phi = net(xr)
@@ -108,11 +108,11 @@ def test_compiled_kernels_under_bf16_autocast_match_eager_bf16():
             return param_grads(net, x, (0,))
 
     eager = run()
-    set_compiled_kernels(True)
+    set_compiled_kernels(net, True)
     try:
         compiled = run()
     finally:
-        set_compiled_kernels(False)
+        set_compiled_kernels(net, False)
 
     # both round to bf16 at the same places; only the order of float32 operations differs, so
     # single elements may differ by a bf16 step: compare relative L2 errors
@@ -140,13 +140,14 @@ def test_a_failing_compile_falls_back_to_eager_kernels_with_a_warning(monkeypatc
     x = torch.randn(9, 4)
     eager = param_grads(net, x, (1,))
     monkeypatch.setattr(torch, "compile", broken_compile)
-    set_compiled_kernels(True)
+    set_compiled_kernels(net, True)
     try:
         with pytest.warns(UserWarning, match="no C\\+\\+ compiler found\\); using the eager"):
             fallen = param_grads(net, x, (1,))
-        assert not ops._COMPILE["enabled"]  # turned off for the rest of the process
+        assert ops._COMPILE_FAILED  # never tried again in this process
     finally:
-        set_compiled_kernels(False)
+        set_compiled_kernels(net, False)
+        ops._COMPILE_FAILED.clear()
     torch.testing.assert_close(fallen[0], eager[0], rtol=0, atol=0)
     for u, v in zip(fallen[1], eager[1], strict=True):
         torch.testing.assert_close(u, v, rtol=0, atol=0)

@@ -15,10 +15,10 @@ from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.evaluation.metrics import psnr
 from autoint_cli.rays import Rays
-from autoint_cli.render.field import FieldConfig, RadianceField
-from autoint_cli.render.model import Model, RenderOptions, RenderOutput, TrainOutput
+from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField
+from autoint_cli.render.model import Model, RenderOutput, TrainOutput
 from autoint_cli.render.nerf import Nerf, NerfConfig
-from autoint_cli.render.registry import ModelSpec, register, unregister
+from autoint_cli.render.registry import ModelSpec, registered
 from autoint_cli.runs import open_run
 
 from .test_training import TINY
@@ -45,9 +45,8 @@ class Constant(nn.Module):
 
 @pytest.fixture
 def constant_model():
-    register(ModelSpec("constant", "Constant", None, Constant))
-    yield
-    unregister("constant")
+    with registered(ModelSpec("constant", "Constant", None, Constant)):
+        yield
 
 
 def cli_overrides(written, *extra):
@@ -94,8 +93,10 @@ def test_eval_after_render_equals_eval_without_reuse(trained, tmp_path):
     assert main(["eval", str(trained), "--lpips", "none", "--out", str(reused)]) == 0
     assert (folder / "stats.json").stat().st_mtime_ns == written_at  # reused, not rendered
     assert main(["eval", str(trained), "--lpips", "none", "--no-reuse", "--out", str(fresh)]) == 0
-    a = read_metrics_json(reused / "metrics.json")[0]
-    b = read_metrics_json(fresh / "metrics.json")[0]
+    a, b = (
+        read_metrics_json(reused / "metrics.json")[0],
+        read_metrics_json(fresh / "metrics.json")[0],
+    )
     assert [v.view for v in a] == [v.view for v in b] == ["0", "1"]
     for x, y in zip(a, b, strict=True):
         assert abs(x.psnr - y.psnr) < 1e-6 and abs(x.ssim - y.ssim) < 1e-9
@@ -128,7 +129,7 @@ def test_the_sampler_is_turned_off_by_the_options_not_by_editing_the_model():
     plain.load_state_dict(field.state_dict(), strict=False)  # the same nets, no sampler
     with torch.no_grad():
         on = field.render(rays(), 1.0)
-        off = field.render(rays(), 1.0, RenderOptions(use_sampler=False))
+        off = field.render(rays(), 1.0, FieldRenderOptions(use_sampler=False))
         uniform = plain.render(rays(), 1.0)
     assert field.sampler is not None and on.sampler and not off.sampler
     assert (on.evals_per_ray, off.evals_per_ray) == (2 * 5 + 1, 2 * 5)
@@ -139,9 +140,9 @@ def test_the_sampler_is_turned_off_by_the_options_not_by_editing_the_model():
 def test_models_refuse_options_they_cannot_honour_and_forward_is_the_training_render():
     model = Nerf(NerfConfig(width=8, layers=2, skip=0, coarse_samples=4, fine_samples=4))
     with pytest.raises(ValueError, match="n_sections"):
-        model.render(rays(), 1.0, RenderOptions(n_sections=8))
+        model.render(rays(), 1.0, FieldRenderOptions(n_sections=8))
     with pytest.raises(ValueError, match="early_stop"):
-        model.render(rays(), 1.0, RenderOptions(early_stop=1e-4))
+        model.render(rays(), 1.0, FieldRenderOptions(early_stop=1e-4))
     g = [torch.Generator().manual_seed(1) for _ in range(2)]
     train, fwd = model.render_train(rays(), 1.0, g[0]), model(rays(), 1.0, g[1])
     assert list(train.colors) == ["rgb", "rgb_coarse"] and train.losses == {}

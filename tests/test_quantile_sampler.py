@@ -4,7 +4,7 @@ monotone for any N, keep the minimum section width, and pass gradients to the de
 import pytest
 import torch
 
-from autoint_cli.render.field import FieldConfig, RadianceField, Rays
+from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField, Rays
 from autoint_cli.render.sampling import SamplingNetwork, quantile_posts, uniform_posts
 
 
@@ -94,7 +94,7 @@ def test_field_renders_any_n_with_the_quantile_sampler():
         torch.zeros(5, 6),
     )
     for n in (4, 32):
-        out = f.render_integral(rays, 1.0, n_sections=n)
+        out = f.render_integral(rays, 1.0, FieldRenderOptions(n_sections=n))
         assert out["posts"].shape == (5, n + 1) and f._uses_sampler(n)
         assert not torch.allclose(out["posts"], uniform_posts(rays.near, rays.far, n))
         assert out["evals_per_ray"].item() == (n + 1) * 2 + 1
@@ -131,8 +131,13 @@ def test_drawn_sections_need_the_quantile_sampler():
         FieldConfig(train_sections_min=2, train_sections_max=4).validate()
     with pytest.raises(ConfigValueError):
         FieldConfig(sampler="quantile", train_sections_min=5, train_sections_max=4).validate()
-    with pytest.raises(ConfigValueError):
-        FieldConfig(sampler="cdf").validate()
+    from autoint_cli.config import load_config
+    from autoint_cli.errors import UserError
+    from autoint_cli.training.config import RunConfig
+
+    # the sampler's choices are the field's Literal type, checked by the loader
+    with pytest.raises(UserError, match="key 'field.sampler': expected one of 'paper', 'quantile'"):
+        load_config(RunConfig, None, ["field.sampler=cdf"])
 
 
 def test_checkpoint_saved_before_the_sampler_keys_still_fits():

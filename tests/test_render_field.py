@@ -4,7 +4,13 @@ import pytest
 import torch
 
 from autoint_cli.engine import IntegralNetwork, Linear, Select, Sequential
-from autoint_cli.render.field import IN_FEATURES, FieldConfig, RadianceField, Rays
+from autoint_cli.render.field import (
+    IN_FEATURES,
+    FieldConfig,
+    FieldRenderOptions,
+    RadianceField,
+    Rays,
+)
 
 SMALL = dict(
     width=32, layers=3, position_bands=4, orientation_bands=2, sampler_width=32, sampler_layers=2
@@ -113,6 +119,6 @@ def test_float32_cancellation_against_float64():
     f = field(n_sections=64, use_sampler=False, density_activation="softplus")
     rays = make_rays(32, near=0.5, far=40.0)
     with torch.no_grad():
-        ref = f.render_integral(rays, 1.0, dtype=torch.float64)
+        ref = f.render_integral(rays, 1.0, FieldRenderOptions(dtype=torch.float64))
         low = f.render_integral(rays, 1.0)
     assert (ref["rgb"] - low["rgb"]).abs().max() < 1e-3

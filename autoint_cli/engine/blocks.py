@@ -39,6 +39,9 @@ class Block(nn.Module):
 class Linear(Block):
     """``W x + b`` (weight [out, in]); derivative streams get ``W ẋ`` (no bias).
 
+    ``compiled_kernels``: the activation fused before it (`after_activation`) runs torch.compile
+    kernels (`ops.set_compiled_kernels`).
+
     ``init``: ``kaiming`` (normal, fan-in, ReLU gain: the official AutoInt Swish init),
     ``siren`` / ``siren_first`` (SIREN uniform bounds for a following `Sine` of frequency w0),
     ``torch`` (nn.Linear's default).
@@ -54,6 +57,7 @@ class Linear(Block):
     ):
         super().__init__()
         self.in_features, self.out_features = in_features, out_features
+        self.compiled_kernels = False
         self.weight = nn.Parameter(torch.empty(out_features, in_features))
         self.bias = nn.Parameter(torch.empty(out_features)) if bias else None
         self.reset_parameters(init, w0)
@@ -98,7 +102,8 @@ class Linear(Block):
         if jet.features != self.in_features:
             raise ValueError(f"Linear expects {self.in_features} features, got {jet.features}")
         masks = tuple(m for m, _ in faa_di_bruno_terms(jet.masks))
-        return Jet(jet_act_linear(fn, jet.data, jet.masks, self.weight, self.bias), masks)
+        out = jet_act_linear(fn, jet.data, jet.masks, self.weight, self.bias, self.compiled_kernels)
+        return Jet(out, masks)
 
     def extra_repr(self) -> str:
         return f"{self.in_features}, {self.out_features}, bias={self.bias is not None}"
@@ -110,9 +115,10 @@ class Activation(Block):
     def __init__(self, fn: str | ElementwiseFunction, **kwargs):
         super().__init__()
         self.fn = make_activation(fn, **kwargs) if isinstance(fn, str) else fn
+        self.compiled_kernels = False  # torch.compile kernels (`ops.set_compiled_kernels`)
 
     def forward(self, jet: Jet) -> Jet:
-        return map_elementwise(self.fn, jet)
+        return map_elementwise(self.fn, jet, self.compiled_kernels)
 
     def primal(self, x: Tensor) -> Tensor:
         return self.fn(x)
@@ -121,10 +127,10 @@ class Activation(Block):
         return repr(self.fn)
 
 
-def map_elementwise(fn: ElementwiseFunction, jet: Jet) -> Jet:
+def map_elementwise(fn: ElementwiseFunction, jet: Jet, compiled: bool = False) -> Jet:
     if jet.masks == (0,):
         return Jet(fn(jet.primal).unsqueeze(0), (0,))
-    out = jet_elementwise(fn, jet.data, jet.masks)
+    out = jet_elementwise(fn, jet.data, jet.masks, compiled)
     return Jet(out, tuple(s for s, _ in faa_di_bruno_terms(jet.masks)))
 
 

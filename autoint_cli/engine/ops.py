@@ -12,7 +12,6 @@ matrix units) and the elementwise derivative formulas in float32.
 
 from __future__ import annotations
 
-import os
 import warnings
 
 import torch
@@ -132,13 +131,20 @@ def _jet1_backward(fn: ElementwiseFunction, z: Tensor, g: Tensor) -> tuple[Tenso
 
 # Fused kernels: torch.compile turns each of the `_apart` formulas below into one loop over memory
 # (eager runs ~6-15 separate elementwise passes). Off by default: compiling costs seconds once
-# per process, worth it for training, not for a quick test.
-_COMPILE = {"enabled": os.environ.get("AUTOINT_COMPILE", "0") == "1"}
+# per process, worth it for training, not for a quick test. Each block that maps a jet
+# elementwise carries its own ``compiled_kernels`` flag (`set_compiled_kernels`), passed to the
+# ops below as an argument.
+_COMPILE_FAILED: list[str] = []  # torch.compile failed on this machine once: never try again
 
 
-def set_compiled_kernels(enabled: bool) -> None:
-    """Use torch.compile-fused elementwise jet kernels (also ``AUTOINT_COMPILE=1``)."""
-    _COMPILE["enabled"] = bool(enabled)
+def set_compiled_kernels(module: nn.Module, enabled: bool) -> nn.Module:
+    """Use torch.compile-fused elementwise jet kernels in every block of ``module`` that has
+    the choice (a ``compiled_kernels`` attribute: `engine.blocks.Linear`, `Activation`);
+    returns ``module``."""
+    for m in module.modules():
+        if hasattr(m, "compiled_kernels"):
+            m.compiled_kernels = bool(enabled)
+    return module
 
 
 def _jet1_forward_apart(fn: ElementwiseFunction, z: Tensor) -> tuple[Tensor, Tensor]:
@@ -158,10 +164,10 @@ def _jet1_backward_apart(fn: ElementwiseFunction, z: Tensor, g: Tensor):
     return gz if _lowp(z) else torch.stack(gz), (f0.to(z.dtype), (f1 * zf[1]).to(z.dtype))
 
 
-def _kernels(fn: ElementwiseFunction):
-    """(forward, backward) of the 1-D jet map of ``fn``: eager hot paths, or compiled kernels
-    whose activation streams come back apart (a tuple of tensors)."""
-    if not _COMPILE["enabled"]:
+def _kernels(fn: ElementwiseFunction, compiled: bool):
+    """(forward, backward) of the 1-D jet map of ``fn``: eager hot paths, or (``compiled``)
+    compiled kernels whose activation streams come back apart (a tuple of tensors)."""
+    if not compiled or _COMPILE_FAILED:
         return _jet1_forward, _jet1_backward
     compiled = getattr(fn, "_compiled_kernels", None)
     if compiled is None:
@@ -180,8 +186,8 @@ def _kernels(fn: ElementwiseFunction):
 
 class _FallBack:
     """A compiled kernel that, should compiling fail (e.g. no C++ compiler for Inductor on this
-    machine), warns once, turns compiled kernels off and runs ``eager`` instead. Errors after
-    its first successful call are the caller's and propagate."""
+    machine), warns once, runs ``eager`` instead and makes every later call eager (compiling
+    would fail again). Errors after its first successful call are the caller's and propagate."""
 
     def __init__(self, compiled, eager):
         self.compiled, self.eager, self.works = compiled, eager, False
@@ -189,6 +195,8 @@ class _FallBack:
     def __call__(self, *args):
         if self.works:
             return self.compiled(*args)
+        if _COMPILE_FAILED:
+            return self.eager(*args)
         try:
             out = self.compiled(*args)
         except Exception as e:  # noqa: BLE001 — any compile failure: fall back, keep training
@@ -198,7 +206,7 @@ class _FallBack:
                 f"{first}); using the eager kernels (train.fused_kernels: false)",
                 stacklevel=2,
             )
-            set_compiled_kernels(False)
+            _COMPILE_FAILED.append(first)
             return self.eager(*args)
         self.works = True
         return out
@@ -212,27 +220,27 @@ class _JetElementwise(torch.autograd.Function):
     """Elementwise map of a jet; saves the input streams and recomputes the formulas backward."""
 
     @staticmethod
-    def forward(ctx, z: Tensor, fn: ElementwiseFunction, masks: tuple[int, ...]) -> Tensor:
-        ctx.fn, ctx.masks = fn, masks
+    def forward(ctx, z: Tensor, fn: ElementwiseFunction, masks: tuple[int, ...], compiled: bool):
+        ctx.fn, ctx.masks, ctx.compiled = fn, masks, compiled
         ctx.save_for_backward(z)
         with torch.autocast(z.device.type, enabled=False):
             if masks == (0, 1):
-                return _stacked(_kernels(fn)[0](fn, z))
+                return _stacked(_kernels(fn, compiled)[0](fn, z))
             zf = z.float() if _lowp(z) else z
             return elementwise_streams(fn, zf, masks).to(z.dtype)
 
     @staticmethod
     def backward(ctx, grad: Tensor):
         (z,) = ctx.saved_tensors
-        return _elementwise_vjp(ctx.fn, ctx.masks, z, grad)[0], None, None
+        return _elementwise_vjp(ctx.fn, ctx.masks, z, grad, ctx.compiled)[0], None, None, None
 
 
-def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor):
+def _elementwise_vjp(fn, masks, z: Tensor, grad: Tensor, compiled: bool):
     """(∂L/∂z, f(z) jet: stacked, or a tuple of its streams) for the elementwise map of the
     jet ``(z, masks)``."""
     with torch.autocast(z.device.type, enabled=False):
         if masks == (0, 1):
-            gz, a = _kernels(fn)[1](fn, z, grad)
+            gz, a = _kernels(fn, compiled)[1](fn, z, grad)
             return _stacked(gz), a
         with torch.enable_grad():
             zf = z.detach().float() if _lowp(z) else z.detach()
@@ -250,11 +258,11 @@ class _JetActLinear(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, z, weight, bias, fn: ElementwiseFunction, masks: tuple[int, ...]):
-        ctx.fn, ctx.masks = fn, masks
+    def forward(ctx, z, weight, bias, fn: ElementwiseFunction, masks: tuple[int, ...], compiled):
+        ctx.fn, ctx.masks, ctx.compiled = fn, masks, compiled
         with torch.autocast(z.device.type, enabled=False):
             if masks == (0, 1):
-                a = _kernels(fn)[0](fn, z)
+                a = _kernels(fn, compiled)[0](fn, z)
             else:
                 zf = z.float() if _lowp(z) else z
                 a = elementwise_streams(fn, zf, masks).to(z.dtype)
@@ -270,7 +278,7 @@ class _JetActLinear(torch.autograd.Function):
         fout, fin = w.shape
         g = grad.to(w.dtype).reshape(grad.shape[0], -1, fout)
         ga = (g.view(-1, fout) @ w).view(grad.shape[0], *z.shape[1:])  # streams of f(z)
-        gz, a = _elementwise_vjp(ctx.fn, ctx.masks, z, ga.to(z.dtype))
+        gz, a = _elementwise_vjp(ctx.fn, ctx.masks, z, ga.to(z.dtype), ctx.compiled)
         if isinstance(a, tuple):  # Σ over streams of g_iᵀ a_i
             gw = torch.mm(g[0].t(), a[0].to(w.dtype).reshape(-1, fin))
             for g_i, a_i in zip(g[1:], a[1:], strict=True):
@@ -278,7 +286,7 @@ class _JetActLinear(torch.autograd.Function):
         else:
             gw = g.view(-1, fout).t() @ a.to(w.dtype).reshape(-1, fin)
         gb = g[0].sum(0).to(w_dtype) if has_bias else None
-        return gz, gw.to(w_dtype), gb, None, None
+        return gz, gw.to(w_dtype), gb, None, None, None
 
 
 def _fused_kernel_available() -> bool:
@@ -321,10 +329,12 @@ def jet_linear(data: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
     return _JetLinear.apply(data, weight, bias)
 
 
-def jet_elementwise(fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...]) -> Tensor:
+def jet_elementwise(
+    fn: ElementwiseFunction, data: Tensor, masks: tuple[int, ...], compiled: bool = False
+) -> Tensor:
     """``fn`` applied to the jet ``(data, masks)``; the output masks are those of
-    ``faa_di_bruno_terms(masks)``."""
-    return _JetElementwise.apply(data, fn, masks)
+    ``faa_di_bruno_terms(masks)``. ``compiled``: torch.compile-fused kernels (1-D jets)."""
+    return _JetElementwise.apply(data, fn, masks, compiled)
 
 
 def jet_act_linear(
@@ -333,6 +343,8 @@ def jet_act_linear(
     masks: tuple[int, ...],
     weight: Tensor,
     bias: Tensor | None,
+    compiled: bool = False,
 ) -> Tensor:
-    """``Linear(fn(jet))`` fused so that only the pre-activation streams are saved."""
-    return _JetActLinear.apply(data, weight, bias, fn, masks)
+    """``Linear(fn(jet))`` fused so that only the pre-activation streams are saved;
+    ``compiled``: torch.compile-fused activation kernels (1-D jets)."""
+    return _JetActLinear.apply(data, weight, bias, fn, masks, compiled)

@@ -9,13 +9,13 @@ integrated; o, d and ω are conditioning inputs with no derivative streams.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
 from ..config import ConfigValueError
 from ..engine import (
-    ACTIVATIONS,
     Concat,
     IntegralNetwork,
     PositionalEncoding,
@@ -29,11 +29,14 @@ from ..engine.ops import linear_activation
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
-from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
+from .spec import ModelSpec, Sections
 
 IN_FEATURES = 13  # t, o, d, ω
 STOP_GROUP = 8  # sections evaluated together between early-termination checks
+#: the activations of the integral networks (`engine.ACTIVATIONS`; a test checks they agree)
+ActivationName = Literal["swish", "sine", "softplus", "tanh", "sigmoid", "relu"]
 
 
 @dataclass
@@ -42,7 +45,7 @@ class FieldConfig:
     samples_per_section: int = 4  # K: grad-network samples per section in training
     width: int = 256  # hidden width of each integral network
     layers: int = 10  # Linear layers of each integral network
-    activation: str = "swish"  # activation of the integral networks
+    activation: ActivationName = "swish"  # activation of the integral networks
     position_bands: int = 10  # normalised PE bands on x = o + t·d
     orientation_bands: int = 4  # PE bands on the 6-D ray-orientation code (0: no view input)
     shared_trunk: bool = False  # one network with 4 outputs instead of separate σ and colour
@@ -53,8 +56,8 @@ class FieldConfig:
     # Faster collapses the sampler: at 10, lego N=8 put 97% of the weight into one wide section
     # and lost 3.2 dB (README "Figure 6 (CPU)").
     sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
-    density_activation: str = "relu"  # relu (the paper) or softplus, applied per section
-    sampler: str = "paper"  # paper: N section fractions (that N only); quantile: any N
+    density_activation: Literal["relu", "softplus"] = "relu"  # relu (the paper), per section
+    sampler: Literal["paper", "quantile"] = "paper"  # paper: that N only; quantile: any N
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
     train_sections_min: int = 0  # quantile sampler: N drawn per step ≥ this (0: train at N)
     train_sections_max: int = 0  # quantile sampler: N drawn per step ≤ this (0: train at N)
@@ -76,10 +79,6 @@ class FieldConfig:
             raise ConfigValueError("min_section_width", "must be in [0, 1)")
         if self.sampler_lr_scale <= 0:
             raise ConfigValueError("sampler_lr_scale", "must be > 0")
-        if self.density_activation not in ("relu", "softplus"):
-            raise ConfigValueError("density_activation", "must be relu or softplus")
-        if self.sampler not in ("paper", "quantile"):
-            raise ConfigValueError("sampler", "must be paper or quantile")
         if not 1 <= self.sampler_bins <= 1024:
             raise ConfigValueError("sampler_bins", "must be in 1..1024")
         lo, hi = self.train_sections_min, self.train_sections_max
@@ -89,8 +88,32 @@ class FieldConfig:
             raise ConfigValueError("train_sections_min", "needs sampler: quantile")
         if self.negative_penalty < 0:
             raise ConfigValueError("negative_penalty", "must be ≥ 0")
-        if self.activation not in ACTIVATIONS:
-            raise ConfigValueError("activation", f"must be one of {', '.join(ACTIVATIONS)}")
+
+
+@dataclass(frozen=True)
+class FieldRenderOptions(RenderOptions):
+    """AutoInt's evaluation-render settings. The defaults render the field as trained."""
+
+    n_sections: int | None = None  # sections per ray (None: as trained)
+    dtype: torch.dtype | None = None  # evaluate Φ in this precision (None: as is)
+    early_stop: float = 0.0  # stop a ray once its transmittance is ≤ this (0: off)
+    stop_group: int = STOP_GROUP  # sections evaluated between early-stop checks
+    use_sampler: bool = True  # place sections with the learned sampler where there is one
+
+
+AS_TRAINED = FieldRenderOptions()
+
+
+def render_options(cfg: FieldConfig, render, n_sections: int | None, sampler: bool):
+    """`FieldRenderOptions` from the run config's ``render`` section (``precision``,
+    ``early_stop``, ``stop_group``) at ``n_sections`` (None: as trained)."""
+    return FieldRenderOptions(
+        n_sections=None if n_sections in (None, cfg.n_sections) else n_sections,
+        dtype=torch.float64 if render.precision == "fp64" else None,
+        early_stop=render.early_stop,
+        stop_group=render.stop_group,
+        use_sampler=sampler,
+    )
 
 
 def _orientation_features(cfg: FieldConfig) -> int:
@@ -98,36 +121,58 @@ def _orientation_features(cfg: FieldConfig) -> int:
     return 6 * (1 + 2 * cfg.orientation_bands) if cfg.orientation_bands > 0 else 0
 
 
-def _integral_network(cfg: FieldConfig, out_features: int) -> IntegralNetwork:
-    t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
-    position = Sequential(Sum(o, Product(t, d)), PositionalEncoding(3, cfg.position_bands))
-    features = 3 * (1 + 2 * cfg.position_bands)
-    if cfg.orientation_bands > 0:
-        orient = Sequential(
-            Select(list(range(7, 13))), PositionalEncoding(6, cfg.orientation_bands)
-        )
-        position = Concat(position, orient)
-        features += _orientation_features(cfg)
-    body = Sequential(position, mlp(features, out_features, cfg.width, cfg.layers, cfg.activation))
-    return IntegralNetwork(body, IN_FEATURES)
+class FieldNetwork(IntegralNetwork):
+    """One integral network of the field: ``[t, o, d, ω]`` [*, 13] → ``out_features``.
 
+    Layout: ``body = Sequential(inputs, trunk)`` where ``inputs`` is the position branch
+    ``Sequential(x = o + t·d, PositionalEncoding)``, concatenated with the orientation branch
+    ``Sequential(Select ω, PositionalEncoding)`` when ``orientation_bands`` > 0, and ``trunk`` the
+    MLP. The properties name these parts (the state-dict keys stay ``body.blocks.…``)."""
 
-def _phi_orientation_once(net: IntegralNetwork, x: Tensor) -> Tensor:
-    """Φ of `_integral_network` at ``x`` [n_rays, P, 13] (inference only), the first layer
-    split in two: the orientation code's share, ``W_ω·enc(ω) + b``, once per ray instead of at
-    every post (ω is the same at every post of a ray), and the position's share from the
-    encoding's cheaper blocked layout (`PositionalEncoding.primal_blocked`). Equal to ``net(x)``
-    up to float rounding (the first layer's sums run in another order)."""
-    concat, trunk = net.body.blocks
-    position, orientation = concat.branches
-    point, encoding = position.blocks  # x = o + t·d, then its positional encoding
-    first, act = trunk.blocks[0], trunk.blocks[1]
-    k = encoding.out_features  # the encoded position comes first in the first layer's input
-    w_position = encoding.to_blocked(first.weight[:, :k])
-    h = linear_activation(encoding.primal_blocked(point.primal(x)), w_position, None, None)
-    per_ray = nn.functional.linear(orientation.primal(x[:, 0]), first.weight[:, k:], first.bias)
-    h += per_ray.unsqueeze(1)
-    return trunk.primal(act.primal(h), start=2)
+    def __init__(self, cfg: FieldConfig, out_features: int):
+        t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
+        inputs = Sequential(Sum(o, Product(t, d)), PositionalEncoding(3, cfg.position_bands))
+        features = 3 * (1 + 2 * cfg.position_bands)
+        if cfg.orientation_bands > 0:
+            orient = Sequential(
+                Select(list(range(7, 13))), PositionalEncoding(6, cfg.orientation_bands)
+            )
+            inputs = Concat(inputs, orient)
+            features += _orientation_features(cfg)
+        trunk = mlp(features, out_features, cfg.width, cfg.layers, cfg.activation)
+        super().__init__(Sequential(inputs, trunk), IN_FEATURES)
+        self.has_orientation = cfg.orientation_bands > 0
+
+    @property
+    def trunk(self) -> Sequential:
+        """The MLP after the encodings (first block: the first Linear layer)."""
+        return self.body.blocks[1]
+
+    @property
+    def position(self) -> Sequential:
+        """``Sequential(point, encoding)``: x = o + t·d, then its positional encoding."""
+        inputs = self.body.blocks[0]
+        return inputs.branches[0] if self.has_orientation else inputs
+
+    @property
+    def orientation(self) -> Sequential | None:
+        """The encoded ray-orientation code ω (None without view input)."""
+        return self.body.blocks[0].branches[1] if self.has_orientation else None
+
+    def phi_orientation_once(self, x: Tensor) -> Tensor:
+        """Φ at ``x`` [n_rays, P, 13] (inference only, with view input), the first layer split
+        in two: the orientation code's share, ``W_ω·enc(ω) + b``, once per ray instead of at
+        every post (ω is the same at every post of a ray), and the position's share from the
+        encoding's cheaper blocked layout (`PositionalEncoding.primal_blocked`). Equal to
+        ``self(x)`` up to float rounding (the first layer's sums run in another order)."""
+        point, encoding = self.position.blocks
+        first, act = self.trunk.blocks[0], self.trunk.blocks[1]
+        k = encoding.out_features  # the encoded position comes first in the first layer's input
+        w_position = encoding.to_blocked(first.weight[:, :k])
+        h = linear_activation(encoding.primal_blocked(point.primal(x)), w_position, None, None)
+        omega = self.orientation.primal(x[:, 0])
+        h += nn.functional.linear(omega, first.weight[:, k:], first.bias).unsqueeze(1)
+        return self.trunk.primal(act.primal(h), start=2)
 
 
 class RadianceField(nn.Module):
@@ -138,9 +183,9 @@ class RadianceField(nn.Module):
         cfg.validate()
         self.cfg = cfg
         if cfg.shared_trunk:
-            self.nets = nn.ModuleList([_integral_network(cfg, 4)])
+            self.nets = nn.ModuleList([FieldNetwork(cfg, 4)])
         else:
-            self.nets = nn.ModuleList([_integral_network(cfg, 1), _integral_network(cfg, 3)])
+            self.nets = nn.ModuleList([FieldNetwork(cfg, 1), FieldNetwork(cfg, 3)])
         self.sampler = (
             SamplingNetwork(
                 cfg.n_sections,
@@ -214,11 +259,10 @@ class RadianceField(nn.Module):
         background=None,
         options: RenderOptions = AS_TRAINED,
     ) -> RenderOutput:
-        """Evaluation render: integral mode (`render_integral`) with ``options``."""
-        o = options
-        out = self.render_integral(
-            rays, background, o.n_sections, o.dtype, o.early_stop, o.stop_group, o.use_sampler
-        )
+        """Evaluation render: integral mode (`render_integral`) with ``options`` (a
+        `FieldRenderOptions`; the base `RenderOptions` renders as trained)."""
+        o = _field_options(options)
+        out = self.render_integral(rays, background, o)
         return RenderOutput(
             out["rgb"],
             out["depth"],
@@ -230,11 +274,12 @@ class RadianceField(nn.Module):
             self._uses_sampler(o.n_sections, o.use_sampler),
         )
 
-    def flops_per_ray(self, options: RenderOptions) -> float:
+    def flops_per_ray(self, options: RenderOptions = AS_TRAINED) -> float:
         """Matmul FLOPs per ray of `render` with ``options``: every integral network at the
         N+1 posts, plus the sampling network once when it places the posts. In float32
         inference the orientation columns of the first layer run once per ray and group of
-        posts, not once per post (`_phi_orientation_once`)."""
+        posts, not once per post (`FieldNetwork.phi_orientation_once`)."""
+        options = _field_options(options)
         n = options.n_sections or self.cfg.n_sections
         per_post = sum(linear_flops(net) for net in self.nets)
         total = (n + 1) * per_post
@@ -281,7 +326,7 @@ class RadianceField(nn.Module):
             penalty = negative.sum() / max(negative.numel(), 1)  # 0 for an empty batch
             out["loss_negative_penalty"] = self.cfg.negative_penalty * penalty  # an extra term
         if self.cfg.integral_loss:
-            integral = self._integral(rays, background, n_sections, None, 0.0, STOP_GROUP, True)
+            integral = self._integral(rays, background, FieldRenderOptions(n_sections))
             out["rgb_integral"] = integral["rgb"]
         return out
 
@@ -290,17 +335,14 @@ class RadianceField(nn.Module):
         self,
         rays: Rays,
         background=None,
-        n_sections: int | None = None,
-        dtype: torch.dtype | None = None,
-        early_stop: float = 0.0,
-        stop_group: int = STOP_GROUP,
-        use_sampler: bool = True,
+        options: FieldRenderOptions = AS_TRAINED,
     ) -> dict[str, Tensor]:
         """Render with the integral networks: Φ at the N+1 posts, sections by ΔΦ.
 
         The optical depth of a section is ΔΦσ itself (relu-clamped; the number of negative
-        ΔΦσ is returned as ``negative_sections``); its colour is sigmoid(ΔΦc/δ). ``dtype``:
-        evaluate Φ in another precision (float64 removes the cancellation in ΔΦ).
+        ΔΦσ is returned as ``negative_sections``); its colour is sigmoid(ΔΦc/δ). With
+        ``options`` (`FieldRenderOptions`): ``n_sections`` overrides N; ``dtype`` evaluates Φ in
+        another precision (float64 removes the cancellation in ΔΦ).
 
         Early termination (``early_stop`` > 0): the posts are evaluated ``stop_group`` sections
         at a time and composited progressively; a ray whose transmittance T fell to
@@ -316,16 +358,14 @@ class RadianceField(nn.Module):
 
         Example::
 
-            out = field.render_integral(rays, torch.ones(3), early_stop=1e-4)
+            out = field.render_integral(rays, torch.ones(3), FieldRenderOptions(early_stop=1e-4))
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
-        out = render_hits(
-            self._integral, rays, background, n_sections, dtype, early_stop, stop_group,
-            use_sampler,
-        )  # fmt: skip
+        o = options
+        out = render_hits(self._integral, rays, background, o)
         out["evals_per_ray"] = torch.tensor(
-            (1 + (n_sections or self.cfg.n_sections)) * len(self.nets)
-            + self._uses_sampler(n_sections, use_sampler)
+            (1 + (o.n_sections or self.cfg.n_sections)) * len(self.nets)
+            + self._uses_sampler(o.n_sections, o.use_sampler)
         )
         return out
 
@@ -349,10 +389,12 @@ class RadianceField(nn.Module):
                 return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
             if self.cfg.orientation_bands == 0:
                 return self._evaluate(x, grad=False)
-            outs = [_phi_orientation_once(net, x) for net in self.nets]
+            outs = [net.phi_orientation_once(x) for net in self.nets]
             return torch.cat(outs, -1) if len(outs) > 1 else outs[0]
 
-    def _integral(self, rays, background, n_sections, dtype, early_stop, stop_group, use_sampler):
+    def _integral(self, rays: Rays, background, options: FieldRenderOptions):
+        n_sections, dtype, use_sampler = options.n_sections, options.dtype, options.use_sampler
+        early_stop, stop_group = options.early_stop, options.stop_group
         posts = self.posts(rays, n_sections, use_sampler)  # [n, N+1]
         n, n_sec = posts.shape
         n_sec -= 1
@@ -396,3 +438,30 @@ class RadianceField(nn.Module):
             "negative_sections": torch.as_tensor(negatives),
             "evals_per_ray_actual": torch.tensor(evals / max(n, 1)),
         }
+
+
+def _field_options(options: RenderOptions) -> FieldRenderOptions:
+    """``options`` as `FieldRenderOptions` (the base class: as trained); another model's
+    settings are a ``ValueError`` naming them."""
+    if isinstance(options, FieldRenderOptions):
+        return options
+    asked = unsupported(options, RenderOptions)
+    if asked:
+        raise ValueError(f"AutoInt renders have no {', '.join(asked)} option")
+    return AS_TRAINED
+
+
+AUTOINT = ModelSpec(
+    "autoint",
+    "AutoInt",
+    FieldConfig,
+    RadianceField,
+    section="field",  # the historical key of existing configs and run folders
+    render_options=render_options,
+    sections=lambda f: Sections(f.n_sections, f.use_sampler, f.sampler == "quantile"),
+    summary=lambda f, n: f"AutoInt N={n or f.n_sections}",
+    flop_width=lambda f: f.width,
+    table_methods=lambda: {
+        f"autoint{n}": ("model=autoint", f"field.n_sections={n}") for n in (8, 16, 32)
+    },
+)

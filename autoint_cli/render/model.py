@@ -5,16 +5,18 @@ A model is a ``torch.nn.Module`` with
 - ``render_train(rays, background, generator) -> TrainOutput`` (grad mode, the training
   render; ``forward`` is the same call, so DDP can wrap the model);
 - ``render(rays, background, options) -> RenderOutput`` (no gradients, the evaluation render,
-  configured by a `RenderOptions`; a model raises ``ValueError`` for an option it cannot honour
-  instead of ignoring it);
+  configured by a `RenderOptions` or the model's own subclass of it; a model raises
+  ``ValueError`` for an option it cannot honour instead of ignoring it);
 - optionally ``param_groups(lr)`` (optimiser groups) and ``flops_per_ray(options)`` (matmul
   FLOPs of one evaluation-render ray; default: every Linear layer once per nominal evaluation).
 
-`registry.py` maps the config's ``model:`` to the class that implements this.
+`registry.py` maps the config's ``model:`` to the class that implements this, its settings
+dataclass and its render options.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -27,13 +29,22 @@ from ..rays import Rays
 
 @dataclass(frozen=True)
 class RenderOptions:
-    """How to run an evaluation render. The defaults render a model as trained."""
+    """How to run an evaluation render; the defaults render a model as trained.
 
-    n_sections: int | None = None  # sections per ray (None: as trained; sectioned models only)
-    dtype: torch.dtype | None = None  # evaluate the networks in this precision (None: as is)
-    early_stop: float = 0.0  # stop a ray once its transmittance is ≤ this (0: off)
-    stop_group: int = 8  # sections evaluated between early-stop checks
-    use_sampler: bool = True  # place sections with the learned sampler where there is one
+    The base class has no settings: a model with its own (AutoInt: sections, precision, early
+    termination, sampler) subclasses it (`render.field.FieldRenderOptions`); a model given
+    settings it does not have raises ``ValueError`` naming them (see `unsupported`)."""
+
+
+def unsupported(options: RenderOptions, supported: type = RenderOptions) -> list[str]:
+    """Names of the settings in ``options`` that a model taking ``supported`` options cannot
+    honour: fields set away from their defaults that ``supported`` does not declare."""
+    known = {f.name for f in dataclasses.fields(supported)}
+    return [
+        f.name
+        for f in dataclasses.fields(options)
+        if f.name not in known and getattr(options, f.name) != f.default
+    ]
 
 
 AS_TRAINED = RenderOptions()  # the default: render the model as trained

@@ -22,8 +22,17 @@ from ..config import ConfigValueError
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import composite, weights_from_optical_depth
-from .model import AS_TRAINED, RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output
+from .model import (
+    AS_TRAINED,
+    RenderOptions,
+    RenderOutput,
+    TrainOutput,
+    linear_flops,
+    train_output,
+    unsupported,
+)
 from .sampling import encode, stratified_samples, uniform_posts
+from .spec import ModelSpec
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
 LAST_DELTA = 1e10  # NeRF's length of the last sample's interval (it takes what is left)
@@ -238,23 +247,15 @@ class Nerf(nn.Module):
         NeRF's ``det`` inverse-CDF quantiles, no σ noise): rgb [n, 3], depth [n], acc [n],
         ``negative_sections`` (always 0), ``evals_per_ray`` (nominal: Nc + Nc + Nf) and
         ``evals_per_ray_actual`` (mean over the rays; empty-interval rays count 0). NeRF has no
-        sections, sampler, early termination or precision switch: `RenderOptions` asking for
-        one is a ``ValueError``.
+        sections, sampler, early termination or precision switch: options of another model
+        (e.g. `FieldRenderOptions` set away from its defaults) are a ``ValueError``.
 
         Example::
 
             model = Nerf(NerfConfig(width=32, layers=2, skip=0))
             model.render(rays, torch.ones(3)).evals_per_ray  # 256
         """
-        asked = [
-            name
-            for name, value in (
-                ("n_sections", options.n_sections),
-                ("dtype", options.dtype),
-                ("early_stop", options.early_stop or None),
-            )
-            if value is not None
-        ]
+        asked = unsupported(options)
         if asked:
             raise ValueError(f"NeRF renders have no {', '.join(asked)} option")
 
@@ -279,3 +280,13 @@ class Nerf(nn.Module):
         nets = [self.coarse] + ([self.fine] if self.fine is not None else [])
         per_eval = sum(linear_flops(m) for m in nets) / len(nets)
         return per_eval * float(self.nominal_evals)
+
+
+NERF = ModelSpec(
+    "nerf",
+    "NeRF",
+    NerfConfig,
+    Nerf,
+    summary=lambda c, n: f"NeRF {c.coarse_samples}+{c.fine_samples} samples",
+    flop_width=lambda c: c.width,
+)

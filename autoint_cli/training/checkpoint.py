@@ -23,10 +23,6 @@ from ..fileio import TEMP_PREFIX, write_atomic
 _NAME = re.compile(r"^step-(\d+)\.pt$")
 _GLOBAL = re.compile(r"GLOBAL (\S+)")  # the callable a refused pickle names
 
-#: Config keys that decide what the weights mean: a checkpoint only loads into a config that
-#: agrees with the one it was saved with on these.
-MODEL_KEYS = ("model", "field.", "nerf.")
-
 
 def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
     return Path(run_dir) / "checkpoints"
@@ -156,16 +152,22 @@ def describe(differences: dict[str, tuple]) -> str:
 
 def check_fits(path, state: dict, config: dict) -> None:
     """Refuse a checkpoint saved by a model config other than ``config`` (e.g. a foreign run's
-    file, or ``--set field.width=32`` on a width-16 run): one line naming the keys."""
+    file, or ``--set field.width=32`` on a width-16 run): one line naming the keys. The keys
+    compared are the model's (`ModelSpec.checkpoint_keys`: ``model`` and its section)."""
     from ..config import to_dict
+    from ..render.registry import model_spec
     from .config import RunConfig
 
     saved = state.get("config")
     if not isinstance(saved, dict):
         raise UserError(f"{path}: not an autoint checkpoint (no config)")
-    # a key added since the checkpoint was saved means its default (the behaviour it had then)
-    saved = {**flatten(to_dict(RunConfig())), **flatten(saved)}
-    diff = config_differences(saved, config, MODEL_KEYS)
+    keys = model_spec(config["model"]).checkpoint_keys
+    if saved.get("model") != config["model"]:
+        keys = ("model",)  # another model altogether: its settings say nothing more
+    else:
+        # a key added since the checkpoint was saved means its default (the behaviour it had then)
+        saved = {**flatten(to_dict(RunConfig(model=config["model"]))), **flatten(saved)}
+    diff = config_differences(saved, config, keys)
     if diff:
         raise UserError(f"{path}: saved with another model config: {describe(diff)}")
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 from dataclasses import field as _field
+from typing import Literal
 
-from ..config import ConfigValueError
-from ..render.field import STOP_GROUP, FieldConfig
-from ..render.nerf import NerfConfig
-from ..render.registry import model_names
+from ..config import ConfigValueError, describe_fields
+from ..render.field import STOP_GROUP
+from ..render.registry import ModelSpec, model_names, model_spec, model_specs
 
 ZERO_MEANS = {"threads": "torch's default", "val_every": "never", "lr_decay_steps": "the whole run"}
 AABB_MODES = ("scene", "estimate")
@@ -17,9 +19,9 @@ AABB_MODES = ("scene", "estimate")
 @dataclass
 class DataConfig:
     path: str = "builtin"  # scene folder, or 'builtin' for the procedural scene
-    format: str = "auto"  # auto, blender, llff or deepvoxels
+    format: Literal["auto", "blender", "llff", "deepvoxels", "transforms"] = "auto"  # the format
     factor: int = 1  # image downscale factor (Blender 800 → 100 is 8; LLFF 8 is 504×378)
-    background: str = "white"  # Blender compositing: white, black or none
+    background: Literal["white", "black", "none"] = "white"  # Blender compositing
     val_views: int = 1  # validation views rendered at each validation step
     builtin_size: int = 48  # built-in scene: image size in pixels
     builtin_views: int = 24  # built-in scene: number of training views
@@ -27,12 +29,26 @@ class DataConfig:
     # 'scene' (the box the dataset records), 'estimate' (carved from the training alpha), or
     # null (no clipping). Rays that miss the box get the background with no network call.
     aabb: str | list[list[float]] | None = None  # the scene's box: list, scene, estimate or null
+    # Ray bounds in scene units (null: the format's: Blender 2 and 6, transforms.json its own
+    # near/far or 2 and 6, LLFF 0.9·min and max of its depth bounds without NDC; NDC: none).
+    near: float | None = None  # ray near bound (null: the format's default)
+    far: float | None = None  # ray far bound (null: the format's default)
+    ndc: bool | None = None  # LLFF: rays in NDC (null: yes, unless spherify)
+    spherify: bool | None = None  # LLFF: 360° capture, poses centred on a sphere (null: no)
+    holdout_every: int = 8  # LLFF / transforms.json: every k-th view is a test view (0: none)
 
     def validate(self) -> None:
         if self.factor < 1:
             raise ConfigValueError("factor", "must be ≥ 1")
-        if self.background not in ("white", "black", "none"):
-            raise ConfigValueError("background", "must be white, black or none")
+        if self.holdout_every < 0:
+            raise ConfigValueError("holdout_every", "must be ≥ 0 (0: no test views)")
+        for key in ("near", "far"):
+            if getattr(self, key) is not None and getattr(self, key) < 0:
+                raise ConfigValueError(key, "must be ≥ 0")
+        if self.near is not None and self.far is not None and self.far <= self.near:
+            raise ConfigValueError("far", f"must be greater than data.near ({self.near:g})")
+        if self.ndc and self.spherify:
+            raise ConfigValueError("ndc", "cannot be true with data.spherify (no forward axis)")
         for key in ("val_views", "builtin_views"):
             if getattr(self, key) < 1:
                 raise ConfigValueError(key, "must be ≥ 1")
@@ -58,8 +74,8 @@ class TrainConfig:
     lr_decay_gamma: float = 0.1  # learning rate multiplier reached after lr_decay_steps
     lr_decay_steps: int = 0  # exponential decay horizon (0: the whole run)
     seed: int = 0  # seeds weights, ray sampling and stratified samples
-    precision: str = "fp32"  # fp32, bf16 or fp16 (autocast for the grad networks; fp16 adds
-    # loss scaling, for GPUs without bf16)
+    # fp16 adds loss scaling, for GPUs without bf16
+    precision: Literal["fp32", "bf16", "fp16"] = "fp32"  # autocast for the grad networks
     fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
     threads: int = 0  # CPU threads for torch (0: torch's default; 1 is fastest on a busy CPU)
     log_every: int = 25  # steps between progress updates and log.csv rows
@@ -67,7 +83,8 @@ class TrainConfig:
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)
     keep_checkpoints: int = 3  # newest checkpoints kept
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training time; 0: off
-    clock: str = "wall"  # what max_minutes counts: wall (elapsed) or cpu (this process's CPU time)
+    # wall: elapsed time; cpu: this process's CPU time
+    clock: Literal["wall", "cpu"] = "wall"  # what max_minutes counts
 
     def validate(self) -> None:
         for key in ("steps", "rays_per_step", "chunk", "log_every", "ckpt_every"):
@@ -82,19 +99,15 @@ class TrainConfig:
             raise ConfigValueError("lr", "must be > 0")
         if not 0 < self.lr_decay_gamma <= 1:
             raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
-        if self.precision not in ("fp32", "bf16", "fp16"):
-            raise ConfigValueError("precision", "must be fp32, bf16 or fp16")
         if self.max_minutes < 0:
             raise ConfigValueError("max_minutes", "must be ≥ 0")
-        if self.clock not in ("wall", "cpu"):
-            raise ConfigValueError("clock", "must be wall or cpu")
 
 
 @dataclass
 class RenderConfig:
     chunk: int = 8192  # rays per integral-mode rendering pass
     fps: int = 30  # frame rate of rendered videos
-    precision: str = "fp32"  # fp32 or fp64 evaluation of Φ at the posts
+    precision: Literal["fp32", "fp64"] = "fp32"  # AutoInt: evaluation of Φ at the posts
     early_stop: float = 1e-4  # AutoInt: stop a ray once its transmittance is ≤ this (0: off)
     stop_group: int = STOP_GROUP  # AutoInt: sections evaluated between early-stop checks
 
@@ -102,25 +115,90 @@ class RenderConfig:
         for key in ("chunk", "fps"):
             if getattr(self, key) < 1:
                 raise ConfigValueError(key, "must be ≥ 1")
-        if self.precision not in ("fp32", "fp64"):
-            raise ConfigValueError("precision", "must be fp32 or fp64")
         if not 0.0 <= self.early_stop < 1.0:
             raise ConfigValueError("early_stop", "must be in [0, 1)")
         if self.stop_group < 1:
             raise ConfigValueError("stop_group", "must be ≥ 1")
 
 
+DEFAULT_MODEL = "autoint"
+
+
 @dataclass
 class RunConfig:
+    """A run: the settings every run has, plus the chosen model's section.
+
+    ``RunConfig`` itself is the schema the loader starts from; it resolves to
+    ``run_config_type(model)``, the subclass with the model's section (`ModelSpec.key`, typed by
+    `ModelSpec.config`) as its last field. Another registered model's section (a run folder
+    saved when every run carried all of them, or ``--set nerf.width=64`` on an AutoInt run) is
+    ignored. ``RunConfig(model=...)`` builds that subclass's defaults."""
+
     name: str = "run"  # run folder name under runs/
-    model: str = "autoint"  # the model: autoint (section `field`) or nerf (section `nerf`)
+    model: str = DEFAULT_MODEL  # the model (its settings: the section named after it, below)
     device: str = "auto"  # auto, cpu, cuda, cuda:k or mps
     data: DataConfig = _field(default_factory=DataConfig)  # the scene
-    field: FieldConfig = _field(default_factory=FieldConfig)  # the AutoInt radiance field
-    nerf: NerfConfig = _field(default_factory=NerfConfig)  # the NeRF baseline (model: nerf)
     train: TrainConfig = _field(default_factory=TrainConfig)  # optimisation
     render: RenderConfig = _field(default_factory=RenderConfig)  # integral-mode rendering
 
-    def validate(self) -> None:
-        if self.model not in model_names():
+    def __new__(cls, *args, **kwargs):
+        if cls is RunConfig:  # the base: the chosen model's subclass
+            cls = run_config_type(model_spec(kwargs.get("model", DEFAULT_MODEL)))
+        return super().__new__(cls)
+
+    @classmethod
+    def resolve_config(cls, data: dict) -> tuple[type, dict]:
+        """(the run config type of ``data``'s ``model:``, ``data`` without other models'
+        sections): the config loader's hook (`autoint_cli.config`)."""
+        name = data.get("model", DEFAULT_MODEL)
+        if not isinstance(name, str) or name not in model_names():
             raise ConfigValueError("model", f"must be one of {', '.join(model_names())}")
+        spec = model_spec(name)
+        others = {s.key for s in model_specs() if s.key and s.key != spec.key}
+        return run_config_type(spec), {k: v for k, v in data.items() if k not in others}
+
+    def __reduce__(self):  # pickling (torchrun's broadcast): the subclass is made at run time
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return _rebuild, (self.model, values)
+
+    @property
+    def model_config(self):
+        """The chosen model's section (None for a model without settings)."""
+        return model_spec(self.model).settings(self)
+
+
+def _rebuild(model: str, values: dict) -> RunConfig:
+    return run_config_type(model_spec(model))(**values)
+
+
+@functools.cache
+def _run_config_type(spec: ModelSpec) -> type:
+    if spec.key is None:
+        fields = []
+    else:
+        doc = f"{spec.label} settings (model: {spec.name})"
+        fields = [
+            (spec.key, spec.config, _field(default_factory=spec.config, metadata={"doc": doc}))
+        ]
+    return dataclasses.make_dataclass(
+        f"RunConfig_{spec.name}", fields, bases=(RunConfig,), namespace={"__module__": __name__}
+    )
+
+
+def run_config_type(spec: ModelSpec) -> type:
+    """The `RunConfig` subclass of runs of ``spec``'s model: its section as the last field."""
+    return _run_config_type(spec)
+
+
+def describe_run_config() -> str:
+    """The ``autoint train --help`` text: every field of a run of the default model, then the
+    section of each other registered model."""
+    default = model_spec(DEFAULT_MODEL)
+    text = describe_fields(run_config_type(default))
+    for spec in model_specs():
+        if spec.key and spec is not default:
+            section = [
+                (spec.key, spec.config, run_config_type(spec).__dataclass_fields__[spec.key])
+            ]
+            text += "\n" + describe_fields(dataclasses.make_dataclass("Section", section))
+    return text

@@ -81,11 +81,12 @@ class Trainer:
     def __init__(self, cfg: RunConfig, run_dir, source: RaySource, device: torch.device):
         self.cfg, self.run_dir, self.source, self.device = cfg, run_dir, source.to(device), device
         torch.manual_seed(cfg.train.seed)
-        set_compiled_kernels(cfg.train.fused_kernels)
         configure_matmul(device)
         self.model = build_model(cfg).to(device)
+        set_compiled_kernels(self.model, cfg.train.fused_kernels)  # its jet blocks, explicitly
         spec = model_spec(cfg.model)
-        self.render_options = dataclasses.replace(spec.options(cfg), dtype=None)  # validation
+        fp32 = dataclasses.replace(cfg, render=dataclasses.replace(cfg.render, precision="fp32"))
+        self.render_options = spec.options(fp32)  # validation: as trained, in fp32
         self.pieces = distributed.batch_pieces(cfg.train.rays_per_step, cfg.train.chunk)
         groups = getattr(self.model, "param_groups", None)  # per-module learning rates
         params = groups(cfg.train.lr) if groups else self.model.parameters()
