@@ -5,7 +5,9 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import yaml
@@ -14,7 +16,7 @@ from autoint_cli.cli.main import main
 from autoint_cli.config import load_config
 from autoint_cli.data import builtin
 from autoint_cli.reproduce import plan
-from autoint_cli.reproduce.launch import run_local
+from autoint_cli.reproduce.launch import STOPPED, SlurmOptions, run_local, write_slurm
 from autoint_cli.reproduce.plan import CONFIGS, CPU_SECTIONS, DONE_MARKER, cpu_config
 from autoint_cli.training.checkpoint import list_checkpoints
 from autoint_cli.training.config import RunConfig
@@ -161,7 +163,9 @@ def test_slurm_script_maps_tasks_to_runs_and_resumes(tmp_path, capsys, monkeypat
     text = script.read_text()
     assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
     assert "#SBATCH --array=0-1\n" in text and "#SBATCH --gpus-per-task=2\n" in text
-    assert '--nproc_per_node="$SLURM_GPUS_PER_TASK" -m autoint_cli train' in text  # DDP
+    assert 'NPROC="${AUTOINT_NPROC:-2}"' in text  # 2 GPUs: 2 processes
+    assert '--standalone\n    --nproc_per_node="$NPROC" -m autoint_cli train' in text  # DDP
+    assert "#SBATCH --requeue\n" in text and "#SBATCH --signal=B:USR1@120\n" in text
     runs = plan("builtin", "nerf,autoint8", "table2", "paper", "data", "runs/reproduce-paper", [])
     target = runs[1].folder  # task 1 → line 2: autoint8
     # A preempted task: trained to step 2 of 3, then killed (checkpoint, no done marker).
@@ -209,3 +213,43 @@ def test_local_cpu_reproduction_of_builtin_scene_makes_both_tables(tmp_path, cap
     assert run_local(runs, 2, said.append) == []
     assert said == [f"skip {r.folder}: already trained" for r in runs]
     assert [list_checkpoints(r.folder)[-1].stat().st_mtime_ns for r in runs] == stamps
+
+
+def test_slurm_script_asks_for_gres_and_a_stopped_task_exits_143_then_resumes(tmp_path):
+    """SIGUSR1 to the script (SLURM's time-limit warning): it stops the training at a step
+    boundary with a checkpoint and exits 143, no done marker; run again it resumes and
+    finishes."""
+    runs = plan("builtin", "autoint8", "table2", "paper", "data", str(tmp_path / "runs"), [])
+    opts = SlurmOptions(gpus_per_task=2, cpus_per_task=3, gpu_request="gres")
+    _, script = write_slurm(runs, tmp_path / "slurm", opts)
+    text = script.read_text()
+    assert "#SBATCH --gres=gpu:2\n" in text and "--gpus-per-task" not in text
+    assert "#SBATCH --cpus-per-task=3\n" in text and "29500" not in text  # no fixed port
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SLURM_")}
+    env.update(SLURM_ARRAY_TASK_ID="0", AUTOINT_NPROC="1", OMP_NUM_THREADS="1", COLUMNS="500")
+    long = [*TINY, "--set=train.steps=100000", "--set=train.keep_checkpoints=100"]
+    runs_file = tmp_path / "slurm" / "runs.txt"
+    runs_file.write_text(runs_file.read_text().rstrip("\n") + " " + " ".join(long) + "\n")
+    task = subprocess.Popen(["bash", str(script)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    folder = runs[0].folder
+    deadline = time.monotonic() + 120
+    while not list_checkpoints(folder):
+        assert task.poll() is None and time.monotonic() < deadline, task.communicate()
+        time.sleep(0.05)
+    task.send_signal(signal.SIGUSR1)
+    out, err = task.communicate(timeout=120)
+    assert task.returncode == STOPPED == 143, err
+    assert "task 0: time limit near (SIGUSR1): stopping at the next step" in out
+    assert f"task 0: stopped {folder} at a checkpoint (exit 143): resumable" in out
+    assert "SIGTERM: saved checkpoint at step" in err and "Traceback" not in err
+    at = int(" ".join(err.split()).split("saved checkpoint at step ")[1].split()[0])
+    assert list_checkpoints(folder)[-1].name == f"step-{at:08d}.pt"
+    assert not (folder / DONE_MARKER).exists()
+    runs_file.write_text(
+        runs_file.read_text().replace("train.steps=100000", f"train.steps={at + 1}")
+    )
+    done = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert f"resuming {folder} at step {at}/{at + 1}" in " ".join(done.stderr.split())
+    assert (folder / DONE_MARKER).is_file()

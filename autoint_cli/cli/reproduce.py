@@ -18,7 +18,7 @@ from ..reproduce import (
     summary,
     write_slurm,
 )
-from ..reproduce.launch import run_eval
+from ..reproduce.launch import GPU_REQUESTS, run_eval
 from ..reproduce.plan import TABLE_METHODS
 from . import add_set_argument
 
@@ -48,6 +48,13 @@ def register(sub) -> None:
     p.add_argument("--parallel", type=int, default=1, help="local: runs at once; slurm: %%limit")
     p.add_argument("--gpus-per-task", type=int, default=1, help="slurm: GPUs per run")
     p.add_argument("--cpus-per-task", type=int, default=8, help="slurm: CPU cores per run")
+    p.add_argument(
+        "--gpu-request",
+        choices=GPU_REQUESTS,
+        default="gpus-per-task",
+        help="slurm: ask for a run's GPUs as --gpus-per-task=K (needs select/cons_tres) or "
+        "--gres=gpu:K",
+    )
     p.add_argument("--time", default="3-00:00:00", help="slurm: time limit per task")
     p.add_argument("--partition", help="slurm: partition")
     p.add_argument(
@@ -109,6 +116,7 @@ def run(args) -> int:
             args.partition,
             args.parallel if args.parallel > 1 else None,
             tuple(args.sbatch),
+            gpu_request=args.gpu_request,
         )
         runs_file, script = write_slurm(ready, out / "slurm", opts)
         console.print(f"wrote {runs_file} ({len(ready)} runs, one per array task) and {script}")
