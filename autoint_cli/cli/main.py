@@ -13,7 +13,9 @@ import os
 import signal
 import sys
 
-from .. import __version__
+# `threads` (imported for its effect) puts OMP_WAIT_POLICY in the environment before anything
+# imports torch (the subcommand modules do): libgomp reads it once, when it loads.
+from .. import __version__, threads  # noqa: F401
 from ..errors import UserError
 from ..stamps import set_command
 
