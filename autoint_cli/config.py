@@ -38,6 +38,7 @@ import textwrap
 import tokenize
 import types
 import typing
+from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
@@ -57,16 +58,99 @@ class ConfigValueError(ValueError):
 
 
 def load_config(cls: type[T], path: str | os.PathLike | None, overrides: list[str] = ()) -> T:
-    """Build ``cls`` from the YAML file at ``path`` (None: defaults only), then apply
-    ``overrides`` (``"key.sub=value"``, value parsed as a YAML scalar: ``3``, ``1e-3``, ``true``,
-    ``[1, 2]``, ``null``; anything unparsable stays a string). Raises `UserError`."""
+    """Build ``cls`` from the YAML file at ``path`` (None: defaults only; its ``base:`` chain
+    merged, see `read_config`), then apply ``overrides`` (``"key.sub=value"``, value parsed as a
+    YAML scalar: ``3``, ``1e-3``, ``true``, ``[1, 2]``, ``null``; anything unparsable stays a
+    string). Raises `UserError`."""
     source = str(path) if path is not None else "<defaults>"
-    data = _read_yaml(path) if path is not None else {}
+    data, origins = read_config(path) if path is not None else ({}, {})
     overridden: set[str] = set()
     for item in overrides:
         key, value = _parse_override(item)
         overridden.update(_assign(data, key, value, item))
-    return from_dict(cls, data, source, overridden)
+    return _Builder(source, overridden, origins).dataclass(cls, data, "")
+
+
+def read_config(path: str | os.PathLike) -> tuple[dict, dict[str, str]]:
+    """The mapping of the YAML file at ``path`` with its ``base:`` chain merged in, and the
+    *origins*: the dotted keys whose value came from a base file, each with that file.
+
+    ``base: NAME`` names the config this one starts from: a YAML path relative to this file's
+    folder (or absolute) when that file exists, else a preset name (``blender/paper``). The
+    base is read the same way (it may have a base of its own), then this file's keys are
+    deep-merged over it: mappings merge key by key, any other value (a list, a scalar, null)
+    replaces the base's. A missing base or a cycle is a `UserError` naming the file::
+
+        # gpu.yaml: blender/paper with bf16 autocast; every other key as in blender/paper
+        base: blender/paper
+        train:
+          precision: bf16
+    """
+    try:
+        return _read_chain(Path(path), ())
+    except RecursionError:
+        raise UserError(f"{path}: invalid YAML: nested too deeply") from None
+
+
+def _read_chain(path: Path, chain: tuple[Path, ...]) -> tuple[dict, dict[str, str]]:
+    data = _read_yaml(path)
+    if "base" not in data:
+        return data, {}
+    ref = data.pop("base")
+    if not isinstance(ref, str) or not ref.strip():
+        expected = "expected a preset name or a YAML path"
+        raise UserError(f"{path}: key 'base': {expected}, got {_kind(ref)}")
+    base = _base_file(path, ref)
+    seen = (*chain, path.resolve())
+    if base.resolve() in seen:
+        loop = " → ".join(p.name for p in (*seen, base.resolve()))
+        raise UserError(f"{path}: base {ref!r}: a cycle ({loop})")
+    merged, origins = _read_chain(base, seen)
+    for key in _leaves(merged):
+        origins.setdefault(key, str(base))
+    mine = _leaves(data)
+    origins = {
+        k: v
+        for k, v in origins.items()
+        if not any(k == m or k.startswith(m + ".") or m.startswith(k + ".") for m in mine)
+    }
+    return _deep_merge(merged, data), origins
+
+
+def _base_file(path: Path, ref: str) -> Path:
+    """The file ``base: ref`` of the config ``path`` names (see `read_config`)."""
+    relative = path.parent / Path(ref).expanduser()
+    if relative.is_file():
+        return relative
+    from .presets import find_preset  # presets import nothing of this module
+
+    preset = find_preset(ref)
+    if preset is None:
+        raise UserError(
+            f"{path}: base {ref!r}: no such file beside it ({relative}) and not a preset name "
+            "(`autoint configs` lists them)"
+        )
+    return preset
+
+
+def _leaves(data: dict, prefix: str = "") -> list[str]:
+    """Dotted keys of the non-mapping values (and empty mappings) of a nested mapping."""
+    out = []
+    for key, value in data.items():
+        dotted = _join(prefix, str(key))
+        out += _leaves(value, dotted) if isinstance(value, dict) and value else [dotted]
+    return out
+
+
+def _deep_merge(base: dict, child: dict) -> dict:
+    """``child`` over ``base``: mappings merged key by key, any other value replaced."""
+    out = dict(base)
+    for key, value in child.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def from_dict(
@@ -116,13 +200,29 @@ def field_docs(cls: type) -> dict[str, str]:
     try:
         source = inspect.getsource(cls)
     except (OSError, TypeError):
-        return {}
-    names = {f.name for f in dataclasses.fields(cls)}
-    docs: dict[str, str] = {}
-    current = None  # the field whose declaration (possibly spanning lines) is being read
+        return docs
+    docs.update(_comment_docs(textwrap.dedent(source), {f.name for f in fields}))
+    return docs
+
+
+def _comment_docs(source: str, names: set[str]) -> dict[str, str]:
+    """The comment docs of the field declarations ``names`` in a class's ``source``: each
+    field's trailing comment, then the comment lines directly above it (no blank line between),
+    then those directly below it that end at a blank line or any statement but another field's
+    declaration (a block between two fields is the lower one's); joined into one line.
+
+        lr: float = 1e-3  # Adam learning rate
+        # fp16 adds loss scaling, for GPUs without bf16      (above precision: its doc)
+        precision: str = "fp32"  # autocast; fp16 adds loss  (trailing: its doc's start)
+        # scaling, for GPUs without bf16                     (below, then a blank line)
+    """
+    lines = source.splitlines()
+    comment_only = {i for i, line in enumerate(lines, 1) if line.lstrip().startswith("#")}
+    decls: dict[str, tuple[int, int, str]] = {}  # name → (first line, last line, trailing)
+    current, first, trailing = None, 0, ""  # the declaration (maybe over lines) being read
     depth = 0  # bracket nesting: a name inside brackets is never a declaration
     line_start = (tokenize.INDENT, tokenize.DEDENT, tokenize.NEWLINE, tokenize.NL)
-    tokens = list(tokenize.generate_tokens(io.StringIO(textwrap.dedent(source)).readline))
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
     for i, tok in enumerate(tokens):
         if tok.type == tokenize.OP and tok.string in "([{":
             depth += 1
@@ -136,11 +236,36 @@ def field_docs(cls: type) -> dict[str, str]:
             and tokens[i + 1].string == ":"
             and tokens[i - 1].type in line_start
         ):
-            current = tok.string
-        elif tok.type == tokenize.COMMENT and current is not None:
-            docs.setdefault(current, tok.string.lstrip("#").strip())
+            current, first, trailing = tok.string, tok.start[0], ""
+        elif tok.type == tokenize.COMMENT and current is not None and not trailing:
+            trailing = tok.string.lstrip("#").strip()
         elif tok.type == tokenize.NEWLINE:
+            if current is not None:
+                decls[current] = (first, tok.start[0], trailing)
             current = None
+    starts = {first for first, _, _ in decls.values()}
+
+    def block(line: int, step: int) -> list[int]:  # comment-only lines from ``line`` on
+        out = []
+        while line in comment_only:
+            out.append(line)
+            line += step
+        return out
+
+    def text(numbers: list[int]) -> str:
+        return " ".join(lines[n - 1].lstrip().lstrip("#").strip() for n in numbers)
+
+    docs = {}
+    for name, (first, last, trailing) in decls.items():
+        below = block(last + 1, 1)
+        if below and below[-1] + 1 in starts:
+            below = []  # notes on the next field, not a continuation of this one
+        doc = " ".join(filter(None, [trailing, text(below)]))
+        note = text(block(first - 1, -1)[::-1])
+        if doc and note[1:2].islower():  # "Clip rays …" continues "the box; clip rays …"
+            note = note[0].lower() + note[1:]
+        if doc or note:
+            docs[name] = "; ".join(filter(None, [doc, note]))
     return docs
 
 

@@ -50,9 +50,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from .data.catalog import DATA_FOLDERS, paper_scenes, scene_problem
 from .errors import UserError
 from .fileio import write_text
-from .reproduce.plan import DATA_FOLDERS, paper_scenes, scene_problem
 
 DRIVE = "https://drive.usercontent.google.com/download?export=download&confirm=t&id="
 BASE_URL_ENV = "AUTOINT_DATA_URL"

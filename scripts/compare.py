@@ -17,7 +17,7 @@ between scenes of one format. Three phases:
    speed-up the median over rounds of NeRF's time over the method's in the same round, with
    its min–max; the load average is recorded.
 
-    python scripts/compare.py ../shared/data/nerf_llff_data/fern --minutes 30 --parallel 4
+    python scripts/compare.py datasets/nerf_llff_data/fern --minutes 30 --parallel 4
     python scripts/compare.py builtin --minutes 0.1 --every 2   # plumbing smoke
 
 Writes ``OUT/results.json`` and ``OUT/table.md`` (OUT: ``runs/compare_<scene>``) and prints the

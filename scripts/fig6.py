@@ -29,10 +29,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # autoint_cli from this checkout
 from autoint_cli.fileio import write_text  # noqa: E402
 from autoint_cli.jobs import Finished, Job, run_jobs, thread_env  # noqa: E402
+from autoint_cli.paths import data_root  # noqa: E402
 
-# ../shared/data next to the repository (or to the worktree folder), else data/.
-CANDIDATES = [REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data", REPO / "data"]
-LEGO = next((c for c in CANDIDATES if c.is_dir()), CANDIDATES[0]) / "nerf_synthetic" / "lego"
+# lego under the data root: $AUTOINT_DATA, else the checkout's datasets/ (`autoint download`).
+LEGO = REPO / data_root() / "nerf_synthetic" / "lego"
 # The built-in scene: a tiny field without view input, box from the scene (plumbing only).
 BUILTIN = [
     "data.path=builtin",
@@ -239,7 +239,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=1000, help="training steps of every run")
     p.add_argument("--scene", choices=("lego", "builtin"), default="lego")
     p.add_argument("--data", type=Path, default=LEGO, help="the lego folder (scene lego)")
-    p.add_argument("--config", type=Path, help="default: configs/blender/lego_cpu.yaml")
+    p.add_argument("--config", type=Path, help="default: configs/blender/cpu.yaml")
     p.add_argument("--sections", type=int, nargs="+", default=SECTIONS, help="N to train")
     p.add_argument("--every", type=int, default=8, help="evaluate every k-th test view")
     p.add_argument("--parallel", type=int, default=2, help="runs trained at the same time")
@@ -255,7 +255,7 @@ def main(argv=None) -> int:
         return 0
     if args.steps < 1 or min(args.sections) < 1:
         p.error("--steps and --sections must be ≥ 1")
-    args.config = args.config or REPO / "configs" / "blender" / "lego_cpu.yaml"
+    args.config = args.config or REPO / "configs" / "blender" / "cpu.yaml"
     args.out = (args.out or Path("runs") / f"fig6_{args.scene}").resolve()
     runs = plan(args.sections)
     if args.dry_run:

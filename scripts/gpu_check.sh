@@ -6,14 +6,14 @@
 #   3. each evaluated on every EVAL_EVERY-th test view,
 # then one summary: device name, it/s, rays/s, ms/frame and test PSNR per method.
 #
-#   bash scripts/gpu_check.sh                         # data: ../shared/data/nerf_synthetic/lego
+#   bash scripts/gpu_check.sh                         # data: datasets/nerf_synthetic/lego
 #   bash scripts/gpu_check.sh --data /path/to/lego --out /tmp/gpu_check
 #   bash scripts/gpu_check.sh --dry-run               # print the plan; needs no GPU
 # Environment: TRAIN_MINUTES (default 2), EVAL_EVERY (default 20), PYTHON (default .venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-DATA=../shared/data/nerf_synthetic/lego
+DATA=datasets/nerf_synthetic/lego
 OUT=runs/gpu_check
 DRY=0
 while [ $# -gt 0 ]; do

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 
-from autoint_cli.config import load_config
+from autoint_cli.config import load_config, to_dict
 from autoint_cli.device import configure_matmul, precision_context
 from autoint_cli.training.checkpoint import latest_checkpoint, load_checkpoint
 from autoint_cli.training.config import RunConfig
@@ -21,14 +19,14 @@ from .test_training import tiny_cfg
 
 @pytest.mark.parametrize("precision", ["bf16", "fp16"])
 def test_gpu_presets_are_the_paper_settings_in_one_pass(precision):
-    paper = yaml.safe_load(Path("configs/blender/lego.yaml").read_text())
-    preset = yaml.safe_load(Path(f"configs/blender/lego_gpu_{precision}.yaml").read_text())
-    assert preset.pop("name") == f"blender_lego_gpu_{precision}"
+    paper = to_dict(load_config(RunConfig, "configs/blender/paper.yaml"))
+    preset = to_dict(load_config(RunConfig, f"configs/blender/gpu_{precision}.yaml"))
+    assert preset.pop("name") == f"blender_gpu_{precision}"
     assert preset["train"].pop("precision") == precision
     assert preset["train"].pop("chunk") == preset["train"]["rays_per_step"] == 4096
-    del paper["name"], paper["train"]["chunk"]
+    del paper["name"], paper["train"]["chunk"], paper["train"]["precision"]
     assert preset == paper
-    cfg = load_config(RunConfig, f"configs/blender/lego_gpu_{precision}.yaml")
+    cfg = load_config(RunConfig, f"configs/blender/lego_gpu_{precision}.yaml")  # former name
     assert cfg.train.precision == precision and cfg.render.precision == "fp32"
 
 

@@ -81,10 +81,11 @@ def test_runs_are_shipped_configs_with_method_and_data_overrides(tmp_path):
     runs = plan("lego,fern", "nerf,autoint8", None, "paper", str(tmp_path), str(tmp_path / "o"))
     by = {(r.scene, r.method): r for r in runs}
     nerf = by["lego", "nerf"]
-    assert nerf.config.resolve() == CONFIGS / "blender" / "lego.yaml"
+    assert nerf.config.resolve() == CONFIGS / "blender" / "paper.yaml"
     assert nerf.folder == tmp_path / "o" / "blender" / "lego" / "nerf"
     cfg = load_config(RunConfig, nerf.config, list(nerf.overrides))
     assert cfg.model == "nerf" and cfg.data.path == str(tmp_path / "nerf_synthetic" / "lego")
+    assert cfg.name == "blender_lego"  # the run name of the former per-scene preset
     cfg = load_config(
         RunConfig, by["fern", "autoint8"].config, list(by["fern", "autoint8"].overrides)
     )
@@ -120,20 +121,23 @@ def test_cpu_scale_prefers_cpu_yaml_and_lays_cpu_settings_over_llff(tmp_path):
 
 def test_missing_data_is_reported_up_front_one_line_each(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    builtin.write_blender(tmp_path / "data" / "nerf_synthetic" / "lego", 16, views=4, test_views=1)
-    (tmp_path / "data" / "nerf_synthetic" / "ship").mkdir()  # an empty folder is no scene either
+    root = tmp_path / "datasets"  # the default data root, as `autoint download` fills it
+    builtin.write_blender(root / "nerf_synthetic" / "lego", 16, views=4, test_views=1)
+    (root / "nerf_synthetic" / "ship").mkdir()  # an empty folder is no scene either
     args = ["--parts", "table2", "--scenes", "lego,chair,ship", "--launcher", "slurm"]
     assert main(["reproduce", *args]) == 0
     err = capsys.readouterr().err.splitlines()
     missing = [line for line in err if line.startswith("missing data:")]
     methods = ("nerf", "autoint8", "autoint16", "autoint32")
     assert missing[:4] == [
-        f"missing data: runs/reproduce-paper/blender/chair/{m}: data/nerf_synthetic/chair: "
+        f"missing data: runs/reproduce-paper/blender/chair/{m}: datasets/nerf_synthetic/chair: "
         "no such folder"
         for m in methods
     ]
     assert len(missing) == 8 and all("ship: not a recognised scene" in x for x in missing[4:])
-    assert any("autoint download blender --scenes chair,ship --data-root data" in x for x in err)
+    assert any(
+        "autoint download blender --scenes chair,ship --data-root datasets" in x for x in err
+    )
     lines = (tmp_path / "runs/reproduce-paper/slurm/runs.txt").read_text().splitlines()
     assert [line.split()[0] for line in lines] == [
         f"runs/reproduce-paper/blender/lego/{m}" for m in methods

@@ -9,6 +9,7 @@ from pathlib import Path
 from rich.console import Console
 
 from ..errors import UserError
+from ..paths import data_root
 from ..reproduce import (
     PARTS,
     SlurmOptions,
@@ -34,8 +35,14 @@ def register(sub) -> None:
         help="comma-separated scene names (lego, fern, ...), blender or llff for a whole table, "
         "or builtin: the built-in scene in both formats (default: the 16 paper scenes)",
     )
-    p.add_argument("--methods", help=f"table methods, of {', '.join(TABLE_METHODS)} (default: all)")
-    p.add_argument("--scale", choices=("paper", "cpu"), default="paper")
+    methods = ", ".join(table_methods())
+    p.add_argument("--methods", help=f"table methods, of {methods} (default: all)")
+    p.add_argument(
+        "--scale",
+        choices=("paper", "cpu"),
+        default="paper",
+        help="paper: the published settings (GPU days); cpu: small runs of the same methods",
+    )
     p.add_argument(
         "--data-root",
         default="data",

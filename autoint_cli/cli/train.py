@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -35,6 +36,13 @@ def register(sub) -> None:
     )
     add_set_argument(p, "override a config value, e.g. --set train.steps=500")
     p.add_argument(
+        "--data",
+        metavar="PATH",
+        help="the scene folder: --set data.path=PATH, and name=<PATH's folder name> unless "
+        "--set name=... is given (e.g. --data datasets/nerf_synthetic/chair; default: the "
+        "config's data.path)",
+    )
+    p.add_argument(
         "--run-dir",
         help="run folder (default: runs/<name>); one with checkpoints is resumed when the "
         "config equals its saved config.yaml (changes allowed on resume: "
@@ -46,13 +54,18 @@ def register(sub) -> None:
         help="delete the run folder's checkpoints, renders and eval results and train it "
         "anew from step 0 with the given config",
     )
-    p.add_argument("--device", help="override the config's device (auto, cpu, cuda, mps)")
+    p.add_argument(
+        "--device",
+        help="override the config's device: auto, cpu, cuda, cuda:k or mps (default: the "
+        "config's device)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     console = Console(stderr=True)
-    overrides = list(args.overrides) + ([f"device={args.device}"] if args.device else [])
+    overrides = data_overrides(args.data) + list(args.overrides)
+    overrides += [f"device={args.device}"] if args.device else []
     with distributed.session():  # under torchrun: join the process group for the command
         run_ = open_run(args.run_dir)
         train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)

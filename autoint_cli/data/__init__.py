@@ -8,13 +8,13 @@ from pathlib import Path
 
 from ..errors import UserError
 from .blender import load_blender
+from .catalog import FORMATS
 from .deepvoxels import load_deepvoxels
 from .llff import load_llff
 from .scene import Intrinsics, SceneData, require_folder
 
 __all__ = ["Intrinsics", "SceneData", "detect_format", "load_scene"]
 
-FORMATS = ("blender", "llff", "deepvoxels")
 #: downscale factor used when none is given: LLFF trains at 1/8 (504×378) as in AutoInt/NeRF.
 DEFAULT_FACTOR = {"blender": 1, "llff": 8, "deepvoxels": 1}
 

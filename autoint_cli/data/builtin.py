@@ -30,11 +30,11 @@ import numpy as np
 from .. import __version__
 from ..errors import UserError
 from ..fileio import to_uint8, write_png
+from ..paths import cache_root
 from . import images as imgs
+from .catalog import FORMATS
 from .procedural import CAMERA_ANGLE_X, ProceduralScene
 from .scene import Intrinsics
-
-FORMATS = ("blender", "llff", "deepvoxels")
 
 
 @dataclass
@@ -287,11 +287,8 @@ def make_scene(
 
 
 def cache_dir() -> Path:
-    """Where generated built-in scenes are kept: ``$AUTOINT_CACHE`` or ``~/.cache/autoint``."""
-    base = os.environ.get("AUTOINT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "autoint"
-    )
-    return Path(base)
+    """Where generated built-in scenes are kept: the cache root (`autoint_cli.paths`)."""
+    return cache_root()
 
 
 def builtin_format(path: str | os.PathLike, format: str = "auto") -> str | None:

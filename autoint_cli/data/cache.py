@@ -1,13 +1,13 @@
 """A disk cache of decoded scenes: the composited, downscaled image stack of a scene's files.
 
 Decoding 400 PNGs of 800² costs ~30 s on every train, render and eval; reading the cached float32
-arrays back costs well under a second. Entries live in ``<cache>/scenes/<key>.npz`` (``<cache>``
-as for the LPIPS weights: ``$AUTOINT_CACHE``, ``$XDG_CACHE_HOME/autoint`` or
-``~/.cache/autoint``). The key hashes everything the arrays depend on: every source file's path,
-size and mtime, the downscale factor, the background, the loader's tag and `LOADER_VERSION`, so
-touching or replacing an image makes a new entry. Entries are plain ``.npz`` read with
-``allow_pickle=False``; a truncated or otherwise unreadable entry is ignored (and rebuilt), and
-writes go to a temporary file renamed into place, so a crash never leaves a half-written entry.
+arrays back costs well under a second. Entries live in ``<cache>/scenes/<key>.npz`` (``<cache>``:
+`autoint_cli.paths.cache_root`, as for the LPIPS weights). The key hashes everything the arrays
+depend on: every source file's path, size and mtime, the downscale factor, the background, the
+loader's tag and `LOADER_VERSION`, so touching or replacing an image makes a new entry.
+Entries are plain ``.npz`` read with ``allow_pickle=False``; a truncated or otherwise unreadable
+entry is ignored (and rebuilt), and writes go to a temporary file renamed into place, so a crash
+never leaves a half-written entry.
 
 Opt out with ``AUTOINT_SCENE_CACHE=0``. Stacks above ``AUTOINT_SCENE_CACHE_MAX_MB`` (default
 4096) are not cached: full-resolution scenes decode as before rather than filling the disk.
@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import atomic_path
+from ..paths import cache_root
 
 #: Bump when the decoding, compositing or downscaling changes what a loader returns.
 LOADER_VERSION = 1
@@ -34,9 +35,7 @@ def enabled() -> bool:
 
 
 def scene_cache_dir() -> Path:
-    from ..evaluation.metrics.weights import cache_dir  # the one definition of the cache root
-
-    return cache_dir() / "scenes"
+    return cache_root() / "scenes"
 
 
 def cache_key(paths: Sequence[Path], **params) -> str:

@@ -18,14 +18,14 @@ from pathlib import Path
 import yaml
 
 from ..config import load_config, to_dict
-from ..data import detect_format
+from ..data.catalog import DATA_FOLDERS, paper_scenes, scene_problem
 from ..errors import UserError
-from ..evaluation.tables import paper_tables, scene_key
+from ..paths import data_root as default_data_root
+from ..presets import presets_root
 from ..training.checkpoint import list_checkpoints
 from ..training.config import RunConfig
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-DATA_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}  # under --data-root
+CONFIGS = presets_root()  # the shipped presets: <dataset>/paper.yaml, <dataset>/cpu.yaml
 TABLE_DATASETS = {"table1": "llff", "table2": "blender"}
 PARTS = ("table1", "table2", "fig6")
 PART_TITLES = {"table1": "Table 1 (LLFF)", "table2": "Table 2 (Blender)", "fig6": "Fig. 6 (lego)"}
@@ -45,11 +45,6 @@ def autoint(n: int, sampler: bool = True) -> tuple[str, tuple[str, ...]]:
 
 
 TABLE_METHODS = dict([("nerf", ("model=nerf",)), autoint(8), autoint(16), autoint(32)])
-
-
-def paper_scenes(dataset: str) -> list[str]:
-    """Folder names of a paper table's scenes, in the paper's column order ("T-Rex" → trex)."""
-    return [scene_key(s) for s in paper_tables()["datasets"][dataset]["scenes"]]
 
 
 @dataclass(frozen=True)
@@ -77,17 +72,6 @@ class Run:
         if (self.folder / DONE_MARKER).is_file():
             return "done"
         return "partial" if list_checkpoints(self.folder) else "new"
-
-
-def scene_problem(folder: Path, dataset: str) -> str | None:
-    """What keeps ``folder`` from being a ``dataset`` scene, as the loaders see it (None: ok)."""
-    if not folder.is_dir():
-        return f"{folder}: no such folder"
-    try:
-        found = detect_format(folder)
-    except UserError as e:
-        return str(e)
-    return None if found == dataset else f"{folder}: a {found} scene, not {dataset}"
 
 
 def _shown(path: Path) -> Path:
@@ -144,7 +128,7 @@ def plan(
     methods: str | None = None,
     parts: str | None = None,
     scale: str = "paper",
-    data_root: str = "data",
+    data_root: str | None = None,
     out: str | None = None,
     overrides: list[str] = (),
     configs: Path = CONFIGS,
@@ -185,7 +169,7 @@ def plan(
                 tuple(in_parts),
                 method_sets,
                 scale,
-                Path(data_root),
+                Path(data_root) if data_root is not None else default_data_root(),
                 root,
                 tuple(overrides),
                 configs,
@@ -199,8 +183,8 @@ def _run(ds, scene, name, in_parts, method_sets, scale, data_root, root, user, c
         config, base, data = configs / "builtin.yaml", (f"data.path=builtin:{ds}",), None
     else:
         data = data_root / DATA_FOLDERS[ds] / scene
-        config = configs / ds / f"{scene}.yaml"
-        base = ()
+        config = configs / ds / "paper.yaml"  # one preset per dataset and scale
+        base = (f"name={ds}_{scene}",)  # the run name of the former per-scene presets
         if scale == "cpu":
             config, base = cpu_config(ds, configs, config)
         base = (*base, f"data.path={data}")

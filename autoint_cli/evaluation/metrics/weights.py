@@ -28,7 +28,6 @@ Example::
 from __future__ import annotations
 
 import io
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +35,7 @@ import numpy as np
 
 from ...errors import UserError
 from ...fileio import sha256_file, write_atomic
+from ...paths import cache_root
 from .backbones import FEATURES
 
 NETS = ("alex", "vgg")
@@ -82,12 +82,9 @@ def spec(net: str) -> BackboneSpec:
 
 
 def cache_dir() -> Path:
-    """Cache root: ``$AUTOINT_CACHE``, ``$XDG_CACHE_HOME/autoint`` or ``~/.cache/autoint``."""
-    if os.environ.get("AUTOINT_CACHE"):
-        return Path(os.environ["AUTOINT_CACHE"]).expanduser()
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]).expanduser() / "autoint"
-    return Path.home() / ".cache" / "autoint"
+    """Cache root: ``$AUTOINT_CACHE``, ``$XDG_CACHE_HOME/autoint`` or ``~/.cache/autoint``
+    (defined in `autoint_cli.paths`)."""
+    return cache_root()
 
 
 def cached_backbone_path(net: str, cache: Path | None = None) -> Path:

@@ -1,9 +1,10 @@
-# AutoInt on the NeRF-synthetic "drums" scene with the paper's settings (GPU scale: 800×800,
-# 10×256 Swish integral networks, N = 32 sections, 4 samples per section, 4096 rays per step).
-# Override the dataset location with: --set data.path=/path/to/nerf_synthetic/drums
-name: blender_drums
+# AutoInt on a NeRF-synthetic scene with the paper's settings (GPU scale: 800×800, 10×256 Swish
+# integral networks, N = 32 sections, 4 samples per section, 4096 rays per step). The scene:
+# --data datasets/nerf_synthetic/<scene> (default lego; `autoint download blender` puts the
+# eight scenes there).
+name: blender_paper
 data:
-  path: data/nerf_synthetic/drums
+  path: datasets/nerf_synthetic/lego  # relative to the working directory
   format: blender
   factor: 1
   background: white  # NeRF convention (the official AutoInt code trains on black)

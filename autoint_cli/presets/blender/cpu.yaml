@@ -1,11 +1,12 @@
 # AutoInt and the NeRF baseline on any NeRF-synthetic scene at 100×100 (factor 8), sized for a
 # 2-core CPU (screened on lego). scripts/compare.py trains AutoInt N=8/16/32
 # (--set field.n_sections=N) and NeRF (--set model=nerf, the `nerf:` section) each for the same
-# budget (train.max_minutes of train.clock); only data.path changes between scenes. Rays are
-# clipped to the box carved from the training masks.
+# budget (train.max_minutes of train.clock); only data.path changes between scenes
+# (--data datasets/nerf_synthetic/<scene>, default lego). Rays are clipped to the box carved
+# from the training masks.
 name: blender_cpu
 data:
-  path: ../shared/data/nerf_synthetic/lego  # relative to the repository root
+  path: datasets/nerf_synthetic/lego  # relative to the working directory
   format: blender
   factor: 8
   background: white

@@ -1,0 +1,2 @@
+# Former name of blender/cpu.
+base: blender/cpu

@@ -1,0 +1,2 @@
+# Former name of blender/gpu_bf16.
+base: blender/gpu_bf16

@@ -1,0 +1,2 @@
+# Former name of blender/gpu_fp16.
+base: blender/gpu_fp16
