@@ -200,29 +200,13 @@ def field_docs(cls: type) -> dict[str, str]:
     try:
         source = inspect.getsource(cls)
     except (OSError, TypeError):
-        return docs
-    docs.update(_comment_docs(textwrap.dedent(source), {f.name for f in fields}))
-    return docs
-
-
-def _comment_docs(source: str, names: set[str]) -> dict[str, str]:
-    """The comment docs of the field declarations ``names`` in a class's ``source``: each
-    field's trailing comment, then the comment lines directly above it (no blank line between),
-    then those directly below it that end at a blank line or any statement but another field's
-    declaration (a block between two fields is the lower one's); joined into one line.
-
-        lr: float = 1e-3  # Adam learning rate
-        # fp16 adds loss scaling, for GPUs without bf16      (above precision: its doc)
-        precision: str = "fp32"  # autocast; fp16 adds loss  (trailing: its doc's start)
-        # scaling, for GPUs without bf16                     (below, then a blank line)
-    """
-    lines = source.splitlines()
-    comment_only = {i for i, line in enumerate(lines, 1) if line.lstrip().startswith("#")}
-    decls: dict[str, tuple[int, int, str]] = {}  # name → (first line, last line, trailing)
-    current, first, trailing = None, 0, ""  # the declaration (maybe over lines) being read
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    docs: dict[str, str] = {}
+    current = None  # the field whose declaration (possibly spanning lines) is being read
     depth = 0  # bracket nesting: a name inside brackets is never a declaration
     line_start = (tokenize.INDENT, tokenize.DEDENT, tokenize.NEWLINE, tokenize.NL)
-    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    tokens = list(tokenize.generate_tokens(io.StringIO(textwrap.dedent(source)).readline))
     for i, tok in enumerate(tokens):
         if tok.type == tokenize.OP and tok.string in "([{":
             depth += 1
@@ -236,36 +220,11 @@ def _comment_docs(source: str, names: set[str]) -> dict[str, str]:
             and tokens[i + 1].string == ":"
             and tokens[i - 1].type in line_start
         ):
-            current, first, trailing = tok.string, tok.start[0], ""
-        elif tok.type == tokenize.COMMENT and current is not None and not trailing:
-            trailing = tok.string.lstrip("#").strip()
+            current = tok.string
+        elif tok.type == tokenize.COMMENT and current is not None:
+            docs.setdefault(current, tok.string.lstrip("#").strip())
         elif tok.type == tokenize.NEWLINE:
-            if current is not None:
-                decls[current] = (first, tok.start[0], trailing)
             current = None
-    starts = {first for first, _, _ in decls.values()}
-
-    def block(line: int, step: int) -> list[int]:  # comment-only lines from ``line`` on
-        out = []
-        while line in comment_only:
-            out.append(line)
-            line += step
-        return out
-
-    def text(numbers: list[int]) -> str:
-        return " ".join(lines[n - 1].lstrip().lstrip("#").strip() for n in numbers)
-
-    docs = {}
-    for name, (first, last, trailing) in decls.items():
-        below = block(last + 1, 1)
-        if below and below[-1] + 1 in starts:
-            below = []  # notes on the next field, not a continuation of this one
-        doc = " ".join(filter(None, [trailing, text(below)]))
-        note = text(block(first - 1, -1)[::-1])
-        if doc and note[1:2].islower():  # "Clip rays …" continues "the box; clip rays …"
-            note = note[0].lower() + note[1:]
-        if doc or note:
-            docs[name] = "; ".join(filter(None, [doc, note]))
     return docs
 
 
@@ -303,6 +262,12 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         seen = set()
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)
+            try:
+                hash(key)
+            except TypeError:  # `? [a, b]`: PyYAML would fail with a TypeError traceback
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"{_kind(key)} as a key", key_node.start_mark
+                ) from None
             if key in seen:
                 raise yaml.constructor.ConstructorError(
                     None, None, f"duplicate key {key!r}", key_node.start_mark
@@ -325,6 +290,8 @@ def _read_yaml(path) -> dict:
         raise UserError(f"{path}: cannot read config ({e.strerror})") from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise UserError(f"{path}: invalid YAML: nested too deeply") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
@@ -344,6 +311,8 @@ def _parse_override(item: str) -> tuple[str, Any]:
         raise UserError(f"--set {item!r}: expected key.sub=value")
     try:
         value = yaml.safe_load(text) if text.strip() else text
+    except RecursionError:
+        raise UserError(f"--set {key}: value nested too deeply") from None
     except yaml.YAMLError:
         value = text  # not YAML: keep the raw string, the schema check decides
     return key, value
@@ -381,12 +350,15 @@ def _type_name(tp: Any) -> str:
 
 
 class _Builder:
-    def __init__(self, source: str, overridden: set[str]):
-        self.source, self.overridden = source, overridden
+    def __init__(self, source: str, overridden: set[str], origins: dict[str, str] | None = None):
+        self.source, self.overridden, self.origins = source, overridden, origins or {}
 
     def fail(self, key: str, message: str):
         from_set = any(key == k or key.startswith(k + ".") for k in self.overridden)
-        where = "--set" if from_set else self.source
+        base = [  # a key whose value came from a base file blames that file
+            f for k, f in self.origins.items() if key == k or key.startswith((k + ".", k + "["))
+        ]
+        where = "--set" if from_set else base[0] if base else self.source
         raise UserError(f"{where}: key '{key}': {message}" if key else f"{where}: {message}")
 
     def dataclass(self, cls: type, data: Any, prefix: str) -> Any:

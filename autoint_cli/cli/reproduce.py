@@ -35,17 +35,11 @@ def register(sub) -> None:
         help="comma-separated scene names (lego, fern, ...), blender or llff for a whole table, "
         "or builtin: the built-in scene in both formats (default: the 16 paper scenes)",
     )
-    methods = ", ".join(table_methods())
-    p.add_argument("--methods", help=f"table methods, of {methods} (default: all)")
-    p.add_argument(
-        "--scale",
-        choices=("paper", "cpu"),
-        default="paper",
-        help="paper: the published settings (GPU days); cpu: small runs of the same methods",
-    )
+    p.add_argument("--methods", help=f"table methods, of {', '.join(TABLE_METHODS)} (default: all)")
+    p.add_argument("--scale", choices=("paper", "cpu"), default="paper")
     p.add_argument(
         "--data-root",
-        default="data",
+        default=str(data_root()),
         help="folder holding nerf_synthetic/ and nerf_llff_data/ (see `autoint download`)",
     )
     p.add_argument("--out", help="folder of the run folders (default: runs/reproduce-SCALE)")

@@ -39,8 +39,7 @@ def register(sub) -> None:
         "--data",
         metavar="PATH",
         help="the scene folder: --set data.path=PATH, and name=<PATH's folder name> unless "
-        "--set name=... is given (e.g. --data datasets/nerf_synthetic/chair; default: the "
-        "config's data.path)",
+        "--set name=... is given (e.g. --data datasets/nerf_synthetic/chair)",
     )
     p.add_argument(
         "--run-dir",
@@ -54,11 +53,7 @@ def register(sub) -> None:
         help="delete the run folder's checkpoints, renders and eval results and train it "
         "anew from step 0 with the given config",
     )
-    p.add_argument(
-        "--device",
-        help="override the config's device: auto, cpu, cuda, cuda:k or mps (default: the "
-        "config's device)",
-    )
+    p.add_argument("--device", help="override the config's device (auto, cpu, cuda, mps)")
     p.set_defaults(func=run)
 
 
@@ -70,6 +65,13 @@ def run(args) -> int:
         run_ = open_run(args.run_dir)
         train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
     return 0
+
+
+def data_overrides(path: str | None) -> list[str]:
+    """The ``--set`` items ``--data PATH`` stands for (before the user's own, which win)."""
+    if path is None:
+        return []
+    return [f"data.path={path}", f"name={Path(path).name or Path(path).resolve().name}"]
 
 
 def train_with_progress(
