@@ -16,17 +16,16 @@
 # Linux), and stops if the result still has no CUDA. AUTOINT_KEEP_TORCH=1 never installs, upgrades
 # or removes torch: .venv sees the system site-packages, autoint goes in with --no-deps, then its
 # pure dependencies; OpenImageIO (depth EXRs only) is optional everywhere.
-# lpips is installed without its dependencies: it needs torchvision's AlexNet/VGG layer
-# definitions only, which autoint provides, and PyPI's torchvision does not import beside the
-# CPU torch build (with its dependencies, lpips pulls torchvision and a CUDA torch).
+# LPIPS needs neither the lpips package nor torchvision: autoint ships lpips's linear layers and
+# the AlexNet/VGG16 layer definitions.
 # `autoint setup-metrics` caches the LPIPS backbone weights (~10 s, once); where they cannot be
 # fetched it warns and LPIPS stays unavailable (not a failed set-up).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 say() { echo "setup.sh: $*"; }
 die() { echo "setup.sh: error: $*" >&2; exit 1; }
-# setup.cfg's install_requires but torch (scipy and tqdm: lpips imports them)
-PURE_DEPS=(numpy pyyaml rich scikit-image matplotlib imageio imageio-ffmpeg scipy tqdm)
+# setup.cfg's install_requires but torch
+PURE_DEPS=(numpy pyyaml rich scikit-image matplotlib imageio imageio-ffmpeg scipy)
 TORCH_PIN=torch==2.13.0
 CPU_INDEX=https://download.pytorch.org/whl/cpu
 
@@ -133,5 +132,4 @@ TORCH_CUDA=0"
         say "torch $version with CUDA $cuda"
     fi
 fi
-.venv/bin/pip install -q --no-deps lpips==0.1.4
 .venv/bin/autoint setup-metrics

@@ -114,7 +114,6 @@ def test_default_takes_the_pinned_wheel_from_a_local_pip_config(tmp_path):
         LOCAL_PROBE,
         "pip install -q torch==2.13.0",  # no index: pip's configuration has the wheel
         "pip install -q -e .[dev,exr]",
-        "pip install -q --no-deps lpips==0.1.4",
     ]
     assert calls[-1] == "autoint setup-metrics"
 

@@ -118,20 +118,25 @@ def speed_markdown(points: list[SpeedPoint], protocol: str) -> str:
 
 
 def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: str = "") -> Path:
-    """PNG of PSNR against ms/frame (log x), one series per (method, sampler), front as a line."""
+    """PNG of PSNR against ms/frame (log x, plain-number ticks), one series per (method,
+    sampler) in the shared colours of `style`, the Pareto front as a dashed step line."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    from .style import plain_log_ticks, variant_style
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120, layout="constrained")
     series: dict[tuple, list[SpeedPoint]] = {}
     for p in points:
         series.setdefault((p.method, p.sampler), []).append(p)
-    for (method, sampler), pts in series.items():
+    # sampler on before off, whatever order the points came in: the legend reads the same
+    for (method, sampler), pts in sorted(series.items(), key=lambda kv: kv[0][1] is False):
         pts = sorted(pts, key=lambda p: p.sections or 0)
         name = method if sampler is None else f"{method}, sampler {'on' if sampler else 'off'}"
-        ax.plot([p.ms_per_frame for p in pts], [p.psnr for p in pts], "o-", label=name, ms=5)
+        ax.plot([p.ms_per_frame for p in pts], [p.psnr for p in pts], label=name,
+                **variant_style(method, sampler))  # fmt: skip
         for p in pts:
             if p.sections is not None:
                 ax.annotate(f"N={p.sections}", (p.ms_per_frame, p.psnr), fontsize=7,
@@ -142,14 +147,15 @@ def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: 
     ax.scatter([p.ms_per_frame for p in front], [p.psnr for p in front], s=90,
                facecolors="none", edgecolors="k", zorder=3)  # fmt: skip
     ax.set_xscale("log")
+    plain_log_ticks(ax.xaxis)
     ax.set_xlabel("time per frame (ms, log scale)")
     ax.set_ylabel("PSNR (dB)")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     if protocol:
+        fig.get_layout_engine().set(rect=(0, 0.08, 1, 0.92))  # room for the protocol line
         fig.text(0.01, 0.01, protocol, fontsize=6, ha="left", va="bottom", wrap=True)
-        fig.subplots_adjust(bottom=0.18)
     save_figure(fig, path, dpi="figure", bbox_inches=None)
     return Path(path)
 

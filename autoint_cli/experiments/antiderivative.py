@@ -173,7 +173,7 @@ def tables(result: dict) -> list[Table]:
 def plot(result: dict, path) -> None:
     plt = pyplot()
     a = result["arrays"]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
     left.plot(a["x"], a["F"], "k", lw=2, label="ground truth F = sigmoid")
     left.plot(a["x"], a["phi"], "C0--", lw=1.5, label="network output Φ (offset removed)")
     left.set(title="integral network (supervised, Fig. 3)", xlabel="input", ylabel="output")

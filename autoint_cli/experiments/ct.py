@@ -350,7 +350,9 @@ def plot(result: dict, path) -> None:
     a = result["arrays"]
     ks, acts = cfg["subsample"], cfg["activations"]
     cols = len(acts) + 2
-    fig, axes = plt.subplots(2 * len(ks), cols, figsize=(2.3 * cols, 2.3 * 2 * len(ks)))
+    fig, axes = plt.subplots(
+        2 * len(ks), cols, figsize=(2.3 * cols, 2.3 * 2 * len(ks)), layout="constrained"
+    )
     axes = np.atleast_2d(axes)
     sino, ref = a["sinogram"], a["fbp_full"]
     centre = cfg["size"] // 2

@@ -155,7 +155,7 @@ def tables(result: dict) -> list[Table]:
 def plot(result: dict, path) -> None:
     plt = pyplot()
     a = result["arrays"]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
     left.plot(a["x"], a["f"], "k", lw=2, label="f (ground truth)")
     left.plot(a["x"], a["f_hat"], "C1--", lw=1.5, label="∂Φ/∂x (grad network)")
     left.set(title="grad network", xlabel="x")

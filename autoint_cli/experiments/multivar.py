@@ -298,10 +298,12 @@ def tables(result: dict) -> list[Table]:
 
 
 def plot(result: dict, path) -> None:
+    from ..evaluation.style import plain_log_ticks
+
     plt = pyplot()
     imgs = result["arrays"]
     n = 2 * len(imgs) + 1
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4))
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), layout="constrained")
     axes = np.atleast_1d(axes)
     i = 0
     for name, a in imgs.items():
@@ -317,6 +319,8 @@ def plot(result: dict, path) -> None:
         ax.loglog(r["mc_samples"], rel, f"C{k}-", label=f"MC, {name}")
         ax.axhline(r["trained"]["relative"], color=f"C{k}", ls="--", lw=1)
         ax.plot([r["autoint_evaluations_per_box"]], [r["trained"]["relative"]], f"C{k}o")
+    plain_log_ticks(ax.xaxis)
+    plain_log_ticks(ax.yaxis)
     ax.set(xlabel="evaluations per box", ylabel="relative error", title="AutoInt (dots) vs MC")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")

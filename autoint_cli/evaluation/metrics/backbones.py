@@ -1,12 +1,11 @@
 """The AlexNet and VGG16 ``features`` layer stacks that LPIPS runs, defined as torchvision does.
 
-LPIPS (the ``lpips`` package) builds its trunk from ``torchvision.models.alexnet().features`` or
-``torchvision.models.vgg16().features`` and nothing else of torchvision. The torchvision wheels that
-install beside this project's CPU build of torch are CUDA builds that fail to import
-(``operator torchvision::nms does not exist``), so :func:`torchvision_standin` offers the same two
-layer stacks — copied layer for layer from torchvision 0.29.1's ``models/alexnet.py`` and
-``models/vgg.py`` (configuration "D", no batch norm) — without any weights: the ImageNet weights
-are loaded strictly afterwards (see :mod:`autoint_cli.evaluation.metrics.weights`).
+LPIPS uses torchvision's ``alexnet().features`` or ``vgg16().features`` and nothing else of
+torchvision. torchvision itself is not a dependency (its wheels pin one torch build each, and
+resolving it beside a CPU torch pulls a CUDA one), so these are the same two layer stacks, copied
+layer for layer from torchvision 0.29.1's ``models/alexnet.py`` and ``models/vgg.py``
+(configuration "D", no batch norm), without weights: the ImageNet weights are loaded strictly
+afterwards (see :mod:`autoint_cli.evaluation.metrics.weights`).
 
 Example::
 
@@ -15,8 +14,6 @@ Example::
 """
 
 from __future__ import annotations
-
-import types
 
 import torch.nn as nn
 
@@ -58,40 +55,3 @@ def vgg16_features() -> nn.Sequential:
 
 
 FEATURES = {"alex": alexnet_features, "vgg": vgg16_features}
-
-
-class _FeaturesOnly(nn.Module):
-    """What ``lpips.pretrained_networks`` reads from a torchvision model: its ``features``."""
-
-    def __init__(self, features: nn.Sequential):
-        super().__init__()
-        self.features = features
-
-
-def _constructor(net: str):
-    def build(pretrained: bool = False, weights=None, **kwargs) -> _FeaturesOnly:
-        if pretrained or weights is not None or kwargs:
-            raise RuntimeError(
-                "autoint's torchvision stand-in builds untrained layer stacks only; construct "
-                "lpips.LPIPS with pnet_rand=True and load the backbone weights afterwards"
-            )
-        return _FeaturesOnly(FEATURES[net]())
-
-    build.__name__ = {"alex": "alexnet", "vgg": "vgg16"}[net]
-    return build
-
-
-def torchvision_standin() -> types.ModuleType:
-    """A module object named ``torchvision`` whose ``models`` has ``alexnet`` and ``vgg16``.
-
-    Only for importing ``lpips`` where torchvision cannot be imported; see
-    :func:`autoint_cli.evaluation.metrics.lpips_metric.import_lpips`, which puts it in
-    ``sys.modules`` for the duration of that import only.
-    """
-    tv = types.ModuleType("torchvision", "autoint stand-in: AlexNet/VGG16 `features` only")
-    models = types.ModuleType("torchvision.models", "autoint stand-in")
-    models.alexnet = _constructor("alex")
-    models.vgg16 = _constructor("vgg")
-    tv.models = models
-    tv.__autoint_standin__ = True
-    return tv

@@ -1,17 +1,26 @@
-"""LPIPS v0.1 (the ``lpips`` package) with ImageNet backbone weights loaded strictly, offline.
+"""LPIPS v0.1 (Zhang et al. 2018), computed as ``lpips.LPIPS(net=..., version="0.1")`` does.
 
-The model is ``lpips.LPIPS(net=..., pretrained=True, pnet_rand=True)``: lpips's own calibrated
-linear layers (shipped inside the package), an untrained trunk, then the ImageNet trunk weights
-from :func:`autoint_cli.evaluation.metrics.weights.find_backbone` loaded with ``strict=True``.
-Inputs are [0, 1] images, scaled to [-1, 1] by lpips (``normalize=True``).
+Vocabulary:
 
-``lpips`` imports ``torchvision`` for the trunk's layer definitions only. Where torchvision cannot
-be imported (the usual case here: the CPU build of torch has no matching torchvision build),
-:func:`import_lpips` lends lpips autoint's copies of those definitions
-(:mod:`autoint_cli.evaluation.metrics.backbones`) for the duration of the import.
+- **trunk**: torchvision's AlexNet or VGG16 ``features`` layer stack
+  (:mod:`autoint_cli.evaluation.metrics.backbones`) with its ImageNet weights
+  (:func:`autoint_cli.evaluation.metrics.weights.find_backbone`, filled by ``autoint
+  setup-metrics``), loaded strictly;
+- **taps**: the five ReLU outputs LPIPS compares, given as the ``features`` index each slice ends
+  before (AlexNet relu1..relu5, VGG16 relu1_2..relu5_3);
+- **linear layers**: lpips's calibrated 1×1 convolutions ``lin0..lin4`` (``[1, C_k, 1, 1]``, no
+  bias), shipped with autoint in ``lpips_weights/{alex,vgg}.pth`` (copied from lpips 0.1.4, BSD-2,
+  see ``lpips_weights/LPIPS_LICENSE.txt``) and read with ``torch.load(weights_only=True)``.
 
-Where no weights (or no lpips) can be had, :class:`LpipsUnavailable` says why; no number is ever
-computed from a random or partial trunk.
+The distance of two [0, 1] images x, y: scale to [-1, 1], apply lpips's ScalingLayer
+(``(v - shift) / scale``), run the trunk on each, and at every tap k unit-normalise the channels,
+take the squared difference, apply ``lin_k`` and average over pixels; LPIPS is the sum over taps.
+The ``lpips`` package is not needed (it would pull torchvision, whose wheels do not go with every
+torch build).
+
+Where the trunk weights are missing, :class:`LpipsUnavailable` says why; no number is ever
+computed from a random or partial trunk. Images smaller than the trunk's smallest input
+(:data:`MIN_SIZE`) get no LPIPS (``None``) rather than a torch error.
 
 Example::
 
@@ -23,22 +32,42 @@ Example::
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import importlib
-import io
-import re
-import sys
-import warnings
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
 
+from ...fileio import sha256_file
+from .backbones import FEATURES
 from .quality import _pair
 from .weights import NETS, WeightsError, find_backbone, spec
 
 LPIPS_VERSION = "0.1"
+
+# lpips's ScalingLayer: ImageNet mean and std, expressed for inputs on [-1, 1].
+SHIFT = (-0.030, -0.088, -0.188)
+SCALE = (0.458, 0.448, 0.450)
+
+# lpips.pretrained_networks: slice k ends before features[TAPS[net][k]].
+TAPS = {"alex": (2, 5, 8, 10, 12), "vgg": (4, 9, 16, 23, 30)}
+CHANNELS = {"alex": (64, 192, 384, 256, 256), "vgg": (64, 128, 256, 512, 512)}
+
+# Smallest image side the trunk up to its last tap accepts: AlexNet's 11×11/4 convolution and two
+# 3×3/2 max-pools leave 1 pixel at 31 px (0 at 30); VGG16's four 2×2 pools leave 1 at 16 px.
+MIN_SIZE = {"alex": 31, "vgg": 16}
+
+# The shipped linear layers, byte for byte lpips 0.1.4's lpips/weights/v0.1/<net>.pth.
+LINEAR_SHA256 = {
+    "alex": "df73285e35b22355a2df87cdb6b70b343713b667eddbda73e1977e0c860835c0",
+    "vgg": "a78928a0af1e5f0fcb1f3b9e8f8c3a2a5a3de244d830ad5c1feddc79b8432868",
+}
+
+_EPS = 1e-10  # lpips.normalize_tensor's
 
 
 class LpipsUnavailable(RuntimeError):
@@ -52,53 +81,76 @@ class LpipsUnavailable(RuntimeError):
 def lpips_protocol(net: str) -> str:
     """One line naming version, backbone and input scaling, e.g. for a table's protocol."""
     return (
-        f"LPIPS v{LPIPS_VERSION} (lpips package), {spec(net).title} backbone, "
+        f"LPIPS v{LPIPS_VERSION} (lpips's linear layers), {spec(net).title} backbone, "
         "inputs scaled to [-1, 1]"
     )
 
 
-@functools.lru_cache(maxsize=1)
-def import_lpips():
-    """Import ``lpips``; returns ``(module, note)`` where note says whose trunk definitions it uses.
+def skip_note(net: str) -> str:
+    """What a table says when the images were too small for ``net``'s trunk."""
+    return f"LPIPS skipped: images under {MIN_SIZE[net]} px ({spec(net).title} needs more)"
 
-    If ``import torchvision`` works, lpips uses it as usual. Otherwise a stand-in exposing only
-    ``torchvision.models.alexnet`` / ``vgg16`` (layer stacks, no weights) is put in
-    ``sys.modules`` while lpips is imported and removed right after, so nothing else sees it.
+
+def linear_layers_path(net: str) -> Path:
+    """The shipped ``lpips_weights/<net>.pth`` (inside the installed package)."""
+    spec(net)
+    return Path(str(resources.files(__package__) / "lpips_weights" / f"{net}.pth"))
+
+
+def load_linear_layers(net: str) -> list[torch.Tensor]:
+    """The five 1×1 weights ``[1, C_k, 1, 1]`` of ``net``, checked against their pinned hash,
+    keys and shapes (lpips itself loads them with ``strict=False``)."""
+    path = linear_layers_path(net)
+    if not path.is_file():
+        raise LpipsUnavailable(f"{path}: missing (reinstall autoint)")
+    if sha256_file(path) != LINEAR_SHA256[net]:
+        raise LpipsUnavailable(f"{path}: sha256 differs from lpips 0.1.4's (reinstall autoint)")
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    want = {f"lin{k}.model.1.weight": (1, c, 1, 1) for k, c in enumerate(CHANNELS[net])}
+    got = {k: tuple(v.shape) for k, v in saved.items()}
+    if got != want:
+        raise LpipsUnavailable(f"{path}: linear layers {got} (want {want})")
+    return [saved[k].float() for k in want]
+
+
+class LpipsNet(nn.Module):
+    """LPIPS v0.1 as a module: ``forward(x, y)`` → ``[B]`` distances.
+
+    x, y: torch.Tensor  # [B, 3, H, W] in [0, 1], H and W at least MIN_SIZE[net]
+    trunk: ``features`` state_dict of ``net`` (``{"0.weight": ndarray, ...}``), loaded strictly
     """
-    if importlib.util.find_spec("lpips") is None:
-        raise LpipsUnavailable(
-            "the lpips package is not installed (pip install --no-deps lpips==0.1.4)"
-        )
-    try:
-        import torchvision
 
-        reason = None
-        note = f"torchvision {torchvision.__version__} layer definitions"
-    except Exception as e:  # absent, or a build that does not match torch
-        reason = str(e).splitlines()[0] if str(e) else type(e).__name__
-        note = "autoint's copy of torchvision's AlexNet/VGG16 layer definitions"
-    if reason is None:
-        import lpips
+    def __init__(self, net: str, trunk: dict[str, np.ndarray]):
+        super().__init__()
+        spec(net)
+        self.net = net
+        self.features = FEATURES[net]()
+        self.features.load_state_dict({k: torch.from_numpy(v) for k, v in trunk.items()})
+        for k, w in enumerate(load_linear_layers(net)):
+            self.register_buffer(f"lin{k}", w)
+        self.register_buffer("shift", torch.tensor(SHIFT).view(1, 3, 1, 1))
+        self.register_buffer("scale", torch.tensor(SCALE).view(1, 3, 1, 1))
+        self.eval().requires_grad_(False)
 
-        return lpips, note
+    def taps(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The five tap activations of a scaled input, unit-normalised over channels."""
+        out, start = [], 0
+        for end in TAPS[self.net]:
+            for i in range(start, end):
+                x = self.features[i](x)
+            start = end
+            out.append(x / (torch.sqrt(torch.sum(x**2, dim=1, keepdim=True)) + _EPS))
+        return out
 
-    from .backbones import torchvision_standin
-
-    saved = {k: sys.modules[k] for k in list(sys.modules) if k.split(".")[0] == "torchvision"}
-    stand_in = torchvision_standin()
-    for k in saved:
-        del sys.modules[k]
-    sys.modules["torchvision"] = stand_in
-    sys.modules["torchvision.models"] = stand_in.models
-    try:
-        import lpips
-    except Exception as e:
-        raise LpipsUnavailable(f"importing lpips failed ({type(e).__name__}: {e})") from None
-    finally:
-        for k in ("torchvision", "torchvision.models"):
-            sys.modules.pop(k, None)
-        sys.modules.update(saved)
-    return lpips, f"{note} (torchvision not importable: {reason})"
+    def forward(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        # Each image through the trunk on its own, as lpips does (batching them together may
+        # pick other convolution kernels and change the last bits).
+        fx = self.taps((2 * x - 1 - self.shift) / self.scale)
+        fy = self.taps((2 * y - 1 - self.shift) / self.scale)
+        total = 0
+        for k, (a, b) in enumerate(zip(fx, fy, strict=True)):
+            total = total + F.conv2d((a - b) ** 2, getattr(self, f"lin{k}")).mean([2, 3])
+        return total.reshape(-1)
 
 
 @dataclass
@@ -106,25 +158,30 @@ class LpipsModel:
     """A ready LPIPS model and where its parts came from."""
 
     net: str
-    model: object  # lpips.LPIPS, eval mode, on ``device``
+    model: LpipsNet  # eval mode, on ``device``
     device: str
     backbone_source: str  # file the ImageNet trunk weights came from
-    layers_source: str  # whose layer definitions the trunk uses
+    layers_source: str  # where the layer definitions and linear layers came from
 
     @property
     def protocol(self) -> str:
         return lpips_protocol(self.net)
 
-    def __call__(self, pred, gt) -> float:
-        """LPIPS distance of two [0, 1] images.
+    @property
+    def skip_note(self) -> str:
+        """The note for images this model skipped (see :func:`skip_note`)."""
+        return skip_note(self.net)
+
+    def __call__(self, pred, gt) -> float | None:
+        """LPIPS distance of two [0, 1] images; None when they are under ``MIN_SIZE[net]``.
 
         pred, gt: np.ndarray  # [H, W, 3] in [0, 1] (uint8 also accepted), same shape
         """
-        import torch
-
         p, g = _pair(pred, gt)
         if p.ndim != 3 or p.shape[2] != 3:
             raise ValueError(f"LPIPS needs RGB images [H, W, 3], got {p.shape}")
+        if min(p.shape[:2]) < MIN_SIZE[self.net]:
+            return None
 
         def tensor(a):
             return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)[None])).to(
@@ -132,53 +189,23 @@ class LpipsModel:
             )
 
         with torch.no_grad():
-            d = self.model(tensor(p), tensor(g), normalize=True)
-        return float(d.reshape(()).item())
+            return float(self.model(tensor(p), tensor(g)).item())
 
 
 def build_lpips(net: str = "alex", device: str = "cpu", cache: Path | None = None) -> LpipsModel:
-    """Construct LPIPS v0.1 with the ImageNet trunk for ``net`` ("alex" or "vgg") loaded strictly.
+    """LPIPS v0.1 with the ImageNet trunk for ``net`` ("alex" or "vgg") loaded strictly.
 
-    Raises LpipsUnavailable with the reason when lpips or the weights cannot be had.
+    Raises LpipsUnavailable with the reason when the weights cannot be had.
     """
-    import torch
-
     if net not in NETS:
         raise ValueError(f"LPIPS backbone {net!r}: use one of {', '.join(NETS)}")
-    lp, layers_source = import_lpips()
     try:
         state, source = find_backbone(net, cache)
     except WeightsError as e:
         raise LpipsUnavailable(str(e)) from None
-    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
-        warnings.simplefilter("ignore")
-        model = lp.LPIPS(net=net, version=LPIPS_VERSION, pretrained=True, pnet_rand=True)
-    _check_linear_layers(model, lp, net)
-    # lpips's trunk holds torchvision's features[i] as net.slice<k>.<i>: map "i.weight" onto it.
-    trunk_keys = list(model.net.state_dict())
-    mapped = {k: torch.from_numpy(state[k.split(".", 1)[1]]) for k in trunk_keys}
-    unused = set(state) - {k.split(".", 1)[1] for k in trunk_keys}
-    if unused:  # lpips drops nothing of the features it uses: a mismatch means a layout change
-        raise LpipsUnavailable(f"{source}: keys {sorted(unused)} have no place in lpips's trunk")
-    model.net.load_state_dict(mapped, strict=True)
-    model.eval().requires_grad_(False).to(device)
-    return LpipsModel(net, model, str(device), source, layers_source)
-
-
-def _check_linear_layers(model, lp, net: str) -> None:
-    """lpips loads its linear layers with strict=False: make sure every one was in its file."""
-    import torch
-
-    path = Path(lp.__file__).parent / "weights" / f"v{LPIPS_VERSION}" / f"{net}.pth"
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise LpipsUnavailable(f"{path}: unreadable lpips linear layers ({e})") from None
-    # "lin<k>.*" (the same tensors also appear as "lins.<k>.*", which the file does not name)
-    lin = {k: v for k, v in model.state_dict().items() if re.match(r"lin\d+\.", k)}
-    missing = [k for k in lin if k not in saved or not torch.equal(saved[k], lin[k])]
-    if not lin or missing:
-        raise LpipsUnavailable(f"{path}: linear layers {missing or 'none'} not loaded")
+    model = LpipsNet(net, state).to(device)
+    layers = f"autoint's {spec(net).title} layers, lpips {LPIPS_VERSION} linear layers"
+    return LpipsModel(net, model, str(device), source, layers)
 
 
 @functools.lru_cache(maxsize=4)
@@ -188,10 +215,11 @@ def _cached_model(net: str, device: str, cache: str | None) -> LpipsModel:
 
 def lpips_distance(
     pred, gt, net: str = "alex", device: str = "cpu", cache: Path | None = None
-) -> float:
+) -> float | None:
     """LPIPS v0.1 distance of two [0, 1] RGB images (model built once per net/device/cache).
 
     pred, gt: np.ndarray  # [H, W, 3] in [0, 1]
-    Raises LpipsUnavailable("LPIPS unavailable: <reason>") where it cannot be computed.
+    Returns None for images under ``MIN_SIZE[net]``; raises LpipsUnavailable("LPIPS
+    unavailable: <reason>") where it cannot be computed.
     """
     return _cached_model(net, str(device), str(cache) if cache else None)(pred, gt)
