@@ -11,6 +11,7 @@ beside the paper's rows and the PSNR-vs-N plot.
 
     python scripts/fig6.py --steps 1000 --parallel 2 --threads 1
     python scripts/fig6.py --scene builtin --steps 5 --sections 2 4   # plumbing smoke
+    python scripts/fig6.py --replot --out runs/fig6_lego      # redraw the plot only
 
 Writes ``OUT/results.json``, ``OUT/table.md`` and ``OUT/fig6.png`` (OUT: ``runs/fig6_<scene>``).
 """
@@ -198,15 +199,19 @@ def table(rows: dict[str, dict], sections: list[int]) -> list[str]:
 
 
 def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> Path:
-    """PSNR against N (log₂ axis): ours with/without the sampler, the paper's dashed."""
+    """PSNR against N (log₂ axis): ours with/without the sampler solid, the paper's dashed, in
+    the colours and markers of `autoint_cli.evaluation.style` (as ``autoint eval --speed``)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
+    from autoint_cli.evaluation.style import plain_log_ticks, variant_style
+    from autoint_cli.fileio import save_figure
+
     paper = paper_row()
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    for sampler, color in ((False, "tab:blue"), (True, "tab:orange")):
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100, layout="constrained")
+    for sampler in (True, False):
         label = "with sampling network" if sampler else "without sampling network"
         pts = [
             (n, rows[run_name(n, sampler)]["psnr"])
@@ -214,11 +219,13 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
             if run_name(n, sampler) in rows
         ]
         if pts:
-            ax.plot(*zip(*pts, strict=True), "o-", color=color, label=f"{label} (ours)")
+            ax.plot(*zip(*pts, strict=True), label=f"{label} (ours)",
+                    **variant_style("AutoInt", sampler))  # fmt: skip
         key = "with_sampler" if sampler else "without_sampler"
-        ax.plot(paper["sections"], paper[key], "s--", color=color, alpha=0.5, ms=4,
-                label=f"{label} (paper, 800², days of GPU)")  # fmt: skip
+        ax.plot(paper["sections"], paper[key], label=f"{label} (paper, 800², days of GPU)",
+                **variant_style("AutoInt", sampler, paper=True))  # fmt: skip
     ax.set_xscale("log", base=2)
+    plain_log_ticks(ax.xaxis)
     ticks = sorted(set(sections) | set(paper["sections"]))
     ax.set_xticks(ticks, [str(n) for n in ticks])
     ax.set_xlabel("sections N")
@@ -226,12 +233,17 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
     ax.set_title(textwrap.fill(title, 80), fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path, dpi="figure", bbox_inches=None)
     return path
+
+
+def replot(out: Path) -> Path:
+    """``OUT/fig6.png`` again from ``OUT/results.json`` and the setting in ``OUT/table.md``
+    (no training, no rendering)."""
+    rows = json.loads((out / "results.json").read_text())
+    setting = (out / "table.md").read_text().splitlines()[0].removeprefix("Figure 6 (CPU): ")
+    sections = sorted({r["N"] for r in rows.values()})
+    return plot(rows, sections, out / "fig6.png", f"Figure 6 at CPU scale: {setting}")
 
 
 def main(argv=None) -> int:
@@ -248,6 +260,9 @@ def main(argv=None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--dry-run", action="store_true", help="print the training commands only")
     p.add_argument("--eval-only", action="store_true", help="skip training, evaluate the runs")
+    p.add_argument(
+        "--replot", action="store_true", help="only redraw OUT/fig6.png from OUT/results.json"
+    )
     p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
     args = p.parse_args(argv)
     if args.worker:
@@ -257,6 +272,11 @@ def main(argv=None) -> int:
         p.error("--steps and --sections must be ≥ 1")
     args.config = args.config or REPO / "configs" / "blender" / "cpu.yaml"
     args.out = (args.out or Path("runs") / f"fig6_{args.scene}").resolve()
+    if args.replot:
+        if not (args.out / "results.json").is_file():
+            sys.exit(f"{args.out / 'results.json'}: not found (run without --replot first)")
+        print(f"wrote {replot(args.out)}")
+        return 0
     runs = plan(args.sections)
     if args.dry_run:
         for n, sampler in runs.values():
