@@ -25,14 +25,24 @@ import torch
 from .device import keep_freed_memory, pick_device
 from .errors import UserError
 from .evaluation import SpeedPoint, ViewMetrics
-from .evaluation.evaluate import run_key, speed_point, view_metrics
-from .evaluation.views import RenderResult, render_split, rendered
+from .evaluation.evaluate import run_key, score_view, speed_point
+from .evaluation.outputs import save_view_images
+from .evaluation.views import (
+    RenderResult,
+    has_float_colours,
+    render_split,
+    rendered,
+    view_name,
+    view_truth,
+)
+from .progress import Progress
 from .rays import SceneRaySource
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
 from .training import distributed
 from .training.config import RunConfig
-from .training.logs import TrainLog
+from .training.logs import TrainLog, check_logger
+from .training.run import _requested as requested_config  # the config `training_run` resolves
 from .training.run import load_run, note, scene_source, training_run
 from .training.trainer import StepLog, Trainer, build_model
 
@@ -134,8 +144,9 @@ class Run:
         on_val: Callable[[dict], None] | None = None,
     ) -> Trainer:
         """Train (or resume) the folder under `training_run`'s lock and rules, logging to
-        ``log.csv`` (+ TensorBoard) and ``loss.png``; ``config`` None: the saved config (else
-        the built-in defaults). ``on_start(trainer, resuming)`` runs before the first step.
+        ``log.csv`` and ``loss.png`` (+ TensorBoard or W&B, ``train.logger``); ``config``
+        None: the saved config (else the built-in defaults). ``on_start(trainer, resuming)``
+        runs before the first step.
         A folder of None becomes ``runs/<name>``. SIGINT/SIGTERM: `Interrupted` after a
         checkpoint."""
         if not distributed.is_main():  # under torchrun: rank 0 alone opens (locks) the folder
@@ -148,14 +159,20 @@ class Run:
             return trainer
         opened = None
         try:
+            # before the folder is touched: a logger asked for but not installed, a bad
+            # device, a bad dataset (`training_run` checks the rest before writing)
+            wanted = requested_config(config, list(overrides), self.folder)
+            check_logger(wanted.train.logger)
+            pick_device(wanted.device)
+            source = scene_source(wanted)
             with training_run(config, list(overrides), self.folder, restart) as opened:
                 distributed.broadcast(opened)
                 cfg, folder, res = opened
                 self.folder = folder
-                trainer = self._trainer(cfg)
+                trainer = self._trainer(cfg, source)
                 for text in trainer.notes:
                     note(text)
-                train_log = TrainLog(folder, trainer.step)
+                train_log = TrainLog(folder, trainer.step, cfg.train.logger, cfg)
 
                 def logged(log: StepLog) -> None:
                     train_log.step(log, trainer.train_seconds)
@@ -163,7 +180,7 @@ class Run:
                         on_log(log)
 
                 def validated(record: dict) -> None:
-                    train_log.validation(record)
+                    train_log.validation(record, trainer.val_images)
                     if on_val:
                         on_val(record)
 
@@ -180,14 +197,14 @@ class Run:
         self._loaded, self._model, self._source = None, None, source  # reload the new weights
         return trainer
 
-    def _trainer(self, cfg: RunConfig) -> Trainer:
+    def _trainer(self, cfg: RunConfig, source: SceneRaySource | None = None) -> Trainer:
         """A `Trainer` for ``cfg`` in this folder, on its device with its thread/memory policy."""
         device = pick_device(cfg.device)
         if cfg.train.threads:
             torch.set_num_threads(cfg.train.threads)
         if device.type == "cpu":
             keep_freed_memory()  # reuse activation buffers instead of page-faulting them
-        return Trainer(cfg, self.folder, scene_source(cfg), device)
+        return Trainer(cfg, self.folder, source or scene_source(cfg), device)
 
     # -- render -------------------------------------------------------------------------------
     def render_folder(self, split: str, sections: int | None = None, sampler: bool = True) -> Path:
@@ -214,20 +231,31 @@ class Run:
         out: str | Path | None = None,
         reuse: bool = False,
         write: bool = True,
+        save_float: bool = True,
+        on_view: Callable[[int, np.ndarray], None] | None = None,
+        progress: Progress | None = None,
     ) -> RenderResult:
         """Render every ``every``-th view of ``split`` at ``sections`` (None: as trained) into
-        `render_folder` (or ``out``). ``reuse``: take an earlier render of the same checkpoint
-        and views from its folder instead (its float colours, so metrics do not change)."""
+        `render_folder` (or ``out``); ``save_float``: with the float colours (``rgb_XXX.npy``,
+        what a later evaluation can reuse). ``reuse``: take an earlier render of the same
+        checkpoint and views from its folder instead, only where it saved its float colours
+        (so the metrics are exactly those of a fresh render). ``on_view``, ``progress``: as
+        `render_split` (not called for a reused render)."""
         folder = Path(out) if out else self.render_folder(split, sections, sampler)
-        if reuse and out is None and (old := self._reusable(folder, split, every, limit)):
+        if reuse and out is None and (old := self.reusable(split, sections, sampler, every, limit)):
             return old
         options = self.options(sections, sampler)
         return render_split(
             self.model, self.cfg, self.source, split, folder, self.device, every, options,
-            limit, write, self.step,
+            limit, write, self.step, save_float, on_view, progress,
         )  # fmt: skip
 
-    def _reusable(self, folder: Path, split: str, every: int, limit) -> RenderResult | None:
+    def reusable(
+        self, split: str, sections=None, sampler: bool = True, every: int = 1, limit=None
+    ) -> RenderResult | None:
+        """The earlier render in `render_folder` of this checkpoint and these views, with its
+        float colours; None where there is none."""
+        folder = self.render_folder(split, sections, sampler)
         stats_file = folder / "stats.json"
         if split == "path" or not stats_file.is_file():
             return None
@@ -238,8 +266,10 @@ class Run:
             every,
             len(views),
         )
-        if not same or not all((folder / f"rgb_{i:03d}.npy").is_file() for i in views):
-            return None  # another checkpoint or views, or a render from before float colours
+        # renders from before "float_colours" was recorded always wrote them
+        floats = stats.get("float_colours", True) and has_float_colours(folder, views)
+        if not same or not floats:
+            return None  # another checkpoint or views, or a render without float colours
         return rendered(self.source, folder, split, views, stats)
 
     # -- evaluate -----------------------------------------------------------------------------
@@ -268,16 +298,50 @@ class Run:
         every: int = 1,
         lpips_model=None,
         reuse: bool = True,
+        save_float: bool = False,
+        images: Path | None = None,
+        progress: Progress | None = None,
     ) -> list[Evaluation]:
-        """Render (or reuse) and score every one of `settings`."""
+        """Render (or reuse, `render`) and score every one of `settings`, one view at a
+        time as it is rendered. ``save_float``: keep the float colours in the render folder
+        (a later evaluation reuses them); ``images``: write each view's ground truth,
+        prediction, error heat map and strip (`outputs.save_view_images`) into
+        ``images/<render folder name>/``; ``progress`` advances by one per view scored."""
         trained, has_sampler = self.sections, self.spec.has_sampler(self.cfg)
         label = self.method + ("" if trained is None else f" (trained N={trained})")
         out = []
         for n, sampler in self.settings(sections, speed):
-            res = self.render(split, n, sampler, every, reuse=reuse)
+            folder = (
+                None
+                if images is None
+                else Path(images) / self.render_folder(split, n, sampler).name
+            )
+            scored: list[ViewMetrics] = []
+
+            def score(view: int, pred: np.ndarray, gt=None, n=n, folder=folder, scored=scored):
+                gt = view_truth(self.source, split, view) if gt is None else gt
+                name = view_name(self.source, split, view)
+                scored.append(
+                    score_view(self.scene_name, self.method, n, name, pred, gt, lpips_model)
+                )
+                if folder is not None:
+                    save_view_images(folder, name, pred, gt)
+                if progress is not None:
+                    progress.advance(info=f"{name}: {scored[-1].psnr:.2f} dB")
+
+            old = self.reusable(split, n, sampler, every) if reuse else None
+            if old is None:
+                res = self.render(split, n, sampler, every, save_float=save_float, on_view=score)
+                if distributed.active():  # each rank scored its views; rank order = view order
+                    parts = distributed.gather(scored)
+                    scored[:] = [] if parts is None else [v for part in parts for v in part]
+            elif distributed.is_main():
+                res = old
+                for view, pred, gt in zip(old.views, old.rgb, old.gt, strict=True):
+                    score(view, pred, gt)
             if not distributed.is_main():
-                continue  # rank 0 holds every view and scores them
-            views = view_metrics(self.scene_name, self.method, res, n, lpips_model)
+                continue  # rank 0 holds every view's scores
+            views = scored
             flops = flops_per_ray(self.model, self.options(n, sampler), res.stats["evals_per_ray"])
             mean_psnr = float(np.mean([v.psnr for v in views]))
             point = speed_point(label, n, None if n is None else sampler, flops, res, mean_psnr)

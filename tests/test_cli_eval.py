@@ -38,7 +38,7 @@ def test_eval_tables_and_files(trained, tmp_path, capsys):
     assert "AutoInt N=4" in table and "NeRF (paper)" in table and "Protocol:" in table
     assert "\\begin{tabular}" in (out / "tables.tex").read_text()
     rows = list(csv.DictReader((out / "views.csv").open()))
-    assert {r["view"] for r in rows} == {"0", "1"}
+    assert [r["view"] for r in rows] == ["r_0", "r_1"]  # named by the test images
     assert abs(sum(v.psnr for v in views) / 2 - scenes[0].psnr) < 1e-9
 
 
@@ -78,9 +78,9 @@ def test_eval_speed_sweep(trained, tmp_path):
 
 
 def test_eval_reuses_renders_of_the_same_checkpoint(trained, tmp_path):
-    assert main(["render", str(trained), "--split", "test"]) == 0
+    assert main(["render", str(trained), "--split", "test", "--save-float"]) == 0
     stats = json.loads((trained / "renders" / "test" / "stats.json").read_text())
-    assert stats["step"] == 5
+    assert stats["step"] == 5 and stats["float_colours"] is True
     first = tmp_path / "a"
     assert main(["eval", str(trained), "--lpips", "none", "--out", str(first)]) == 0
     again = tmp_path / "b"
@@ -89,7 +89,7 @@ def test_eval_reuses_renders_of_the_same_checkpoint(trained, tmp_path):
         read_metrics_json(first / "metrics.json")[1],
         read_metrics_json(again / "metrics.json")[1],
     )
-    assert abs(a[0].psnr - b[0].psnr) < 0.05  # second from 8-bit PNGs of the same renders
+    assert a[0].psnr == b[0].psnr  # both from the render's float colours
 
 
 def test_eval_keeps_runs_of_the_same_method_apart(trained, written, tmp_path):

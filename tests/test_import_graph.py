@@ -3,7 +3,8 @@ higher one (function-level imports count too: a lazy import still couples the tw
 
 Layers, low → high (peers in one layer may import each other, without a cycle)::
 
-    base utilities (errors, fileio, paths, config, stamps, device, presets, jobs, threads)
+    base utilities (errors, fileio, paths, config, stamps, device, presets, jobs, threads,
+    progress)
     < engine < data < rays < render < {training, evaluation, experiments}
     < runs < reproduce < download < cli
 
@@ -22,7 +23,7 @@ import autoint_cli
 ROOT = Path(autoint_cli.__file__).parent
 LAYERS = [
     {"errors", "fileio", "paths", "config", "stamps", "device", "presets", "jobs", "threads"}
-    | {"__init__"},
+    | {"progress", "__init__"},
     {"engine"},
     {"data"},
     {"rays"},

@@ -58,7 +58,7 @@ def test_a_registered_third_model_trains_renders_and_evaluates(constant_model, w
     run = tmp_path / "constant"
     extra = ["model=constant", "train.steps=100", "train.lr=0.05", "train.lr_decay_gamma=1"]
     assert main(["train", "--run-dir", str(run), *cli_overrides(written, *extra)]) == 0
-    assert main(["render", str(run)]) == 0
+    assert main(["render", str(run), "--save-float"]) == 0
     assert main(["eval", str(run), "--lpips", "none"]) == 0
     r = open_run(run)
     assert isinstance(r.model, Model) and r.sections is None and r.method == "Constant"
@@ -83,7 +83,7 @@ def trained(written, tmp_path_factory):
 
 def test_eval_after_render_equals_eval_without_reuse(trained, tmp_path):
     # `render --sections <trained N>` writes the folder eval reads, with the checkpoint's step
-    assert main(["render", str(trained), "--sections", "4"]) == 0
+    assert main(["render", str(trained), "--sections", "4", "--save-float"]) == 0
     folder = trained / "renders" / "test"
     stats = json.loads((folder / "stats.json").read_text())
     assert stats["step"] == 5 and stats["n_sections"] == 4 and stats["sampler"]
@@ -97,7 +97,7 @@ def test_eval_after_render_equals_eval_without_reuse(trained, tmp_path):
         read_metrics_json(reused / "metrics.json")[0],
         read_metrics_json(fresh / "metrics.json")[0],
     )
-    assert [v.view for v in a] == [v.view for v in b] == ["0", "1"]
+    assert [v.view for v in a] == [v.view for v in b] == ["r_0", "r_1"]
     for x, y in zip(a, b, strict=True):
         assert abs(x.psnr - y.psnr) < 1e-6 and abs(x.ssim - y.ssim) < 1e-9
 

@@ -24,7 +24,9 @@ from ..evaluation import (
 )
 from ..evaluation.consistency import run_consistency
 from ..evaluation.evaluate import make_lpips, protocol_for, variants
+from ..evaluation.views import split_views
 from ..fileio import write_json, write_text
+from ..progress import Progress
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
 from ..training import distributed
@@ -42,14 +44,22 @@ def _ints(text: str) -> list[int]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("eval", help="metric tables (PSNR/SSIM/LPIPS) and speed against error")
+    p = sub.add_parser(
+        "eval",
+        help="metric tables (PSNR/SSIM/LPIPS) and speed against error",
+        description="Render and score one or more trained runs: per-view and per-scene "
+        "PSNR/SSIM/LPIPS in the paper's table layout (metrics.json, CSV, Markdown, LaTeX); "
+        "with --speed, render time against error over N (Figure 6).",
+    )
     p.add_argument("runs", nargs="+", help="run folders (made by autoint train)")
     p.add_argument(
         "--sections",
         help="N to evaluate, e.g. 8,16,32 (default: each run's N; with --speed: "
         f"{','.join(map(str, SPEED_SECTIONS))})",
     )
-    p.add_argument("--split", default="test", choices=("test", "val", "train"))
+    p.add_argument(
+        "--split", default="test", choices=("test", "val", "train"), help="views to score"
+    )
     p.add_argument("--every", type=int, default=1, help="evaluate every k-th view")
     p.add_argument(
         "--lpips",
@@ -57,7 +67,7 @@ def register(sub) -> None:
         choices=("alex", "vgg", "none"),
         help="LPIPS backbone (AlexNet as nerfstudio, VGG as NeRF)",
     )
-    p.add_argument("--compare", choices=("paper",), help="add the published rows")
+    p.add_argument("--compare", choices=("paper",), help="add the published rows (default: none)")
     p.add_argument(
         "--speed",
         action="store_true",
@@ -69,12 +79,24 @@ def register(sub) -> None:
         help="always render anew (reused renders give the same metrics: their float colours)",
     )
     p.add_argument(
+        "--save-images",
+        action="store_true",
+        help="per view: ground truth, prediction, error heat map and gt|pred|error strip "
+        "(PNG, OUT/images/<run>/<setting>/)",
+    )
+    p.add_argument(
+        "--save-float",
+        action="store_true",
+        help="keep the float colours (rgb_XXX.npy, 7.7 MB per 800x800 view) in the render "
+        "folder, so that a later eval reuses the render instead of rendering again",
+    )
+    p.add_argument(
         "--consistency",
         action="store_true",
         help="AutoInt: negative-section fraction and grad-mode vs integral PSNR (consistency.json)",
     )
     p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
-    p.add_argument("--device", help="auto, cpu, cuda, mps")
+    p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps (default: auto)")
     p.set_defaults(func=run)
 
 
@@ -96,40 +118,50 @@ def eval_run(args) -> int:
     )
     lpips_model, lpips_text = make_lpips(args.lpips, device)
     views, points, protocol, reports = [], [], None, {}
-    for folder, variant in zip(args.runs, variants(args.runs), strict=True):
-        r = open_run(folder, device, variant)
-        if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
-            reports[folder] = report
-            console.print(
-                f"{folder}: N={r.sections}: {100 * report['negative_fraction']:.1f} % sections "
-                f"with ΔΦσ < 0, grad-mode vs integral render {report['grad_integral_psnr']:.2f} dB"
+    opened = [open_run(f, device, v) for f, v in zip(args.runs, variants(args.runs), strict=True)]
+    # views × settings; under torchrun this rank's share (each rank scores what it renders)
+    total = sum(
+        len(r.settings(sections, args.speed))
+        * len(distributed.shard(split_views(r.source, args.split, args.every)))
+        for r in opened
+    )
+    with Progress("eval", total, "views", console, enabled=distributed.is_main()) as bar:
+        for folder, r in zip(args.runs, opened, strict=True):
+            if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
+                reports[folder] = report
+                bar.print(
+                    f"{folder}: N={r.sections}: {100 * report['negative_fraction']:.1f} % "
+                    "sections with ΔΦσ < 0, grad-mode vs integral render "
+                    f"{report['grad_integral_psnr']:.2f} dB"
+                )
+            images = out / "images" / r.folder.resolve().name if args.save_images else None
+            for e in r.evaluate(
+                args.split, sections, args.speed, args.every, lpips_model, not args.no_reuse,
+                args.save_float, images, bar,
+            ):  # fmt: skip
+                # Tables: each run as trained (its N, its sampler); a single run's other N too.
+                if e.as_trained or (len(args.runs) == 1 and e.n_sections != r.sections):
+                    views += e.views
+                points.append(e.speed)
+                setting = (
+                    r.spec.label
+                    if e.n_sections is None
+                    else f"N={e.n_sections} sampler {'on' if e.sampler else 'off'}"
+                )
+                bar.print(
+                    f"{folder}: {setting}: PSNR "
+                    f"{e.speed.psnr:.2f} dB, {e.speed.ms_per_frame:.1f} ms/frame, "
+                    f"{e.speed.evals_per_ray:g} evaluations/ray"
+                )
+            if not distributed.is_main():
+                continue  # ranks > 0 only render their share of the views
+            protocol = protocol or protocol_for(
+                r.source.scene, args.split, len(e.result.views), lpips_text
             )
-        for e in r.evaluate(
-            args.split, sections, args.speed, args.every, lpips_model, not args.no_reuse
-        ):
-            # Tables: each run as trained (its N, its sampler); a single run's other N too.
-            if e.as_trained or (len(args.runs) == 1 and e.n_sections != r.sections):
-                views += e.views
-            points.append(e.speed)
-            setting = (
-                r.spec.label
-                if e.n_sections is None
-                else f"N={e.n_sections} sampler {'on' if e.sampler else 'off'}"
-            )
-            console.print(
-                f"{folder}: {setting}: PSNR "
-                f"{e.speed.psnr:.2f} dB, {e.speed.ms_per_frame:.1f} ms/frame, "
-                f"{e.speed.evals_per_ray:g} evaluations/ray"
-            )
-        if not distributed.is_main():
-            continue  # ranks > 0 only render their share of the views
-        protocol = protocol or protocol_for(
-            r.source.scene, args.split, len(e.result.views), lpips_text
-        )
     if not distributed.is_main():
         return 0
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
-    scenes = aggregate(views, lpips_text if lpips_model is None else "")
+    scenes = aggregate(views, lpips_text if lpips_model is None else lpips_model.skip_note)
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
     tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
     write_metrics_json(
@@ -149,6 +181,7 @@ def eval_run(args) -> int:
     console.print(
         f"wrote {out}/tables.md, tables.tex, metrics.json, views.csv, scenes.csv"
         + (", speed.csv, speed.md, speed.png" if args.speed else "")
+        + (f"; per-view images in {out}/images/" if args.save_images else "")
     )
     return 0
 

@@ -7,13 +7,21 @@ from pathlib import Path
 from rich.console import Console
 
 from ..errors import UserError
-from ..evaluation.views import SPLITS
+from ..evaluation.views import SPLITS, split_views
+from ..progress import Progress
 from ..runs import open_run
 from ..training import distributed
 
 
 def register(sub) -> None:
-    p = sub.add_parser("render", help="render a trained run (PNG, depth EXR/PNG, MP4)")
+    p = sub.add_parser(
+        "render",
+        help="render a trained run (PNG, depth EXR/PNG, MP4)",
+        description="Render a trained run's views with its integral networks: PNG colours, "
+        "depth EXR (with OpenImageIO) and PNG, stats.json; the path split and a camera path "
+        "also an MP4. A camera path is a nerfstudio camera-path JSON (exported from its "
+        "viewer) in the run's scene coordinates.",
+    )
     p.add_argument("run", help="run folder (made by autoint train)")
     p.add_argument("--split", default="test", choices=SPLITS, help="views to render")
     p.add_argument(
@@ -23,9 +31,15 @@ def register(sub) -> None:
         "else uniform posts)",
     )
     p.add_argument("--every", type=int, default=1, help="render every k-th view")
-    p.add_argument("--limit", type=int, help="render at most this many views")
+    p.add_argument("--limit", type=int, help="render at most this many views (default: all)")
     p.add_argument(
         "--out", help="output folder (default: RUN/renders/<split>, <split>-N<k> for another N)"
+    )
+    p.add_argument(
+        "--save-float",
+        action="store_true",
+        help="also write the float colours (rgb_XXX.npy, 7.7 MB per 800x800 view): a later "
+        "eval reuses them instead of rendering again",
     )
     p.add_argument("--device", help="auto, cpu, cuda, mps (default: the run's)")
     p.set_defaults(func=run)
@@ -58,7 +72,15 @@ def render_run(args) -> int:
     check_range("--limit", args.limit, 1)
     check_out(args.out)
     run_ = open_run(args.run, args.device)
-    res = run_.render(args.split, args.sections, every=args.every, limit=args.limit, out=args.out)
+    views = split_views(run_.source, args.split, args.every, args.limit)
+    label = f"render {args.split}"
+    with Progress(
+        label, len(distributed.shard(views)), "views", console, distributed.is_main()
+    ) as bar:
+        res = run_.render(
+            args.split, args.sections, every=args.every, limit=args.limit, out=args.out,
+            save_float=args.save_float, progress=bar,
+        )  # fmt: skip
     if not distributed.is_main():
         return 0
     s = res.stats

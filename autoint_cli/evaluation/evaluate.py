@@ -46,18 +46,24 @@ def variants(folders: list[str]) -> list[str]:
     ]
 
 
+def score_view(
+    scene: str, method: str, n_sections: int | None, name: str, pred, gt, lpips_model
+) -> ViewMetrics:
+    """PSNR, SSIM and (when ``lpips_model``) LPIPS of one view: pred, gt [H, W, 3] float32."""
+    lp = None if lpips_model is None else lpips_model(pred, gt)  # None: images too small
+    pred = np.clip(pred, 0, 1)
+    return ViewMetrics(scene, method, n_sections, name, psnr(pred, gt), ssim(pred, gt), lp)
+
+
 def view_metrics(
     scene: str, method: str, res: RenderResult, n_sections: int | None, lpips_model
 ) -> list[ViewMetrics]:
-    """PSNR, SSIM and (when available) LPIPS of every rendered view against its ground truth."""
-    out = []
-    for view, pred, gt in zip(res.views, res.rgb, res.gt, strict=True):
-        lp = None if lpips_model is None else float(lpips_model(pred, gt))
-        pred = np.clip(pred, 0, 1)
-        out.append(
-            ViewMetrics(scene, method, n_sections, str(view), psnr(pred, gt), ssim(pred, gt), lp)
-        )
-    return out
+    """`score_view` of every view of a render with its float colours, named by image."""
+    names = res.names or [str(v) for v in res.views]
+    return [
+        score_view(scene, method, n_sections, name, pred, gt, lpips_model)
+        for name, pred, gt in zip(names, res.rgb, res.gt, strict=True)
+    ]
 
 
 def make_lpips(net: str, device: torch.device):

@@ -2,8 +2,10 @@
 
 A :class:`ViewMetrics` is one test view of one scene rendered by one method; :func:`aggregate`
 averages them into one :class:`SceneMetrics` per (method, sections, scene), as the paper does
-(PSNR, SSIM and LPIPS each averaged over the views). PSNR ∞ (identical images) stays ∞ in the mean
-and is written as ``inf`` in both formats.
+(PSNR, SSIM and LPIPS each averaged over the views), with the standard deviation over the views
+beside each mean (``psnr_std``…: the population std, ddof 0; 0 for one view). PSNR ∞
+(identical images) stays ∞ in the mean, its std is then missing, and ∞ is written as ``inf``
+in both formats.
 
 Example::
 
@@ -56,6 +58,13 @@ class SceneMetrics:
     ssim: float
     lpips: float | None  # None when any view lacked LPIPS
     lpips_note: str = ""  # "LPIPS unavailable: <reason>" when lpips is None
+    psnr_std: float | None = None  # std over the views (None: not known, or a mean of ∞)
+    ssim_std: float | None = None
+    lpips_std: float | None = None
+
+    def std(self, metric: str) -> float | None:
+        """The std over views of ``metric`` ("psnr", "ssim" or "lpips")."""
+        return getattr(self, f"{metric}_std")
 
     @property
     def label(self) -> str:
@@ -84,6 +93,9 @@ def aggregate(views: Iterable[ViewMetrics], lpips_note: str = "") -> list[SceneM
                 ssim=_mean([v.ssim for v in vs]),
                 lpips=_mean(lp) if has_lp else None,
                 lpips_note="" if has_lp else (lpips_note or "LPIPS unavailable"),
+                psnr_std=_std([v.psnr for v in vs]),
+                ssim_std=_std([v.ssim for v in vs]),
+                lpips_std=_std(lp) if has_lp else None,
             )
         )
     return out
@@ -91,6 +103,14 @@ def aggregate(views: Iterable[ViewMetrics], lpips_note: str = "") -> list[SceneM
 
 def _mean(xs: Sequence[float]) -> float:
     return math.inf if any(math.isinf(x) for x in xs) else math.fsum(xs) / len(xs)
+
+
+def _std(xs: Sequence[float]) -> float | None:
+    """Population std (ddof 0); None where a value is infinite."""
+    if not xs or any(math.isinf(x) for x in xs):
+        return None
+    mean = math.fsum(xs) / len(xs)
+    return math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / len(xs))
 
 
 # --------------------------------------------------------------------------- files
@@ -139,7 +159,7 @@ def _record(cls, d: dict):
     kw = {}
     for f in fields(cls):
         x = d.get(f.name)
-        if f.name in ("psnr", "ssim", "lpips"):
+        if f.name in ("psnr", "ssim", "lpips") or f.name.endswith("_std"):
             x = _decode_float(x)
         elif f.name in ("sections", "views"):
             x = None if x in (None, "") else int(x)

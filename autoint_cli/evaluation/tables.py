@@ -2,9 +2,11 @@
 
 Scenes are columns (the paper's order where it knows them), one row per method/N, a block each
 for PSNR ↑, SSIM ↑ and LPIPS ↓, and a mean column (over the columns shown; "—" where a row lacks a
-scene). With ``compare_paper=True`` each of the user's rows whose label matches a published row
-("AutoInt N=8", "NeRF", ...) is followed by the published row and the difference (ours − paper),
-and the other published rows follow. Every rendering ends with its protocol.
+scene). A cell of the user's rows reads "mean ± std" over that scene's views (the std where the
+records know it); the mean column is the plain mean of the scene means. With
+``compare_paper=True`` each of the user's rows whose label matches a published row ("AutoInt
+N=8", "NeRF", ...) is followed by the published row and the difference (ours − paper), and the
+other published rows follow. Every rendering ends with its protocol.
 
 Example::
 
@@ -93,6 +95,7 @@ class Row:
     label: str
     values: dict[str, float | None]  # scene key -> value
     kind: str = "ours"  # "ours", "paper" or "diff"
+    stds: dict[str, float | None] = field(default_factory=dict)  # scene key -> std over views
 
 
 @dataclass
@@ -113,6 +116,15 @@ class MetricTable:
     def cells(self, row: Row) -> list[float | None]:
         """The row's values in column order, then its mean (for a diff row: the means' diff)."""
         return [row.values.get(k) for k in self.keys] + [row.values.get("__mean__")]
+
+    def texts(self, row: Row, latex: bool = False) -> list[str]:
+        """`cells` formatted, each scene's "± std" after its value where it is known."""
+        stds = [row.stds.get(k) for k in self.keys] + [None]
+        return [
+            format_cell(v, self.metric, row.kind == "diff", latex)
+            + ("" if sd is None or v is None else _pm(sd, self.metric, latex))
+            for v, sd in zip(self.cells(row), stds, strict=True)
+        ]
 
 
 def scene_tables(
@@ -145,13 +157,14 @@ def scene_tables(
             }
         used = set()
         for label in labels:
-            vals = {}
+            vals, stds = {}, {}
             for s in scenes:
                 if s.label == label:
                     vals[scene_key(s.scene)] = getattr(s, metric)
+                    stds[scene_key(s.scene)] = s.std(metric)
                     if metric == "lpips" and s.lpips is None and s.lpips_note:
                         notes.append(s.lpips_note)
-            rows.append(Row(label, vals))
+            rows.append(Row(label, vals, stds=stds))
             match = next((p for p in published if p.lower() == label.lower()), None)
             if match:
                 used.add(match)
@@ -206,6 +219,11 @@ def format_cell(value: float | None, metric: str, diff: bool = False, latex: boo
     return f"${text}$" if latex and diff else text
 
 
+def _pm(std: float, metric: str, latex: bool) -> str:
+    text = f"{std:.{DIGITS[metric]}f}"
+    return f" $\\pm$ {text}" if latex else f" ± {text}"
+
+
 def _paper_lines(tables: list[MetricTable]) -> list[str]:
     if not tables or not any(r.kind == "paper" for t in tables for r in t.rows):
         return []
@@ -229,8 +247,7 @@ def to_markdown(tables: list[MetricTable], protocol: EvalProtocol) -> str:
         out.append("| " + " | ".join([HEADERS[t.metric], *t.scenes, "mean"]) + " |")
         out.append("|" + "---|" * (len(t.scenes) + 2))
         for r in t.rows:
-            cells = [format_cell(v, t.metric, r.kind == "diff") for v in t.cells(r)]
-            out.append("| " + " | ".join([r.label, *cells]) + " |")
+            out.append("| " + " | ".join([r.label, *t.texts(r)]) + " |")
         out.append("")
     out += [*_notes(tables), *protocol.lines(), *_paper_lines(tables)]
     return "\n".join(out).rstrip() + "\n"
@@ -276,8 +293,7 @@ def to_latex(tables: list[MetricTable], protocol: EvalProtocol) -> str:
         out[-1] += r" \\"
         out.append(r"\midrule")
         for r in t.rows:
-            cells = [format_cell(v, t.metric, r.kind == "diff", latex=True) for v in t.cells(r)]
-            out.append(" & ".join([latex_escape(r.label), *cells]) + r" \\")
+            out.append(" & ".join([latex_escape(r.label), *t.texts(r, latex=True)]) + r" \\")
     out.append(r"\bottomrule")
     out.append(r"\end{tabular}")
     caption = " ".join([*_notes(tables), *protocol.lines(), *_paper_lines(tables)])
@@ -302,9 +318,8 @@ def to_rich(tables: list[MetricTable], protocol: EvalProtocol) -> list:
         for name in [*t.scenes, "mean"]:
             rt.add_column(name, justify="right")
         for r in t.rows:
-            cells = [format_cell(v, t.metric, r.kind == "diff") for v in t.cells(r)]
             style = {"paper": "dim", "diff": "italic"}.get(r.kind)
-            rt.add_row(r.label, *cells, style=style)
+            rt.add_row(r.label, *t.texts(r), style=style)
         out.append(rt)
     return out
 

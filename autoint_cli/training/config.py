@@ -79,6 +79,8 @@ class TrainConfig:
     fused_kernels: bool = False  # torch.compile-fused jet kernels (seconds to compile once)
     threads: int = 0  # CPU threads for torch (0: torch's default; 1 is fastest on a busy CPU)
     log_every: int = 25  # steps between progress updates and log.csv rows
+    # log.csv and loss.png always; tensorboard / wandb: also to that (when installed)
+    logger: Literal["csv", "tensorboard", "wandb"] = "csv"
     val_every: int = 500  # steps between validation renders (integral mode); 0: never
     ckpt_every: int = 500  # steps between checkpoints (and one at the end)
     keep_checkpoints: int = 3  # newest checkpoints kept

@@ -25,13 +25,12 @@ from ..render.registry import model_spec
 from ..stamps import stamps
 from . import distributed
 from .checkpoint import (
-    check_fits,
     latest_checkpoint,
     load_latest,
     load_weights,
     non_finite,
-    require_finite,
     save_checkpoint,
+    validate_checkpoint,
 )
 from .config import RunConfig
 from .signals import Interrupted, stop_requests
@@ -98,6 +97,7 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.train_seconds = 0.0  # wall-clock spent in `fit` (steps, validation, checkpoints)
+        self.val_images = None  # the latest validation's first view (rank 0), see `validate`
         self.cpu_seconds = 0.0  # this process's CPU time in `fit` (all its threads)
         # Loaded onto the CPU: load_state_dict moves model and optimiser state to the model's
         # device; the RNG states stay CPU tensors.
@@ -124,13 +124,12 @@ class Trainer:
         }
 
     def _restore(self, path, state: dict) -> None:
-        check_fits(path, state, to_dict(self.cfg))
-        require_finite(path, state["model"])
+        validate_checkpoint(path, state, to_dict(self.cfg), self.device)  # every field, first
         load_weights(self.model, state["model"], path)
         load_weights(self.opt, state["optimizer"], path, "optimiser")
         load_weights(self.sched, state["scheduler"], path, "scheduler")
         self.generator.set_state(state["generator"])
-        self.scaler.load_state_dict(state.get("scaler", {}))
+        load_weights(self.scaler, state.get("scaler", {}), path, "gradient scaler")
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
         self.train_seconds = float(state.get("train_seconds", 0.0))
@@ -204,6 +203,8 @@ class Trainer:
             )
             pred = out.rgb.clamp(0, 1).cpu().view(image.shape)
             mses.append((pred - image).pow(2).mean().item())
+            if i == 0:  # for the logs' images: (prediction, ground truth) [H, W, 3]
+                self.val_images = (pred.numpy(), image.numpy())
         self.model.train()
         total = distributed.all_sum(torch.tensor([sum(mses), len(mses)], dtype=torch.float64))
         mse, count = (float(total[0]) / max(float(total[1]), 1), int(total[1]))
