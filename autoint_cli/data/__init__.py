@@ -12,24 +12,42 @@ from .catalog import FORMATS
 from .deepvoxels import load_deepvoxels
 from .llff import load_llff
 from .scene import Intrinsics, SceneData, require_folder
+from .transforms import load_transforms
 
-__all__ = ["Intrinsics", "SceneData", "detect_format", "load_scene"]
+__all__ = ["FORMATS", "Intrinsics", "SceneData", "detect_format", "load_scene"]
 
 #: downscale factor used when none is given: LLFF trains at 1/8 (504×378) as in AutoInt/NeRF.
-DEFAULT_FACTOR = {"blender": 1, "llff": 8, "deepvoxels": 1}
+DEFAULT_FACTOR = {"blender": 1, "llff": 8, "deepvoxels": 1, "transforms": 1}
+LOADERS = {
+    "blender": load_blender,
+    "llff": load_llff,
+    "deepvoxels": load_deepvoxels,
+    "transforms": load_transforms,
+}
+#: the scene options `load_scene` takes for every format, and the formats that use each
+SCENE_OPTIONS = {
+    "near": ("blender", "llff", "transforms", "deepvoxels"),
+    "far": ("blender", "llff", "transforms", "deepvoxels"),
+    "ndc": ("llff",),
+    "spherify": ("llff",),
+    "holdout_every": ("llff", "transforms"),  # the others have their own split files
+}
 
 
 def detect_format(path: Path) -> str:
-    """'blender', 'llff' or 'deepvoxels' from the files in ``path``; ``UserError`` if none."""
+    """'blender', 'llff', 'transforms' or 'deepvoxels' from the files in ``path``;
+    ``UserError`` if none."""
     if (path / "poses_bounds.npy").is_file():
         return "llff"
     if any(path.glob("transforms_*.json")):
         return "blender"
+    if (path / "transforms.json").is_file():
+        return "transforms"
     if (path / "intrinsics.txt").is_file() or any(path.glob("train/**/intrinsics.txt")):
         return "deepvoxels"
     raise UserError(
-        f"{path}: not a recognised scene (no transforms_<split>.json, poses_bounds.npy "
-        "or intrinsics.txt)"
+        f"{path}: not a recognised scene (no transforms_<split>.json, transforms.json, "
+        "poses_bounds.npy or intrinsics.txt)"
     )
 
 
@@ -45,14 +63,16 @@ def load_scene(
     Args:
         path: the scene folder, or ``"builtin"`` / ``"builtin:<format>"`` for the built-in
             procedural scene (generated in seconds on first use and cached).
-        format: ``"auto"`` (from the files present), ``"blender"``, ``"llff"``, ``"deepvoxels"``.
+        format: ``"auto"`` (from the files present), ``"blender"``, ``"llff"``,
+            ``"transforms"`` (one ``transforms.json``), ``"deepvoxels"``.
         factor: integer downscale; default 1 (LLFF: 8, i.e. 504×378 for real scenes; the
             built-in scene: 1).
         background: ``"white"``, ``"black"`` or ``"none"`` (keep RGBA); default white for
             Blender/DeepVoxels, and for LLFF what the scene records (real LLFF photos: black).
-        options: passed to the format's loader — Blender: ``near, far, splits, eval_every``;
-            LLFF: ``ndc, recenter, bd_factor, spherify, llffhold``; DeepVoxels: ``scene, seed,
-            train_fraction, near, far``.
+        options: ``near, far, ndc, spherify, holdout_every`` (None: the format's default;
+            ``ndc``/``spherify`` are LLFF's, ``holdout_every`` is LLFF's ``llffhold``), and
+            the rest passed to the format's loader — Blender: ``splits, eval_every``; LLFF:
+            ``recenter, bd_factor``; DeepVoxels: ``scene, seed, train_fraction``.
 
     Example::
 
@@ -69,10 +89,30 @@ def load_scene(
     require_folder(root)
     if format == "auto":
         format = detect_format(root)
-    if format not in FORMATS:
-        raise UserError(f"{root}: unknown format {format!r} (auto, {', '.join(FORMATS)})")
+    if format not in LOADERS:  # the FORMATS of the paper datasets, and transforms.json
+        raise UserError(f"{root}: unknown format {format!r} (auto, {', '.join(LOADERS)})")
     factor = DEFAULT_FACTOR[format] if factor is None else factor
-    loader = {"blender": load_blender, "llff": load_llff, "deepvoxels": load_deepvoxels}[format]
+    loader = LOADERS[format]
+    options = _scene_options(root, format, options)
     if background is not None:
         options["background"] = background
     return loader(root, factor=factor, **options)
+
+
+def _scene_options(root: Path, format: str, options: dict) -> dict:
+    """The format-neutral options (``near, far, ndc, spherify, holdout_every``; None: the
+    format's default) as the format's loader names them; one set for a format without it is
+    refused."""
+    out = dict(options)
+    for key, formats in SCENE_OPTIONS.items():
+        value = out.pop(key, None)
+        if value is None:
+            continue
+        if format not in formats:
+            if key == "holdout_every":
+                continue
+            raise UserError(
+                f"{root}: {key} cannot be set for a {format} scene ({', '.join(formats)})"
+            )
+        out["llffhold" if key == "holdout_every" and format == "llff" else key] = value
+    return out

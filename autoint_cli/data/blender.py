@@ -152,6 +152,8 @@ def load_blender(
         raise UserError(f"{root}: unknown background {background!r} (white, black or none)")
     if eval_every < 1:
         raise UserError(f"{root}: eval_every must be >= 1, got {eval_every}")
+    if not far > near:
+        raise UserError(f"{root}: far ({far:g}) must be greater than near ({near:g})")
     files, poses, metas, index = [], [], [], {}
     bounding_box = None
     for split in splits:

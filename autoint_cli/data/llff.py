@@ -200,18 +200,23 @@ def _transform_box(box: np.ndarray | None, m: np.ndarray) -> np.ndarray | None:
 def load_llff(
     path: str | Path,
     factor: int = 8,
-    ndc: bool = True,
+    ndc: bool | None = None,
     recenter: bool = True,
     bd_factor: float | None = 0.75,
-    spherify: bool = False,
+    spherify: bool | None = None,
     llffhold: int = 8,
     background: str | None = None,
+    near: float | None = None,
+    far: float | None = None,
 ) -> SceneData:
     """Load an LLFF scene folder (see the module docstring for every convention).
 
     LLFF photos carry no alpha, so ``background`` only records the colour a renderer should put
     behind the last sample: NeRF uses none (black) for real scenes; the built-in scene records
     ``white`` in its ``autoint_scene.json``, which is read when ``background`` is None.
+
+    ``ndc`` None means NDC unless ``spherify`` (None: False). ``near``/``far`` replace NeRF's
+    non-NDC bounds, in the loaded (rescaled, recentred) units; NDC rays always span 0 to 1.
 
     Example::
 
@@ -220,6 +225,16 @@ def load_llff(
     """
     root = Path(path)
     require_folder(root)
+    spherify = bool(spherify)
+    if ndc and spherify:
+        raise UserError(f"{root}: ndc and spherify exclude each other (a 360° capture has no NDC)")
+    ndc = not spherify if ndc is None else ndc
+    if ndc and (near is not None or far is not None):
+        raise UserError(
+            f"{root}: near/far cannot be set with NDC (rays span 0 to 1); set ndc false"
+        )
+    if llffhold < 0:
+        raise UserError(f"{root}: holdout_every must be >= 0, got {llffhold}")
     info = _scene_info(root)
     if background is None:
         background = info.get("background", "black")
@@ -244,9 +259,8 @@ def load_llff(
     if recenter:
         world = np.linalg.inv(_to44(poses_avg(poses)[None])[0]) @ world
         poses = recenter_poses(poses)
-    if spherify:
+    if spherify:  # ndc is False: a 360° capture has no single forward direction
         poses, render, bds = spherify_poses(poses, bds)
-        ndc = False  # a 360° capture has no single forward direction to project along
     else:
         render = spiral_path(poses, bds)
     n = len(poses)
@@ -254,7 +268,13 @@ def load_llff(
     train = np.array([i for i in range(n) if i not in set(test.tolist())], np.int64)
     focal = float(poses[0, 2, 4])
     intr = [Intrinsics(focal, focal, 0.5 * w, 0.5 * h, h, w) for _ in range(n)]
-    near, far = (0.0, 1.0) if ndc else (float(bds.min() * 0.9), float(bds.max()))
+    if ndc:
+        near, far = 0.0, 1.0
+    else:
+        near = float(bds.min() * 0.9) if near is None else float(near)
+        far = float(bds.max()) if far is None else float(far)
+    if not far > near:
+        raise UserError(f"{root}: far ({far:g}) must be greater than near ({near:g})")
     return SceneData(
         images=images,
         poses=_to44(poses).astype(np.float32),

@@ -1,0 +1,149 @@
+"""``autoint process-data INPUT OUT``: your own photos or video → a scene folder (COLMAP through
+pycolmap), with progress as rich bars on a terminal and as plain lines in a log."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..errors import UserError
+
+FORMATS = {"llff": ("llff",), "transforms": ("transforms",), "both": ("llff", "transforms")}
+
+
+def register(sub) -> None:
+    from ..data.colmap import CAMERA_MODELS
+
+    p = sub.add_parser(
+        "process-data",
+        help="camera poses for your own photos or video (COLMAP), as an LLFF or transforms.json "
+        "scene",
+        description="Run COLMAP (SIFT features, matching, incremental mapping; CPU) on a folder "
+        "of images or on frames of a video, undistort the images where the camera model has "
+        "distortion, and write OUT as an LLFF folder (poses_bounds.npy) and/or a "
+        'transforms.json scene. Needs pycolmap: pip install "autoint[capture]". OUT appears '
+        "only when everything succeeded.",
+    )
+    p.add_argument("input", metavar="INPUT", help="folder of images, or a video file")
+    p.add_argument("out", metavar="OUT", help="output scene folder (new or empty)")
+    p.add_argument("--format", choices=list(FORMATS), default="both", help="what to write")
+    p.add_argument(
+        "--camera-model",
+        choices=CAMERA_MODELS,
+        default="SIMPLE_RADIAL",
+        help="COLMAP camera model shared by all images (default SIMPLE_RADIAL; OPENCV for wide "
+        "lenses)",
+    )
+    p.add_argument(
+        "--matcher",
+        choices=("auto", "exhaustive", "sequential"),
+        default="auto",
+        help="image pairs to match: all (exhaustive) or neighbours in name order (sequential); "
+        "auto: sequential for a video, else exhaustive",
+    )
+    p.add_argument(
+        "--downscale",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="F",
+        help="also write images_F/ downscaled by each F (e.g. 2 4 8; default: none)",
+    )
+    p.add_argument("--frames", type=int, default=100, help="video: frames to extract (evenly)")
+    p.add_argument(
+        "--sharpest",
+        action="store_true",
+        help="video: take the sharpest frame of each window (variance of the Laplacian), not "
+        "its centre",
+    )
+    p.add_argument(
+        "--colmap-model",
+        metavar="DIR",
+        help="convert this COLMAP sparse model (cameras/images/points3D .bin or .txt) of INPUT's "
+        "images instead of running structure from motion (default: run it)",
+    )
+    p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (-1: all cores)")
+    p.set_defaults(func=run)
+
+
+class Reporter:
+    """``progress(phase, done, total)`` as a rich bar per phase, or as plain lines (a line per
+    phase start and end, and every tenth in between)."""
+
+    def __init__(self, console: Console):
+        self.console = console
+        self.bars = None
+        self.tasks: dict[str, int] = {}
+        self.last: dict[str, int] = {}
+        if console.is_terminal:
+            self.bars = Progress(
+                TextColumn("{task.description:>15}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=console,
+            )
+            self.bars.start()
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if self.bars is not None:
+            if phase not in self.tasks:
+                self.tasks[phase] = self.bars.add_task(phase, total=total or None)
+            self.bars.update(
+                self.tasks[phase], completed=done, **({"total": total} if total else {})
+            )
+            return
+        step = max(1, total // 10)
+        prev = self.last.get(phase)
+        if prev is None or done == total or done - prev >= step or total == 0:
+            self.last[phase] = done
+            self.console.print(f"{phase}: {done}/{total or done}", markup=False, highlight=False)
+
+    def note(self, text: str) -> None:
+        self.console.print(f"note: {text}", markup=False, highlight=False, soft_wrap=True)
+
+    def close(self) -> None:
+        if self.bars is not None:
+            self.bars.stop()
+
+
+def run(args) -> int:
+    from ..data.capture import process
+
+    if any(f < 2 for f in args.downscale):
+        raise UserError(f"--downscale {' '.join(map(str, args.downscale))}: factors must be >= 2")
+    if args.frames < 3:
+        raise UserError(f"--frames {args.frames}: must be >= 3")
+    console = Console(stderr=True, highlight=False)
+    report = Reporter(console)
+    start = time.perf_counter()
+    try:
+        cap = process(
+            Path(args.input),
+            Path(args.out),
+            formats=FORMATS[args.format],
+            camera_model=args.camera_model,
+            matcher=args.matcher,
+            downscales=sorted(set(args.downscale)),
+            frames=args.frames,
+            sharpest=args.sharpest,
+            colmap_model=Path(args.colmap_model) if args.colmap_model else None,
+            threads=args.threads,
+            progress=report,
+            note=report.note,
+        )
+    finally:
+        report.close()
+    k = cap.intrinsics[0]
+    console.print(
+        f"{args.out}: {len(cap.names)} views, {k.width}x{k.height}, focal {k.focal_x:.1f} px, "
+        f"{len(cap.points)} sparse points ({time.perf_counter() - start:.0f} s); train with "
+        f"autoint train --set data.path={args.out}",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
+    return 0

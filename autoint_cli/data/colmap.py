@@ -1,0 +1,283 @@
+"""Structure from motion for your own photos, through COLMAP's Python bindings (``pycolmap``).
+
+Vocabulary:
+
+- a *reconstruction* is a COLMAP sparse model: cameras, registered images (world-to-camera
+  poses) and 3D points with their tracks (which images see them);
+- a :class:`Capture` is what the writers need from one: the registered image names, OpenCV
+  camera-to-world poses (x right, y down, z forward), pinhole intrinsics, per-view depth bounds
+  from the sparse points and the points themselves.
+
+Nothing here parses arguments or prints: progress goes to a ``progress(phase, done, total)``
+callable and remarks (images left out, models dropped) to ``note(text)``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from .scene import Intrinsics
+
+Progress = Callable[[str, int, int], None]
+Note = Callable[[str], None]
+
+#: camera models offered by ``process-data --camera-model`` (COLMAP's names).
+CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+#: distortion parameter names per COLMAP model, in COLMAP's parameter order after f/c.
+DISTORTION = {
+    "SIMPLE_PINHOLE": (),
+    "PINHOLE": (),
+    "SIMPLE_RADIAL": ("k1",),
+    "RADIAL": ("k1", "k2"),
+    "OPENCV": ("k1", "k2", "p1", "p2"),
+}
+MODEL_FILES = ("cameras", "images", "points3D")
+
+
+def _quiet(*_args) -> None:
+    pass
+
+
+def require_pycolmap():
+    """The ``pycolmap`` module, or a one-line ``UserError`` saying how to install it."""
+    try:
+        import pycolmap
+    except ImportError:
+        raise UserError(
+            'pycolmap: not installed; process-data needs it: pip install "autoint[capture]" '
+            "(or pip install pycolmap)"
+        ) from None
+    # COLMAP logs every step through glog on stderr; the caller reports progress itself.
+    pycolmap.logging.minloglevel = 2
+    return pycolmap
+
+
+@dataclass
+class Capture:
+    """A registered capture, images sorted by name. Shapes: ``c2w`` [n, 4, 4] float64 OpenCV
+    camera-to-world; ``bounds`` [n, 2] (near, far) depths along each optical axis; ``points``
+    [m, 3] world points. ``image_dir`` holds the files named by ``names`` (undistorted when the
+    model had distortion, so ``intrinsics`` are pinhole)."""
+
+    names: list[str]
+    image_dir: Path
+    c2w: np.ndarray
+    intrinsics: list[Intrinsics]
+    bounds: np.ndarray
+    points: np.ndarray
+
+
+def read_model(folder: Path):
+    """A COLMAP sparse model (``cameras/images/points3D`` as ``.bin`` or ``.txt``)."""
+    pycolmap = require_pycolmap()
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserError(f"{folder}: COLMAP model folder not found")
+    for ext in (".bin", ".txt"):
+        if all((folder / f"{n}{ext}").is_file() for n in MODEL_FILES):
+            break
+    else:
+        raise UserError(
+            f"{folder}: not a COLMAP sparse model (needs cameras, images and points3D, "
+            ".bin or .txt)"
+        )
+    try:
+        return pycolmap.Reconstruction(str(folder))
+    except Exception as e:  # the bindings raise plain RuntimeError/ValueError with C++ text
+        raise UserError(f"{folder}: cannot read the COLMAP model ({_first_line(e)})") from None
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip().splitlines()
+    return text[-1] if text else type(e).__name__
+
+
+def run_sfm(
+    image_dir: Path,
+    work: Path,
+    names: Sequence[str],
+    camera_model: str = "SIMPLE_RADIAL",
+    matcher: str = "exhaustive",
+    threads: int = -1,
+    seed: int = 0,
+    progress: Progress = _quiet,
+    note: Note = _quiet,
+):
+    """COLMAP on the CPU: SIFT features, exhaustive or sequential matching, incremental mapping.
+    One camera is shared by all images (one phone, one zoom). Returns the largest model; a
+    ``UserError`` when none registers at least 3 images."""
+    pycolmap = require_pycolmap()
+    db = work / "database.db"
+    cpu = pycolmap.Device.cpu
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = camera_model
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    # Batches only so the user sees a count; after the first, the batches reuse its camera.
+    step = max(1, min(16, len(names) // 10 or 1))
+    for start in range(0, len(names), step):
+        progress("features", start, len(names))
+        pycolmap.extract_features(
+            db,
+            image_dir,
+            image_names=list(names[start : start + step]),
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=cpu,
+        )
+        reader.existing_camera_id = 1
+    progress("features", len(names), len(names))
+    with contextlib.closing(pycolmap.Database.open(db)) as d:
+        no_features = [
+            im.name for im in d.read_all_images() if d.num_keypoints_for_image(im.image_id) == 0
+        ]
+    if no_features:
+        note(f"no features found in {len(no_features)} image(s): {', '.join(no_features)}")
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    pairs = len(names) * (len(names) - 1) // 2
+    progress("matching", 0, pairs if matcher == "exhaustive" else len(names))
+    if matcher == "sequential":
+        pycolmap.match_sequential(db, matching_options=matching, device=cpu)
+    else:
+        pycolmap.match_exhaustive(db, matching_options=matching, device=cpu)
+    with contextlib.closing(pycolmap.Database.open(db)) as d:
+        verified = d.num_verified_image_pairs()
+    progress("matching", pairs if matcher == "exhaustive" else len(names), 0)
+    note(f"{verified} image pairs share verified matches")
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = threads
+    options.random_seed = seed
+    options.min_model_size = 3
+    registered = [0]
+
+    def registered_one(count: int = 1) -> None:
+        registered[0] += count
+        progress("mapping", min(registered[0], len(names)), len(names))
+
+    progress("mapping", 0, len(names))
+    sparse = work / "sparse"
+    sparse.mkdir(parents=True, exist_ok=True)
+    models = pycolmap.incremental_mapping(
+        db,
+        image_dir,
+        sparse,
+        options,
+        initial_image_pair_callback=lambda: registered_one(2),
+        next_image_callback=registered_one,
+    )
+    best = largest_model(models, image_dir, note)
+    progress("mapping", best.num_reg_images(), len(names))
+    return best
+
+
+def largest_model(models: dict, source: Path, note: Note = _quiet):
+    """The model with most registered images; the others are named in a note."""
+    if not models:
+        raise UserError(
+            f"{source}: COLMAP registered no images (too little overlap or texture; try more "
+            "images, --matcher exhaustive, or a sharper video)"
+        )
+    ranked = sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)
+    best = ranked[0]
+    if len(ranked) > 1:
+        sizes = ", ".join(str(r.num_reg_images()) for r in ranked)
+        note(
+            f"COLMAP built {len(ranked)} separate models ({sizes} images); keeping the largest "
+            f"({best.num_reg_images()} images)"
+        )
+    return best
+
+
+def has_distortion(camera) -> bool:
+    return any(abs(v) > 0 for v in distortion_params(camera).values())
+
+
+def distortion_params(camera) -> dict[str, float]:
+    """COLMAP camera → its distortion coefficients by name (``k1 k2 p1 p2``)."""
+    name = camera.model.name
+    if name not in DISTORTION:
+        raise UserError(
+            f"camera {camera.camera_id}: COLMAP model {name} is not supported "
+            f"({', '.join(CAMERA_MODELS)})"
+        )
+    keys = DISTORTION[name]
+    return dict(zip(keys, [float(v) for v in camera.params[-len(keys) :]])) if keys else {}
+
+
+def undistort(rec, image_dir: Path, work: Path, progress: Progress = _quiet):
+    """Undistorted images (COLMAP's pinhole model, same focal) in ``work/undistorted/images``;
+    returns (reconstruction, image folder)."""
+    pycolmap = require_pycolmap()
+    model = work / "distorted_model"
+    model.mkdir(parents=True, exist_ok=True)
+    rec.write(str(model))
+    out = work / "undistorted"
+    n = rec.num_reg_images()
+    progress("undistortion", 0, n)
+    pycolmap.undistort_images(str(out), str(model), str(image_dir))
+    progress("undistortion", n, n)
+    return pycolmap.Reconstruction(str(out / "sparse")), out / "images"
+
+
+def to_capture(rec, image_dir: Path, source: Path, note: Note = _quiet) -> Capture:
+    """The registered images of ``rec`` (which must be distortion-free) as a :class:`Capture`,
+    with per-view bounds as LLFF's ``imgs2poses`` computes them: the 0.1 and 99.9 percentiles
+    of the depths of the sparse points each image sees."""
+    images = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.name)
+    if len(images) < 3:
+        raise UserError(f"{source}: only {len(images)} image(s) registered, at least 3 needed")
+    missing = [im.name for im in images if not (image_dir / im.name).is_file()]
+    if missing:
+        raise UserError(f"{image_dir / missing[0]}: image of the COLMAP model not found")
+    points = rec.points3D
+    xyz = np.array([p.xyz for p in points.values()], np.float64).reshape(-1, 3)
+    c2w, intr, bounds, no_points = [], [], [], []
+    for im in images:
+        cam = rec.cameras[im.camera_id]
+        if has_distortion(cam):
+            raise UserError(f"{source}: camera {cam.camera_id} still has distortion")
+        w2c = np.eye(4)
+        w2c[:3] = im.cam_from_world().matrix()
+        c2w.append(np.linalg.inv(w2c))
+        fx, fy = cam.focal_length_x, cam.focal_length_y
+        intr.append(
+            Intrinsics(fx, fy, cam.principal_point_x, cam.principal_point_y, cam.height, cam.width)
+        )
+        seen = [p.point3D_id for p in im.get_observation_points2D()]
+        pts = np.array([points[i].xyz for i in seen], np.float64).reshape(-1, 3)
+        depth = (pts - c2w[-1][:3, 3]) @ c2w[-1][:3, 2]  # along the forward (+z) axis
+        depth = depth[depth > 0]
+        if len(depth) == 0:
+            no_points.append(im.name)
+            bounds.append((np.nan, np.nan))
+        else:
+            bounds.append((np.percentile(depth, 0.1), np.percentile(depth, 99.9)))
+    bounds = np.array(bounds, np.float64)
+    if no_points:
+        if len(no_points) == len(images):
+            raise UserError(f"{source}: no registered image sees any 3D point (no depth bounds)")
+        note(f"{len(no_points)} image(s) see no 3D point; using the scene's bounds for them")
+        bounds[np.isnan(bounds[:, 0])] = (np.nanmin(bounds[:, 0]), np.nanmax(bounds[:, 1]))
+    return Capture([im.name for im in images], image_dir, np.stack(c2w), intr, bounds, xyz)
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (s, R, t) minimising Σ |dst − (s R src + t)|² (Umeyama 1991); [n, 3] each.
+    For comparing poses of one capture in two world frames (SfM fixes them up to similarity)."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    u, d, vt = np.linalg.svd(xd.T @ xs / len(src))
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:  # a reflection is no camera motion
+        sign[2, 2] = -1
+    rot = u @ sign @ vt
+    scale = np.trace(np.diag(d) @ sign) / xs.var(0).sum()
+    return float(scale), rot, mu_d - scale * rot @ mu_s

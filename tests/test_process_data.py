@@ -1,0 +1,401 @@
+"""`autoint process-data` and single-file transforms.json scenes, on scenes the tests render.
+
+The COLMAP model of a rendered scene is written from its known cameras (pycolmap's
+Reconstruction API) and converted with ``--colmap-model``: the poses that come out must be the
+known ones. Bad inputs must give one ``autoint: error:`` line, exit 2 and no OUT.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from autoint_cli.cli.main import main
+from autoint_cli.data import load_scene
+from autoint_cli.data.builtin import write_llff
+from autoint_cli.data.colmap import umeyama
+from autoint_cli.errors import UserError
+
+try:
+    import pycolmap
+except ImportError:  # the capture extra; the transforms.json tests run without it
+    pycolmap = None
+needs_pycolmap = pytest.mark.skipif(
+    pycolmap is None, reason='pycolmap not installed (pip install "autoint[capture]")'
+)
+
+GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def llff_c2w(rows: np.ndarray) -> np.ndarray:
+    """poses_bounds rows [n, 17] → OpenGL camera-to-world [n, 4, 4] (file's world frame)."""
+    m = rows[:, :15].reshape(-1, 3, 5)
+    out = np.tile(np.eye(4), (len(m), 1, 1))
+    out[:, :3, 0], out[:, :3, 1], out[:, :3, 2] = m[:, :, 1], -m[:, :, 0], m[:, :, 2]
+    out[:, :3, 3] = m[:, :, 3]
+    return out
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """The built-in scene as LLFF images (64×48, 12 forward-facing views) with known cameras."""
+    root = tmp_path_factory.mktemp("scene")
+    written = write_llff(root, size=64, views=12, n_samples=48, factors=())
+    return root, written
+
+
+def colmap_model(folder: Path, written, keep=None, seed=0) -> np.ndarray:
+    """Write a COLMAP model of ``written``'s cameras (PINHOLE) with random points of the scene's
+    box seen by every view they project into; ``keep`` (indices) registers only those views.
+    Returns the points [m, 3]."""
+    k = written.intrinsics
+    rec = pycolmap.Reconstruction()
+    cam = pycolmap.Camera(
+        model="PINHOLE", width=k.width, height=k.height, params=[k.focal_x, k.focal_y, k.cx, k.cy]
+    )
+    cam.camera_id = 1
+    rec.add_camera_with_trivial_rig(cam)
+    pts = np.random.default_rng(seed).uniform(-0.8, 0.8, (200, 3))
+    views = range(len(written.files)) if keep is None else keep
+    tracks: list[list[tuple[int, int]]] = [[] for _ in pts]
+    for i in views:
+        w2c = np.linalg.inv(written.poses[i] @ GL_TO_CV)  # OpenCV world-to-camera
+        cam_pts = pts @ w2c[:3, :3].T + w2c[:3, 3]
+        uv = cam_pts[:, :2] / cam_pts[:, 2:] * [k.focal_x, k.focal_y] + [k.cx, k.cy]
+        seen = np.flatnonzero(
+            (cam_pts[:, 2] > 0) & (uv >= 0).all(1) & (uv < [k.width, k.height]).all(1)
+        )
+        image = pycolmap.Image(
+            name=written.files[i].name, keypoints=uv[seen], camera_id=1, image_id=i + 1
+        )
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(w2c[:3]))
+        for j, p in enumerate(seen):
+            tracks[p].append((i + 1, j))
+    for p, track in zip(pts, tracks, strict=True):
+        if len(track) >= 2:
+            elems = [pycolmap.TrackElement(image_id, idx) for image_id, idx in track]
+            rec.add_point3D(p, pycolmap.Track(elems))
+    folder.mkdir(parents=True, exist_ok=True)
+    rec.write(str(folder))
+    return pts
+
+
+def run_cli(*args: str) -> int:
+    return main(["process-data", *map(str, args)])
+
+
+def assert_failed(capsys, out: Path, *words: str) -> None:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("autoint: error: "), err
+    for w in words:
+        assert w in err[0], err[0]
+    assert not out.exists()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.partial")]
+
+
+@needs_pycolmap
+def test_colmap_model_gives_the_known_cameras(rendered, tmp_path, capsys):
+    root, written = rendered
+    pts = colmap_model(tmp_path / "sparse", written)
+    out = tmp_path / "out"
+    assert (
+        run_cli(root / "images", out, "--colmap-model", tmp_path / "sparse", "--downscale", "2")
+        == 0
+    )
+    # LLFF: COLMAP's world frame is the known one, so the poses must match without alignment.
+    rows = np.load(out / "poses_bounds.npy")
+    assert rows.shape == (12, 17)
+    np.testing.assert_allclose(llff_c2w(rows), written.poses, atol=1e-6)
+    k = written.intrinsics
+    assert rows[0, 14] == pytest.approx(k.focal_x) and tuple(rows[0, [4, 9]]) == (48, 64)
+    # bounds: the 0.1 / 99.9 percentiles of the depths of the points each view sees
+    w2c = np.linalg.inv(written.poses[0] @ GL_TO_CV)
+    depth = (pts @ w2c[:3, :3].T + w2c[:3, 3])[:, 2]
+    assert depth.min() * 0.99 <= rows[0, 15] < rows[0, 16] <= depth.max() * 1.01
+    # the LLFF folder loads, with its downscale folder
+    scene = load_scene(out, factor=2)
+    assert scene.images.shape == (12, 24, 32, 3) and scene.format == "llff"
+    assert list(scene.splits["test"]) == [0, 8]
+    # transforms.json: a normalised frame, equal to the known one up to a similarity
+    t = load_scene(out, format="transforms")
+    assert t.format == "transforms" and t.images.shape == (12, 48, 64, 3)
+    s, rot, _ = umeyama(written.poses[:, :3, 3], t.poses[:, :3, 3].astype(np.float64))
+    rel = np.einsum("nji,njk->nik", t.poses[:, :3, :3], rot @ written.poses[:, :3, :3])
+    angle = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    assert angle.max() < 1e-3
+    assert t.intrinsics[0].focal_x == pytest.approx(k.focal_x)
+    assert 0 < t.near < t.far
+    np.testing.assert_allclose(
+        iio.imread(out / "images" / written.files[3].name), written.stored[3]
+    )
+    err = capsys.readouterr().err
+    assert "writing images" in err and "12 views" in err
+
+
+@needs_pycolmap
+def test_partial_registration_lists_the_left_out_images(rendered, tmp_path, capsys):
+    root, written = rendered
+    colmap_model(tmp_path / "sparse", written, keep=[0, 2, 3, 5, 7, 9])
+    out = tmp_path / "out"
+    assert (
+        run_cli(root / "images", out, "--colmap-model", tmp_path / "sparse", "--format", "llff")
+        == 0
+    )
+    err = capsys.readouterr().err
+    left = [written.files[i].name for i in (1, 4, 6, 8, 10, 11)]
+    assert "registered 6 of 12 images; left out: " + ", ".join(left) in err
+    assert len(np.load(out / "poses_bounds.npy")) == 6 and not (out / "transforms.json").exists()
+    assert sorted(p.name for p in (out / "images").iterdir()) == [
+        written.files[i].name for i in (0, 2, 3, 5, 7, 9)
+    ]
+
+
+@needs_pycolmap
+def test_too_few_registered_images_fail_cleanly(rendered, tmp_path, capsys):
+    root, written = rendered
+    colmap_model(tmp_path / "sparse", written, keep=[0, 1])
+    out = tmp_path / "out"
+    assert run_cli(root / "images", out, "--colmap-model", tmp_path / "sparse") == 2
+    assert_failed(capsys, out, "registered 2 of 12 images", "at least 3")
+
+
+@needs_pycolmap
+def test_largest_of_several_models_is_kept():
+    from autoint_cli.data.colmap import largest_model
+
+    def model(n):
+        rec = pycolmap.Reconstruction()
+        cam = pycolmap.Camera(model="PINHOLE", width=8, height=8, params=[8, 8, 4, 4])
+        cam.camera_id = 1
+        rec.add_camera_with_trivial_rig(cam)
+        for i in range(n):
+            rec.add_image_with_trivial_frame(
+                pycolmap.Image(name=f"{i}.png", camera_id=1, image_id=i + 1),
+                pycolmap.Rigid3d(np.eye(4)[:3]),
+            )
+        return rec
+
+    notes = []
+    best = largest_model({0: model(3), 1: model(5), 2: model(4)}, Path("imgs"), notes.append)
+    assert best.num_reg_images() == 5
+    assert notes == [
+        "COLMAP built 3 separate models (5, 4, 3 images); keeping the largest (5 images)"
+    ]
+    with pytest.raises(UserError, match="registered no images"):
+        largest_model({}, Path("imgs"))
+
+
+def _images(folder: Path, n: int, size=(48, 64)) -> None:
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        iio.imwrite(folder / f"im{i}.png", rng.integers(0, 255, (*size, 3), dtype=np.uint8))
+
+
+@needs_pycolmap
+def test_bad_inputs_leave_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    _images(tmp_path / "two", 2)
+    assert run_cli(tmp_path / "two", out) == 2
+    assert_failed(capsys, out, "2 image(s)", "at least 3")
+
+    _images(tmp_path / "mixed", 3)
+    iio.imwrite(tmp_path / "mixed" / "im9.png", np.zeros((40, 64, 3), np.uint8))
+    assert run_cli(tmp_path / "mixed", out) == 2
+    assert_failed(capsys, out, "im9.png", "64x40 differs from 64x48")
+
+    _images(tmp_path / "broken", 3)
+    data = (tmp_path / "broken" / "im1.png").read_bytes()
+    (tmp_path / "broken" / "im1.png").write_bytes(data[: len(data) // 2])
+    assert run_cli(tmp_path / "broken", out) == 2
+    assert_failed(capsys, out, "im1.png", "cannot read image")
+
+    (tmp_path / "clip.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"junk" * 100)
+    assert run_cli(tmp_path / "clip.mp4", out) == 2
+    assert_failed(capsys, out, "clip.mp4", "cannot decode video")
+
+    (tmp_path / "notes.txt").write_text("hello")
+    assert run_cli(tmp_path / "notes.txt", out) == 2
+    assert_failed(capsys, out, "notes.txt", "not a video")
+
+    _images(tmp_path / "ok", 3)
+    assert run_cli(tmp_path / "ok", out, "--colmap-model", tmp_path / "nope") == 2
+    assert_failed(capsys, out, "COLMAP model folder not found")
+
+
+@needs_pycolmap
+def test_out_must_be_new_or_empty(tmp_path, capsys):
+    _images(tmp_path / "ok", 3)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert run_cli(tmp_path / "ok", out) == 2
+    assert "folder is not empty" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_missing_pycolmap_says_how_to_install(tmp_path, monkeypatch, capsys):
+    import sys
+
+    _images(tmp_path / "ok", 3)
+    monkeypatch.setitem(sys.modules, "pycolmap", None)  # import pycolmap → ImportError
+    out = tmp_path / "out"
+    assert run_cli(tmp_path / "ok", out) == 2
+    assert_failed(capsys, out, 'pip install "autoint[capture]"')
+
+
+def test_video_frames_evenly_spaced_and_sharpest(tmp_path):
+    from autoint_cli.data.capture import sharpness, video_frames
+
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, 255, (30, 48, 64, 3), dtype=np.uint8)
+    frames[4] = frames[4] // 8 * 0 + 128  # a flat (maximally "blurry") frame
+    iio.imwrite(tmp_path / "v.mp4", frames, plugin="FFMPEG", fps=10)
+    files = video_frames(tmp_path / "v.mp4", tmp_path / "f", 5)
+    assert [p.name for p in files] == [f"frame_{i:05d}.png" for i in range(5)]
+    assert iio.imread(files[0]).shape == (48, 64, 3)
+    # window 0 is frames 0-5: its centre (3) by default; never the flat frame 4 when sharpest
+    sharp = video_frames(tmp_path / "v.mp4", tmp_path / "s", 5, sharpest=True)
+    assert sharpness(iio.imread(sharp[0])) > 10 * sharpness(np.full((48, 64, 3), 128, np.uint8))
+
+
+# ----------------------------------------------------------------------------- transforms.json
+
+
+def transforms_scene(root: Path, written, **top) -> dict:
+    """A single transforms.json of ``written``'s images (copied in), global intrinsics."""
+    (root / "images").mkdir(parents=True)
+    frames = []
+    for f, pose in zip(written.files, written.poses, strict=True):
+        (root / "images" / f.name).write_bytes(f.read_bytes())
+        frames.append({"file_path": f"images/{f.stem}", "transform_matrix": pose.tolist()})
+    k = written.intrinsics
+    js = {"fl_x": k.focal_x, "fl_y": k.focal_y, "cx": k.cx, "cy": k.cy, "w": k.width, "h": k.height}
+    js |= {"camera_model": "OPENCV", "k1": 0, "k2": 0, "p1": 0, "p2": 0, "frames": frames} | top
+    (root / "transforms.json").write_text(json.dumps(js))
+    return js
+
+
+def test_transforms_json_loads(rendered, tmp_path):
+    _, written = rendered
+    transforms_scene(tmp_path / "t", written, aabb_scale=4)
+    scene = load_scene(tmp_path / "t")
+    assert scene.format == "transforms" and scene.images.shape == (12, 48, 64, 3)
+    np.testing.assert_allclose(scene.poses, written.poses, atol=1e-6)
+    assert (scene.near, scene.far) == (2.0, 6.0) and scene.extra["aabb_scale"] == 4
+    assert list(scene.splits["test"]) == [0, 8] and len(scene.splits["train"]) == 10
+    half = load_scene(tmp_path / "t", factor=2, near=0.5, far=9.0, holdout_every=4)
+    assert half.images.shape == (12, 24, 32, 3) and (half.near, half.far) == (0.5, 9.0)
+    assert half.intrinsics[0].focal_x == pytest.approx(written.intrinsics.focal_x / 2)
+    assert list(half.splits["test"]) == [0, 4, 8]
+
+
+def test_transforms_json_per_frame_intrinsics_and_split_lists(rendered, tmp_path):
+    _, written = rendered
+    js = transforms_scene(tmp_path / "t", written)
+    k = written.intrinsics
+    for key in ("fl_x", "fl_y", "cx", "cy", "w", "h"):
+        del js[key]
+    for f in js["frames"]:
+        f |= {"camera_angle_x": 2 * math.atan(0.5 * k.width / k.focal_x)}
+    js["frames"][1] |= {"fl_x": 80.0, "fl_y": 80.0}
+    js |= {"train_filenames": [f"images/{f.stem}" for f in written.files[2:]]}
+    js |= {"test_filenames": [f"images/{written.files[0].name}", f"images/{written.files[1].stem}"]}
+    (tmp_path / "t" / "transforms.json").write_text(json.dumps(js))
+    scene = load_scene(tmp_path / "t")
+    assert scene.intrinsics[0].focal_x == pytest.approx(k.focal_x)
+    assert scene.intrinsics[1].focal_x == 80.0
+    assert list(scene.splits["test"]) == [0, 1] == list(scene.splits["val"])
+    assert list(scene.splits["train"]) == list(range(2, 12))
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        ({"k1": 0.05}, ["'k1' is 0.05", "distorted"]),
+        ({"camera_model": "OPENCV_FISHEYE"}, ["'camera_model'", "OPENCV_FISHEYE"]),
+        ({"fl_x": "500"}, ["'fl_x' must be a number"]),
+        ({"frames": []}, ["no 'frames' list"]),
+        ({"near": "close"}, ["'near' must be a non-negative number"]),
+        ({"frame0": {"transform_matrix": [[1, 0], [0, 1]]}}, ["frame 0", "shape (2, 2)"]),
+        ({"frame0": {"file_path": 7}}, ["frame 0 has no 'file_path' string"]),
+        ({"frame0": {"file_path": "../outside.png"}}, ["frame 0", "outside the scene folder"]),
+        ({"frame0": {"p2": 0.01}}, ["frame 0 'p2' is 0.01"]),
+        ({"frame0": None}, ["frame 0 is not a JSON object"]),
+    ],
+)
+def test_bad_transforms_json_is_one_line(rendered, tmp_path, capsys, change, words):
+    _, written = rendered
+    root = tmp_path / "t"
+    js = transforms_scene(root, written)
+    if "frame0" in change:
+        f = change.pop("frame0")
+        js["frames"][0] = None if f is None else js["frames"][0] | f
+    js |= change
+    (root / "transforms.json").write_text(json.dumps(js))
+    (tmp_path / "outside.png").write_bytes(written.files[0].read_bytes())
+    assert main(["scene-info", str(root)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"autoint: error: {root}"), err
+    for w in words:
+        assert w in err[0], err[0]
+
+
+def test_transforms_json_symlink_out_of_the_folder_is_refused(rendered, tmp_path):
+    _, written = rendered
+    root = tmp_path / "t"
+    transforms_scene(root, written)
+    target = root / "images" / f"{written.files[2].name}"
+    elsewhere = tmp_path / "elsewhere.png"
+    target.rename(elsewhere)
+    os.symlink(elsewhere, target)
+    with pytest.raises(UserError, match="frame 2 'file_path' resolves outside the folder"):
+        load_scene(root)
+
+
+def test_scene_options_reach_the_loaders(rendered, tmp_path):
+    root, _ = rendered
+    with pytest.raises(UserError, match="near/far cannot be set with NDC"):
+        load_scene(root, factor=1, near=1.0)
+    scene = load_scene(root, factor=1, ndc=False, near=0.5, far=7.0, holdout_every=3)
+    assert (scene.near, scene.far, scene.ndc) == (0.5, 7.0, False)
+    assert list(scene.splits["test"]) == [0, 3, 6, 9]
+    assert load_scene(root, factor=1, spherify=True).ndc is False
+
+
+def test_data_config_fields_are_validated():
+    from autoint_cli.config import load_config
+    from autoint_cli.training.config import RunConfig
+
+    cfg = load_config(RunConfig, None, ["data.near=0.5", "data.far=3", "data.holdout_every=4"])
+    assert (cfg.data.near, cfg.data.far, cfg.data.holdout_every, cfg.data.ndc) == (
+        0.5,
+        3.0,
+        4,
+        None,
+    )
+    for bad, word in [
+        (["data.near=3", "data.far=2"], "data.far"),
+        (["data.holdout_every=-1"], "data.holdout_every"),
+        (["data.ndc=true", "data.spherify=true"], "data.ndc"),
+        (["data.near=-1"], "data.near"),
+    ]:
+        with pytest.raises(UserError, match=word):
+            load_config(RunConfig, None, bad)
+
+
+@needs_pycolmap
+def test_sfm_that_registers_nothing_fails_cleanly(tmp_path, capsys):
+    """Real COLMAP on unrelated noise images: features, no geometry, no model, and no OUT.
+    (A full SfM test on the rendered scene is not here: at test sizes its smooth shading gives
+    SIFT too little to register.)"""
+    _images(tmp_path / "noise", 4)
+    out = tmp_path / "out"
+    assert run_cli(tmp_path / "noise", out, "--threads", "1") == 2
+    assert_failed(capsys, out, "COLMAP registered no images")
