@@ -28,6 +28,7 @@ COMMANDS = [
     "eval",
     "experiment",
     "make_scene",
+    "process_data",
     "scene_info",
     "setup_metrics",
     "reproduce",
