@@ -10,8 +10,9 @@ regions an idle worker waits. Vocabulary:
 - **spinning**: on an idle computer it saves a wake-up; on a busy one the spinning worker
   burns the time slice its descheduled sibling needs, every region ends waiting for that
   sibling, and the process crawls while using all its CPUs (measured: the demo's training
-  beside four busy single-thread processes on 2 cores ran at 0.17 of its fair share spinning,
-  0.9 sleeping; ``scripts/bench_under_load.py``, docs/benchmarks.md).
+  beside four busy single-thread processes on 2 cores ran at 0.39 of its fair share with
+  libgomp's default spin, 0.85 sleeping, 0.67 on one thread; ``scripts/bench_under_load.py``,
+  docs/benchmarks.md).
 
 `set_wait_policy` puts ``OMP_WAIT_POLICY=PASSIVE`` in the environment unless the user chose a
 wait policy (``OMP_WAIT_POLICY``, or libgomp's own ``GOMP_SPINCOUNT``). libgomp reads it once,

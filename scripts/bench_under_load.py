@@ -96,9 +96,12 @@ def train_once(folder: Path, env: dict[str, str], threads: int, steps: int, seco
     if proc.returncode:
         raise SystemExit(f"training failed (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
     rows = read_log(folder / "log.csv")
-    if len(rows) < 2:
-        raise SystemExit(f"{folder}: fewer than 2 logged steps; raise --seconds")
-    first, last = rows[0], rows[-1]
+    if not rows:
+        raise SystemExit(f"{folder}: no logged step; raise --seconds")
+    # from the first logged step on (warm-up excluded); a run that logged one step only (very
+    # slow under load) is timed from its start, warm-up included: a lower figure, never higher
+    first = rows[0] if len(rows) > 1 else {"step": 0, "wall_seconds": 0.0}
+    last = rows[-1]
     rate = (
         (last["step"] - first["step"])
         * RAYS_PER_STEP
