@@ -1,0 +1,205 @@
+#!/bin/bash
+# Preemption on a real one-node SLURM: `autoint reproduce --launcher slurm` job arrays with
+# K = 1 and K = 2 processes per task (K = 2: torchrun, gloo on the CPU; the GPUs asked for are
+# fake GPU gres), each task preempted once it has a checkpoint, must come back by itself,
+# resume from its stop checkpoint and end with parameters bit-equal to an uninterrupted run.
+#
+# Needs root and Debian/Ubuntu (installs slurmctld, slurmd and munge with apt-get when
+# missing); starts munged, slurmctld and slurmd with a private config under $SMOKE_DIR and
+# stops them on exit. Tiny built-in runs, 1 thread per process: run it as
+#   cpuslot bash scripts/slurm_smoke.sh
+# Preemptions: `scontrol requeue` (SIGTERM to every process, as preemption in REQUEUE mode;
+# SLURM requeues the task), and for one task `scancel --batch --signal=USR1` (what
+# --signal=B:USR1@120 sends before the time limit: the script stops and requeues itself).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REPO=$PWD
+PYTHON=${PYTHON:-$REPO/.venv/bin/python}
+SMOKE_DIR=${SMOKE_DIR:-$(mktemp -d /tmp/autoint-slurm-smoke.XXXXXX)}
+mkdir -p "$SMOKE_DIR"/{etc,state,spool,log}
+export SLURM_CONF=$SMOKE_DIR/etc/slurm.conf OMP_NUM_THREADS=1 COLUMNS=500
+say() { echo "== $*"; }
+
+if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null \
+    || ! command -v munged >/dev/null; then
+  say "installing slurmctld slurmd munge"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+    slurmctld slurmd munge >/dev/null
+fi
+
+host=$(hostname -s)
+cat > "$SLURM_CONF" <<EOF
+ClusterName=smoke
+SlurmctldHost=$host
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+StateSaveLocation=$SMOKE_DIR/state
+SlurmdSpoolDir=$SMOKE_DIR/spool
+SlurmctldPidFile=$SMOKE_DIR/slurmctld.pid
+SlurmdPidFile=$SMOKE_DIR/slurmd.pid
+SlurmctldLogFile=$SMOKE_DIR/log/slurmctld.log
+SlurmdLogFile=$SMOKE_DIR/log/slurmd.log
+SlurmctldPort=${SMOKE_CTLD_PORT:-16817}
+SlurmdPort=${SMOKE_SLURMD_PORT:-16818}
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+MpiDefault=none
+SwitchType=switch/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+SlurmdParameters=config_overrides
+GresTypes=gpu
+KillWait=60
+ReturnToService=2
+SchedulerType=sched/builtin
+NodeName=$host CPUs=8 Boards=1 SocketsPerBoard=1 CoresPerSocket=8 ThreadsPerCore=1 RealMemory=4000 Gres=gpu:8 State=UNKNOWN
+PartitionName=smoke Nodes=$host Default=YES MaxTime=INFINITE State=UP
+EOF
+# fake GPUs: plain files standing in for device files, no detection; SLURM only counts them
+mkdir -p "$SMOKE_DIR/dev" && touch "$SMOKE_DIR"/dev/fakegpu{0..7}
+printf 'AutoDetect=off\nNodeName=%s Name=gpu File=%s/dev/fakegpu[0-7]\n' "$host" "$SMOKE_DIR" \
+  > "$SMOKE_DIR/etc/gres.conf"
+
+started_munge=""
+cleanup() {
+  set +e
+  scancel --full --quiet --name=autoint-reproduce 2>/dev/null
+  [ -f "$SMOKE_DIR/slurmctld.pid" ] && kill "$(cat "$SMOKE_DIR/slurmctld.pid")" 2>/dev/null
+  [ -f "$SMOKE_DIR/slurmd.pid" ] && kill "$(cat "$SMOKE_DIR/slurmd.pid")" 2>/dev/null
+  [ -n "$started_munge" ] && kill "$(cat /run/munge/munged.pid)" 2>/dev/null
+}
+trap cleanup EXIT
+
+say "starting munged, slurmctld, slurmd ($SMOKE_DIR)"
+mkdir -p /run/munge && chown munge:munge /run/munge
+if ! munge -n >/dev/null 2>&1; then
+  runuser -u munge -- munged && started_munge=1  # ours: stopped on exit
+fi
+slurmctld -i
+slurmd
+for _ in $(seq 60); do
+  sinfo -h -o %T 2>/dev/null | grep -q idle && break
+  sleep 1
+done
+sinfo
+sinfo -h -o %T | grep -q idle || { tail -5 "$SMOKE_DIR/log/slurmctld.log"; exit 1; }
+
+TINY=(
+  --set train.steps=24 --set train.ckpt_every=4 --set train.keep_checkpoints=100
+  --set train.val_every=0 --set train.log_every=1 --set train.threads=1
+  --set train.rays_per_step=128 --set train.chunk=32 --set device=cpu
+  --set data.builtin_size=10 --set data.builtin_views=4
+  --set field.width=16 --set field.layers=2 --set field.sampler_width=16
+  --set nerf.width=16 --set nerf.layers=2 --set nerf.skip=0
+  --set nerf.coarse_samples=6 --set nerf.fine_samples=6
+)
+SCENE=(--scenes builtin --parts table2 --methods nerf,autoint8)
+
+jobs=()
+for k in 1 2; do
+  out=$SMOKE_DIR/k$k
+  request=gpus-per-task
+  [ "$k" = 2 ] && request=gres  # both ways of asking for GPUs
+  "$PYTHON" -m autoint_cli reproduce "${SCENE[@]}" --out "$out" --launcher slurm \
+    --gpus-per-task "$k" --gpu-request "$request" --cpus-per-task "$k" --time 30 "${TINY[@]}" \
+    > "$SMOKE_DIR/submit-k$k.txt"
+  grep -E '^#SBATCH' "$out/slurm/reproduce.sbatch" | sed "s/^/   k=$k: /"
+  job=$(sbatch --parsable "$out/slurm/reproduce.sbatch")
+  jobs+=("$job")
+  say "K=$k: submitted array job $job ($out)"
+done
+
+# Each task, once it has its first checkpoint: preempted (requeue), task 0 of K=1 by the
+# time-limit warning instead.
+declare -A preempted=([none]=1)
+n_tasks=$((2 * ${#jobs[@]}))
+deadline=$((SECONDS + 1500))
+while [ "${#preempted[@]}" -le "$n_tasks" ]; do
+  [ $SECONDS -lt $deadline ] || { say "FAIL: tasks did not reach a checkpoint"; exit 1; }
+  for i in "${!jobs[@]}"; do
+    k=$((i + 1))
+    for t in 0 1; do
+      id="${jobs[$i]}_$t"
+      [ -z "${preempted[$id]:-}" ] || continue
+      line=$(sed -n "$((t + 1))p" "$SMOKE_DIR/k$k/slurm/runs.txt")
+      folder=${line%% *}
+      state=$(squeue -h -j "$id" -o %T 2>/dev/null || true)
+      if [ "$state" = RUNNING ] && ls "$folder"/checkpoints/step-*.pt >/dev/null 2>&1; then
+        if [ "$k" = 1 ] && [ "$t" = 0 ]; then
+          say "time-limit warning to $id (scancel --batch --signal=USR1)"
+          scancel --batch --signal=USR1 "$id"
+        else
+          say "preempting $id (scontrol requeue)"
+          scontrol requeue "$id"
+        fi
+        preempted[$id]=1
+      fi
+    done
+  done
+  sleep 0.5
+done
+
+say "waiting for every task to come back and finish"
+# a requeued task waits for its BeginTime (SLURM delays requeued jobs): start it now
+while squeue -h -j "$(IFS=,; echo "${jobs[*]}")" 2>/dev/null | grep -q .; do
+  [ $SECONDS -lt $deadline ] || { squeue; say "FAIL: tasks still queued"; exit 1; }
+  for id in $(squeue -h -t PD -o "%i %r" -j "$(IFS=,; echo "${jobs[*]}")" | awk '$2 == "BeginTime" {print $1}'); do
+    say "$id requeued, pending for its BeginTime: scontrol update StartTime=now"
+    scontrol update jobid="$id" StartTime=now || true
+  done
+  sleep 2
+done
+sacct >/dev/null 2>&1 || true
+
+say "uninterrupted references (1 process each)"
+status=0
+for method_line in 1 2; do
+  line=$(sed -n "${method_line}p" "$SMOKE_DIR/k1/slurm/runs.txt")
+  eval "set -- $line"
+  shift
+  "$PYTHON" -m autoint_cli train "$@" --run-dir "$SMOKE_DIR/ref$method_line" \
+    > /dev/null 2> "$SMOKE_DIR/ref$method_line.log" || { cat "$SMOKE_DIR/ref$method_line.log"; exit 1; }
+done
+
+say "checks"
+for i in "${!jobs[@]}"; do
+  k=$((i + 1))
+  for t in 0 1; do
+    line=$(sed -n "$((t + 1))p" "$SMOKE_DIR/k$k/slurm/runs.txt")
+    folder=${line%% *}
+    log=$(ls "$SMOKE_DIR/k$k/slurm/logs/${jobs[$i]}_$t.log" 2>/dev/null \
+      || ls "$SMOKE_DIR/k$k/slurm/logs/"*"_$t.log")
+    "$PYTHON" - "$folder" "$SMOKE_DIR/ref$((t + 1))" "$log" "K=$k task $t" <<'EOF' || status=1
+import re, sys
+from pathlib import Path
+import torch
+from autoint_cli.training.checkpoint import latest_checkpoint
+folder, ref, log, name = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4]
+text = " ".join(log.read_text().split())
+saved = [int(s) for s in re.findall(r"SIGTERM: saved checkpoint at step (\d+) in", text)]
+resumed = [int(s) for s in re.findall(r"resuming \S+ at step (\d+)/", text)]
+a = torch.load(latest_checkpoint(folder), weights_only=True)
+b = torch.load(latest_checkpoint(ref), weights_only=True)
+diff = max(float((a["model"][n] - b["model"][n]).abs().max()) for n in b["model"])
+ok = (len(saved) == 1 and resumed == saved and a["step"] == b["step"] == 24 and diff == 0
+      and (folder / "reproduce.done").is_file() and "Traceback" not in text.split("resuming")[-1]
+      and "IndexError" not in text and "autoint: error" not in text)
+print(f"{name}: stopped at step {saved}, resumed at {resumed}, final step {a['step']}, "
+      f"max |Δparam| vs uninterrupted = {diff:.3g}, done marker "
+      f"{(folder / 'reproduce.done').is_file()}: {'OK' if ok else 'FAIL'}")
+sys.exit(0 if ok else 1)
+EOF
+  done
+done
+say "what each task said (its log, appended over its requeues)"
+for i in "${!jobs[@]}"; do
+  for f in "$SMOKE_DIR/k$((i + 1))/slurm/logs/"*.log; do
+    echo "--- $f"
+    grep -E "^task |saved checkpoint|resuming|trained .* to step|Received|error" "$f" \
+      | cut -c1-160 || true
+  done
+done
+[ "$status" = 0 ] && say "slurm smoke: PASS" || say "slurm smoke: FAIL"
+exit "$status"
