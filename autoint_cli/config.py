@@ -184,29 +184,48 @@ def dump_config(obj: Any, header: str = "") -> str:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The trailing ``# comment`` of each field declaration of the dataclass ``cls`` (comment
-    lines above a field are notes for the reader, not its one-line doc).
+    """The doc of each field declaration of the dataclass ``cls``: its trailing ``# comment``,
+    continued on the comment lines below it, and the comment lines directly above it (see
+    `_comment_docs`), as one line.
 
     Example (the class must live in a source file)::
 
         @dataclass
         class Train:
-            lr: float = 1e-3  # learning rate
-            # a note on steps for the reader
+            lr: float = 1e-3  # learning rate, halved
+            # every 1000 steps
+
+            # a note on steps
             steps: int = 10  # optimisation steps
 
-        field_docs(Train)  # {'lr': 'learning rate', 'steps': 'optimisation steps'}
+        field_docs(Train)  # {'lr': 'learning rate, halved every 1000 steps',
+                           #  'steps': 'optimisation steps; a note on steps'}
     """
     try:
         source = inspect.getsource(cls)
     except (OSError, TypeError):
         return {}
-    names = {f.name for f in dataclasses.fields(cls)}
-    docs: dict[str, str] = {}
-    current = None  # the field whose declaration (possibly spanning lines) is being read
+    return _comment_docs(textwrap.dedent(source), {f.name for f in dataclasses.fields(cls)})
+
+
+def _comment_docs(source: str, names: set[str]) -> dict[str, str]:
+    """The comment docs of the field declarations ``names`` in a class's ``source``: each
+    field's trailing comment, then the comment lines directly above it (no blank line between),
+    then those directly below it that end at a blank line or any statement but another field's
+    declaration (a block between two fields is the lower one's); joined into one line.
+
+        lr: float = 1e-3  # Adam learning rate
+        # fp16 adds loss scaling, for GPUs without bf16      (above precision: its doc)
+        precision: str = "fp32"  # autocast; fp16 adds loss  (trailing: its doc's start)
+        # scaling, for GPUs without bf16                     (below, then a blank line)
+    """
+    lines = source.splitlines()
+    comment_only = {i for i, line in enumerate(lines, 1) if line.lstrip().startswith("#")}
+    decls: dict[str, tuple[int, int, str]] = {}  # name → (first line, last line, trailing)
+    current, first, trailing = None, 0, ""  # the declaration (maybe over lines) being read
     depth = 0  # bracket nesting: a name inside brackets is never a declaration
     line_start = (tokenize.INDENT, tokenize.DEDENT, tokenize.NEWLINE, tokenize.NL)
-    tokens = list(tokenize.generate_tokens(io.StringIO(textwrap.dedent(source)).readline))
+    tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
     for i, tok in enumerate(tokens):
         if tok.type == tokenize.OP and tok.string in "([{":
             depth += 1
@@ -220,11 +239,37 @@ def field_docs(cls: type) -> dict[str, str]:
             and tokens[i + 1].string == ":"
             and tokens[i - 1].type in line_start
         ):
-            current = tok.string
-        elif tok.type == tokenize.COMMENT and current is not None:
-            docs.setdefault(current, tok.string.lstrip("#").strip())
+            current, first, trailing = tok.string, tok.start[0], ""
+        elif tok.type == tokenize.COMMENT and current is not None and not trailing:
+            trailing = tok.string.lstrip("#").strip()
         elif tok.type == tokenize.NEWLINE:
+            if current is not None:
+                decls[current] = (first, tok.start[0], trailing)
             current = None
+    starts = {first for first, _, _ in decls.values()}
+
+    def block(line: int, step: int) -> list[int]:  # comment-only lines from ``line`` on
+        out = []
+        while line in comment_only:
+            out.append(line)
+            line += step
+        return out
+
+    def text(numbers: list[int]) -> str:
+        return " ".join(lines[n - 1].lstrip().lstrip("#").strip() for n in numbers)
+
+    docs = {}
+    for name, (first, last, trailing) in decls.items():
+        below = block(last + 1, 1)
+        if below and below[-1] + 1 in starts:
+            below = []  # notes on the next field, not a continuation of this one
+        doc = " ".join(filter(None, [trailing, text(below)]))
+        note = text(block(first - 1, -1)[::-1])
+        word = note.split(" ", 1)[0]
+        if doc and (len(word) == 1 or word[1:2].islower()):  # not an acronym (LLFF, NDC)
+            note = note[0].lower() + note[1:]  # "the box; clip rays …", not "; Clip rays …"
+        if doc or note:
+            docs[name] = "; ".join(filter(None, [doc, note]))
     return docs
 
 

@@ -9,5 +9,5 @@ def add_set_argument(parser, example: str) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"{example} (repeatable)",
+        help=f"{example} (repeatable; default: none)",
     )

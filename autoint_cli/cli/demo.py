@@ -17,10 +17,16 @@ PRESET = "builtin"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="train and render AutoInt on the built-in scene")
+    p = sub.add_parser(
+        "demo",
+        help="train and render AutoInt on the built-in scene",
+        description="Train AutoInt on the built-in procedural scene with the builtin preset "
+        "(CPU: a few minutes), render its test views and orbit video, and print the test-view "
+        "PSNR/SSIM. Re-running resumes the run folder.",
+    )
     p.add_argument("--steps", type=int, help="training steps (default: the preset's, 1500)")
     p.add_argument("--run-dir", default="runs/demo", help="run folder (resumed if it exists)")
-    p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps")
+    p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps (default: the preset's, auto)")
     p.set_defaults(func=run)
 
 

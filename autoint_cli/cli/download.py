@@ -21,11 +21,21 @@ from ..paths import data_root
 
 
 def register(sub) -> None:
-    p = sub.add_parser("download", help="download the NeRF Blender or LLFF scenes (resumable)")
-    p.add_argument("dataset", choices=sorted(ARCHIVES))
+    p = sub.add_parser(
+        "download",
+        help="download the NeRF Blender or LLFF scenes (resumable)",
+        description="Download the official NeRF dataset archive (nerf_synthetic or "
+        "nerf_llff_data), check its sha256 and unpack the chosen scenes under --data-root. "
+        "An interrupted download resumes; unpacked scenes are kept.",
+    )
+    p.add_argument("dataset", choices=sorted(ARCHIVES), help="which dataset")
     p.add_argument("--scenes", help="comma-separated scenes to unpack (default: all 8)")
     p.add_argument("--data-root", default=str(data_root()), help="where nerf_synthetic/ etc. go")
-    p.add_argument("--base-url", help=f"fetch BASE/<archive> from a mirror (or set {BASE_URL_ENV})")
+    p.add_argument(
+        "--base-url",
+        help=f"fetch BASE/<archive> from a mirror (or set {BASE_URL_ENV}; default: the NeRF "
+        "authors' Google Drive)",
+    )
     p.add_argument(
         "--forget-checksum",
         action="store_true",

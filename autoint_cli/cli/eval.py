@@ -44,14 +44,22 @@ def _ints(text: str) -> list[int]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("eval", help="metric tables (PSNR/SSIM/LPIPS) and speed against error")
+    p = sub.add_parser(
+        "eval",
+        help="metric tables (PSNR/SSIM/LPIPS) and speed against error",
+        description="Render and score one or more trained runs: per-view and per-scene "
+        "PSNR/SSIM/LPIPS in the paper's table layout (metrics.json, CSV, Markdown, LaTeX); "
+        "with --speed, render time against error over N (Figure 6).",
+    )
     p.add_argument("runs", nargs="+", help="run folders (made by autoint train)")
     p.add_argument(
         "--sections",
         help="N to evaluate, e.g. 8,16,32 (default: each run's N; with --speed: "
         f"{','.join(map(str, SPEED_SECTIONS))})",
     )
-    p.add_argument("--split", default="test", choices=("test", "val", "train"))
+    p.add_argument(
+        "--split", default="test", choices=("test", "val", "train"), help="views to score"
+    )
     p.add_argument("--every", type=int, default=1, help="evaluate every k-th view")
     p.add_argument(
         "--lpips",
@@ -59,7 +67,7 @@ def register(sub) -> None:
         choices=("alex", "vgg", "none"),
         help="LPIPS backbone (AlexNet as nerfstudio, VGG as NeRF)",
     )
-    p.add_argument("--compare", choices=("paper",), help="add the published rows")
+    p.add_argument("--compare", choices=("paper",), help="add the published rows (default: none)")
     p.add_argument(
         "--speed",
         action="store_true",
@@ -88,7 +96,7 @@ def register(sub) -> None:
         help="AutoInt: negative-section fraction and grad-mode vs integral PSNR (consistency.json)",
     )
     p.add_argument("--out", help="output folder (default: RUN/eval for one run, else eval/)")
-    p.add_argument("--device", help="auto, cpu, cuda, mps")
+    p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps (default: auto)")
     p.set_defaults(func=run)
 
 

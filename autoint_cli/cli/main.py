@@ -7,6 +7,7 @@ Each subcommand lives in its own module under ``autoint_cli.cli`` and exposes
 from __future__ import annotations
 
 import argparse
+import difflib
 import errno
 import importlib
 import os
@@ -33,15 +34,59 @@ COMMANDS = [
     "setup_metrics",
     "reproduce",
     "download",
+    "completion",
 ]
 
 
 class Parser(argparse.ArgumentParser):
-    """Command-line mistakes in the one-line ``autoint: error:`` form (exit 2), like every
-    other bad input; ``--help`` still shows the usage."""
+    """Command-line mistakes in the one-line ``autoint: error: <message>`` form (exit 2), like
+    every other bad input, with the ``--help`` to read; every argument's help shows its default.
+
+    Subcommand parsers are this class too (`add_subparsers` makes them of the parser's class),
+    and an unknown flag is reported against the subcommand it was given to."""
+
+    def __init__(self, *args, **kwargs):
+        raw = kwargs.get("formatter_class") is argparse.RawDescriptionHelpFormatter
+        kwargs["formatter_class"] = RawHelpFormatter if raw else HelpFormatter
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
-        self.exit(2, f"autoint: error: {self.prog}: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"autoint: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            # argparse reports leftovers from the top-level parser: name the subcommand's help
+            # and its closest flag instead.
+            sub = self._subcommand(getattr(parsed, "command", None)) or self
+            hint = ""
+            flags = [o for a in sub._actions for o in a.option_strings]
+            close = difflib.get_close_matches(extras[0].split("=")[0], flags, n=1)
+            if extras[0].startswith("-") and close:
+                hint = f"; did you mean {close[0]}?"
+            sub.error(f"unrecognized arguments: {' '.join(extras)}{hint}")
+        return parsed
+
+    def _subcommand(self, name: str | None) -> argparse.ArgumentParser | None:
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+                return action.choices[name]
+        return None
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Each argument's help ends with its default, ``(default: …)``, except where there is
+    nothing to show (None, False, an empty list: the help says what absence means)."""
+
+    def _get_help_string(self, action):
+        nothing = action.default is None or action.default is False or action.default == []
+        if nothing or action.default is argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class RawHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """`HelpFormatter` with the description and epilog printed as written (config tables)."""
 
 
 def build_parser() -> argparse.ArgumentParser:

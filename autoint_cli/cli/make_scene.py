@@ -27,11 +27,16 @@ def register(sub) -> None:
         "written into OUT itself, several into OUT/<format>/.",
     )
     p.add_argument("out", metavar="OUT", help="output folder")
-    p.add_argument("--format", choices=list(CHOICES), default="both")
+    p.add_argument(
+        "--format",
+        choices=list(CHOICES),
+        default="both",
+        help="dataset format(s) to write (both: blender and llff)",
+    )
     p.add_argument("--size", type=int, default=64, help="image width in pixels (LLFF: 4:3)")
     p.add_argument("--views", type=int, default=20, help="train views (LLFF/DeepVoxels: all)")
     p.add_argument("--test-views", type=int, default=5, help="Blender val and test views each")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seeds the camera poses")
     p.add_argument("--samples", type=int, default=256, help="quadrature samples per ray")
     p.add_argument("--force", action="store_true", help="write into a non-empty OUT")
     p.set_defaults(func=run)

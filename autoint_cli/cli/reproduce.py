@@ -28,6 +28,10 @@ def register(sub) -> None:
     p = sub.add_parser(
         "reproduce",
         help="plan/run the paper's Tables 1-2 and Fig. 6 (dry run, local processes or SLURM)",
+        description="The paper's Tables 1-2 and Fig. 6 as independent autoint train runs: "
+        "list them (--dry-run, also without --launcher), train them here (--launcher local) "
+        "or write a SLURM job array (--launcher slurm); then the eval commands that collect "
+        "the tables.",
     )
     p.add_argument("--parts", help=f"comma-separated, of {', '.join(PARTS)} (default: all)")
     p.add_argument(
@@ -36,7 +40,12 @@ def register(sub) -> None:
         "or builtin: the built-in scene in both formats (default: the 16 paper scenes)",
     )
     p.add_argument("--methods", help=f"table methods, of {', '.join(TABLE_METHODS)} (default: all)")
-    p.add_argument("--scale", choices=("paper", "cpu"), default="paper")
+    p.add_argument(
+        "--scale",
+        choices=("paper", "cpu"),
+        default="paper",
+        help="paper: the published settings (GPU days); cpu: small runs of the same methods",
+    )
     p.add_argument(
         "--data-root",
         default=str(data_root()),
@@ -45,7 +54,11 @@ def register(sub) -> None:
     p.add_argument("--out", help="folder of the run folders (default: runs/reproduce-SCALE)")
     add_set_argument(p, "passed to every `autoint train`, e.g. --set train.steps=3")
     p.add_argument("--dry-run", action="store_true", help="list the runs and do nothing")
-    p.add_argument("--launcher", choices=("local", "slurm"), help="run here, or write a job array")
+    p.add_argument(
+        "--launcher",
+        choices=("local", "slurm"),
+        help="run here, or write a job array (default: none, list the runs)",
+    )
     p.add_argument("--parallel", type=int, default=1, help="local: runs at once; slurm: %%limit")
     p.add_argument("--gpus-per-task", type=int, default=1, help="slurm: GPUs per run")
     p.add_argument("--cpus-per-task", type=int, default=8, help="slurm: CPU cores per run")
@@ -57,9 +70,13 @@ def register(sub) -> None:
         "--gres=gpu:K",
     )
     p.add_argument("--time", default="3-00:00:00", help="slurm: time limit per task")
-    p.add_argument("--partition", help="slurm: partition")
+    p.add_argument("--partition", help="slurm: partition (default: the cluster's)")
     p.add_argument(
-        "--sbatch", action="append", default=[], metavar="OPTION", help="slurm: extra #SBATCH"
+        "--sbatch",
+        action="append",
+        default=[],
+        metavar="OPTION",
+        help="slurm: extra #SBATCH line (repeatable; default: none)",
     )
     p.add_argument(
         "--lpips", choices=("alex", "vgg", "none"), default="alex", help="eval: LPIPS backbone"

@@ -13,11 +13,24 @@ def register(sub) -> None:
     p = sub.add_parser(
         "scene-info",
         help="load a scene folder (Blender, LLFF, DeepVoxels) and print what was found",
+        description="Load a scene folder as autoint train would and print a summary (views, "
+        "splits, focal length, near/far, NDC, background, render path), or the one-line "
+        "problem that keeps it from loading.",
     )
     p.add_argument("path", metavar="PATH", help="scene folder, or builtin / builtin:<format>")
-    p.add_argument("--format", default="auto", choices=["auto", "blender", "llff", "deepvoxels"])
+    p.add_argument(
+        "--format",
+        default="auto",
+        choices=["auto", "blender", "llff", "deepvoxels"],
+        help="scene format (auto: detected from the files)",
+    )
     p.add_argument("--factor", type=int, default=None, help="downscale (default 1; LLFF 8)")
-    p.add_argument("--background", default=None, choices=["white", "black", "none"])
+    p.add_argument(
+        "--background",
+        default=None,
+        choices=["white", "black", "none"],
+        help="composite RGBA images on this (default: white; none keeps alpha)",
+    )
     p.set_defaults(func=run)
 
 

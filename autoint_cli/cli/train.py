@@ -39,7 +39,8 @@ def register(sub) -> None:
         "--data",
         metavar="PATH",
         help="the scene folder: --set data.path=PATH, and name=<PATH's folder name> unless "
-        "--set name=... is given (e.g. --data datasets/nerf_synthetic/chair)",
+        "--set name=... is given (e.g. --data datasets/nerf_synthetic/chair; default: the "
+        "config's data.path)",
     )
     p.add_argument(
         "--run-dir",
@@ -53,7 +54,11 @@ def register(sub) -> None:
         help="delete the run folder's checkpoints, renders and eval results and train it "
         "anew from step 0 with the given config",
     )
-    p.add_argument("--device", help="override the config's device (auto, cpu, cuda, mps)")
+    p.add_argument(
+        "--device",
+        help="override the config's device: auto, cpu, cuda, cuda:k or mps (default: the "
+        "config's device)",
+    )
     p.set_defaults(func=run)
 
 

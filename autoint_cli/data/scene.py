@@ -141,4 +141,19 @@ def require_folder(root: Path) -> None:
     if root.is_file():
         raise UserError(f"{root}: is a file, not a dataset folder")
     if not root.is_dir():
-        raise UserError(f"{root}: dataset folder not found")
+        raise UserError(f"{root}: dataset folder not found{_download_hint(root)}")
+
+
+def _download_hint(root: Path) -> str:
+    """How to get a missing paper scene folder ``<data root>/nerf_synthetic/lego``: the
+    ``autoint download`` command that unpacks it there (nothing for any other folder)."""
+    from ..paths import data_root
+    from .catalog import DATA_FOLDERS, paper_scenes
+
+    for dataset, folder in DATA_FOLDERS.items():
+        if root.parent.name == folder and root.name in paper_scenes(dataset):
+            where = root.parent.parent
+            flag = "" if where == data_root() else f" --data-root {where.as_posix()}"
+            command = f"autoint download {dataset} --scenes {root.name}{flag}"
+            return f": fetch it with `{command}`, or pass --data PATH"
+    return ""
