@@ -22,7 +22,9 @@ doc as a trailing comment; sections are nested dataclasses::
 Every problem is a `UserError` with one line naming the source (the file, or ``--set`` for an
 override) and the dotted key, e.g. ``configs/x.yaml: key 'train.lr': expected float, got 'abc'``.
 Supported field types: int, float, bool, str, list[T], tuple[T, ...], tuple[T1, T2], dict[str, T],
-Optional[T] / T | None, Literal[...], and nested dataclasses.
+Optional[T] / T | None, Literal[...], and nested dataclasses. A dataclass with a
+``resolve_config(data) -> (cls, data)`` classmethod picks the dataclass to build from its raw
+mapping (the run config: the chosen model's section type) and may drop keys it ignores.
 """
 
 from __future__ import annotations
@@ -201,11 +203,19 @@ def field_docs(cls: type) -> dict[str, str]:
         field_docs(Train)  # {'lr': 'learning rate, halved every 1000 steps',
                            #  'steps': 'optimisation steps; a note on steps'}
     """
+    # A field's ``metadata={"doc": ...}`` (classes made at run time have no source), then the
+    # docs of the dataclasses it inherits fields from.
+    fields = dataclasses.fields(cls)
+    docs: dict[str, str] = {f.name: f.metadata["doc"] for f in fields if "doc" in f.metadata}
+    for base in cls.__mro__[1:]:
+        if dataclasses.is_dataclass(base):
+            docs = {**field_docs(base), **docs}
     try:
         source = inspect.getsource(cls)
     except (OSError, TypeError):
-        return {}
-    return _comment_docs(textwrap.dedent(source), {f.name for f in dataclasses.fields(cls)})
+        return docs
+    docs.update(_comment_docs(textwrap.dedent(source), {f.name for f in fields}))
+    return docs
 
 
 def _comment_docs(source: str, names: set[str]) -> dict[str, str]:
@@ -409,6 +419,12 @@ class _Builder:
     def dataclass(self, cls: type, data: Any, prefix: str) -> Any:
         if not isinstance(data, dict):
             self.fail(prefix, f"expected a mapping of {cls.__name__} keys, got {_kind(data)}")
+        resolve = getattr(cls, "resolve_config", None)
+        if resolve is not None:  # a schema that depends on the data, e.g. on a `model:` key
+            try:
+                cls, data = resolve(data)
+            except ConfigValueError as e:
+                self.fail(_join(prefix, e.key), e.message)
         hints = typing.get_type_hints(cls)
         fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
         for key in data:

@@ -61,10 +61,13 @@ def rss_kib(field: str) -> int:
 class Bench:
     """One variant at one size and batch, set up once and stepped on request."""
 
-    def __init__(self, variant: str, size: str, batch: int, device: str, threads: int | None):
+    def __init__(
+        self, variant: str, size: str, batch: int, device: str, threads: int | None, compiled=False
+    ):
         import torch
 
         from autoint_cli.engine import IntegralNetwork, mlp
+        from autoint_cli.engine.ops import set_compiled_kernels
 
         if threads:
             torch.set_num_threads(threads)
@@ -72,6 +75,7 @@ class Bench:
         torch.manual_seed(0)
         d_in, width, layers = SIZES[size]
         self.net = IntegralNetwork(mlp(d_in, 1, width, layers, "swish"), d_in).to(self.device)
+        set_compiled_kernels(self.net, compiled)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=1e-4)
         self.full = (
             torch.rand(batch, d_in, device=self.device),
@@ -135,7 +139,7 @@ def serve(args) -> None:
 
     keep_freed_memory()
     v, size, batch = args.worker
-    bench = Bench(v, size, int(batch), args.device, args.threads)
+    bench = Bench(v, size, int(batch), args.device, args.threads, not args.eager)
     bench.timed(1)  # the first full-size step is a warm-up too
     reply({"ready": True, "threads": bench.torch.get_num_threads()})
     for line in sys.stdin:
@@ -151,7 +155,7 @@ def serve(args) -> None:
 def peak_memory(args) -> None:
     """Fresh process, default allocator: peak memory of two full-size steps (MiB)."""
     v, size, batch = args.memory
-    bench = Bench(v, size, int(batch), args.device, args.threads)
+    bench = Bench(v, size, int(batch), args.device, args.threads, not args.eager)
     torch = bench.torch
     if bench.device.type == "cuda":
         torch.cuda.synchronize()
@@ -252,10 +256,6 @@ def main() -> None:
     p.add_argument("--memory", **hidden)
     args = p.parse_args()
     if args.worker or args.memory:
-        if not args.eager:
-            from autoint_cli.engine.ops import set_compiled_kernels
-
-            set_compiled_kernels(True)
         serve(args) if args.worker else peak_memory(args)
         return
 

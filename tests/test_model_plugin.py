@@ -116,7 +116,7 @@ def test_a_plugin_model_with_its_own_section_trains_resumes_renders_evaluates(
     assert main(["train", "--run-dir", str(run), *sets("dummy.width=32", "train.steps=170")]) == 2
     assert "dummy.width" in capsys.readouterr().err
 
-    assert main(["render", str(run)]) == 0
+    assert main(["render", str(run), "--save-float"]) == 0
     rgb = np.load(run / "renders" / "test" / "rgb_000.npy", allow_pickle=False)
     assert rgb.shape == (SIZE, SIZE, 3)
     assert rgb.min() >= 0.0 and rgb.max() <= 1.0 and rgb.std() > 0  # a picture, not a constant

@@ -17,7 +17,7 @@ from autoint_cli.config import load_config
 from autoint_cli.data import builtin
 from autoint_cli.reproduce import plan
 from autoint_cli.reproduce.launch import STOPPED, SlurmOptions, run_local, write_slurm
-from autoint_cli.reproduce.plan import CONFIGS, CPU_SECTIONS, DONE_MARKER, cpu_config
+from autoint_cli.reproduce.plan import CONFIGS, DONE_MARKER, cpu_config, cpu_sections
 from autoint_cli.training.checkpoint import list_checkpoints
 from autoint_cli.training.config import RunConfig
 
@@ -110,7 +110,7 @@ def test_cpu_scale_prefers_cpu_yaml_and_lays_cpu_settings_over_llff(tmp_path):
     assert config == fern
     cpu = load_config(RunConfig, configs / "blender" / "lego_cpu.yaml")
     got = load_config(RunConfig, fern, list(sets))
-    for section in CPU_SECTIONS:
+    for section in cpu_sections("autoint"):  # train, render and the model's own section
         assert getattr(got, section) == getattr(cpu, section)
     assert got.data == load_config(RunConfig, fern).data  # data settings stay LLFF's
     shutil.copy(configs / "blender" / "lego_cpu.yaml", configs / "blender" / "cpu.yaml")

@@ -176,8 +176,7 @@ def eval_run(args) -> int:
     write_text(out / "tables.tex", to_latex(tables, protocol))
     print_rich(tables, protocol, Console())
     if args.speed:
-        width = r.cfg.field.width
-        write_speed(out, points, protocol, device, (r.cfg.render.chunk, width, width))
+        write_speed(out, points, protocol, device, _matmul_shape(r), r.spec.label)
     console.print(
         f"wrote {out}/tables.md, tables.tex, metrics.json, views.csv, scenes.csv"
         + (", speed.csv, speed.md, speed.png" if args.speed else "")
@@ -186,11 +185,22 @@ def eval_run(args) -> int:
     return 0
 
 
-def write_speed(out: Path, points, protocol, device, shape: tuple[int, int, int]) -> None:
+def _matmul_shape(r) -> tuple[int, int, int] | None:
+    """One hidden layer of the run's model on one render chunk (None: its spec names no
+    hidden width, `ModelSpec.flop_width`)."""
+    if r.spec.flop_width is None:
+        return None
+    width = r.spec.flop_width(r.spec.settings(r.cfg))
+    return r.cfg.render.chunk, width, width
+
+
+def write_speed(
+    out: Path, points, protocol, device, shape: tuple[int, int, int] | None, label: str
+) -> None:
     text = speed_markdown(points, protocol.summary())
-    # How close integral rendering gets to the machine: achieved GFLOP/s of the fastest AutoInt
-    # point against a plain matmul of its hidden-layer shape on the same device.
-    auto = [p for p in points if p.method.startswith("AutoInt")]
+    # How close rendering gets to the machine: achieved GFLOP/s of the fastest point of the
+    # (last) run's model against a plain matmul of its hidden-layer shape on the same device.
+    auto = [p for p in points if p.method.startswith(label)] if shape else []
     if auto:
         best = min(auto, key=lambda p: p.ms_per_frame)
         pixels = int(protocol.resolution.split("×")[0]) * int(protocol.resolution.split("×")[1])

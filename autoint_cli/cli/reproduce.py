@@ -20,7 +20,7 @@ from ..reproduce import (
     write_slurm,
 )
 from ..reproduce.launch import GPU_REQUESTS, run_eval
-from ..reproduce.plan import TABLE_METHODS
+from ..reproduce.plan import table_methods
 from . import add_set_argument
 
 
@@ -39,7 +39,8 @@ def register(sub) -> None:
         help="comma-separated scene names (lego, fern, ...), blender or llff for a whole table, "
         "or builtin: the built-in scene in both formats (default: the 16 paper scenes)",
     )
-    p.add_argument("--methods", help=f"table methods, of {', '.join(TABLE_METHODS)} (default: all)")
+    methods = ", ".join(table_methods())
+    p.add_argument("--methods", help=f"table methods, of {methods} (default: all)")
     p.add_argument(
         "--scale",
         choices=("paper", "cpu"),

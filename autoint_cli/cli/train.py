@@ -8,12 +8,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..config import describe_fields
 from ..presets import resolve_config
 from ..render.registry import model_spec
 from ..runs import Run, open_run
 from ..training import distributed
-from ..training.config import RunConfig
+from ..training.config import describe_run_config
 from ..training.run import RESUMABLE_KEYS
 from ..training.signals import Interrupted
 from ..training.trainer import Trainer
@@ -25,7 +24,7 @@ def register(sub) -> None:
         "train",
         help="train an AutoInt radiance field from a YAML config",
         description="Train a radiance field; re-running the command resumes the run folder.",
-        epilog="config fields (in CONFIG or as --set KEY=VALUE):\n" + describe_fields(RunConfig),
+        epilog="config fields (in CONFIG or as --set KEY=VALUE):\n" + describe_run_config(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(

@@ -22,8 +22,9 @@ from ..data.catalog import DATA_FOLDERS, paper_scenes, scene_problem
 from ..errors import UserError
 from ..paths import data_root as default_data_root
 from ..presets import presets_root
+from ..render.registry import model_spec, model_specs
 from ..training.checkpoint import list_checkpoints
-from ..training.config import RunConfig
+from ..training.config import DEFAULT_MODEL, RunConfig
 
 CONFIGS = presets_root()  # the shipped presets: <dataset>/paper.yaml, <dataset>/cpu.yaml
 TABLE_DATASETS = {"table1": "llff", "table2": "blender"}
@@ -33,18 +34,35 @@ FIG6_SECTIONS = (2, 4, 8, 16, 32, 64)
 BUILTIN = "builtin"  # the procedural scene, in both formats, in place of the paper's scenes
 DONE_MARKER = "reproduce.done"  # written when `autoint train` of the run exited 0
 # The CPU settings the LLFF paper config borrows from the Blender CPU config when there is no
-# configs/llff/cpu.yaml: everything but the data section (model size, steps, budget, threads).
-CPU_SECTIONS = ("field", "nerf", "train", "render")
+# configs/llff/cpu.yaml: everything but the data section (steps, budget, threads), plus the
+# section of each model it is run with (`cpu_sections`).
+CPU_SECTIONS = ("train", "render")
+
+
+def cpu_sections(model: str) -> tuple[str, ...]:
+    """The sections of a ``model`` run laid over the LLFF paper config at CPU scale."""
+    key = model_spec(model).key
+    return CPU_SECTIONS + ((key,) if key else ())
 
 
 def autoint(n: int, sampler: bool = True) -> tuple[str, tuple[str, ...]]:
-    """(method name, overrides) of AutoInt with ``n`` sections, with or without the sampler."""
+    """(method name, overrides) of AutoInt with ``n`` sections, with or without the sampler
+    (Figure 6's settings)."""
     name = f"autoint{n}" + ("" if sampler else "-nosampler")
     sets = ("model=autoint", f"field.n_sections={n}")
     return name, sets + (() if sampler else ("field.use_sampler=false",))
 
 
-TABLE_METHODS = dict([("nerf", ("model=nerf",)), autoint(8), autoint(16), autoint(32)])
+def table_methods() -> dict[str, tuple[str, ...]]:
+    """The table methods of every registered model (`ModelSpec.methods`): name → ``--set``
+    items (NeRF: ``nerf``; AutoInt: ``autoint8``, ``autoint16``, ``autoint32``)."""
+    return {name: sets for spec in model_specs() for name, sets in spec.methods().items()}
+
+
+def method_model(sets: tuple[str, ...]) -> str:
+    """The model a method's ``--set`` items choose (the default model without one)."""
+    chosen = [item.partition("=")[2] for item in sets if item.startswith("model=")]
+    return chosen[-1] if chosen else DEFAULT_MODEL
 
 
 @dataclass(frozen=True)
@@ -107,20 +125,22 @@ def _flatten(data: dict, prefix: str = "") -> list[str]:
     return out
 
 
-def cpu_config(dataset: str, configs: Path, scene_config: Path) -> tuple[Path, tuple[str, ...]]:
-    """The CPU-scale config of ``dataset`` and the overrides it needs: ``<dataset>/cpu.yaml``,
-    else ``<dataset>/lego_cpu.yaml``, else (LLFF) the scene's paper config with the CPU sections
-    of the Blender CPU config laid over it."""
+def cpu_config(
+    dataset: str, configs: Path, scene_config: Path, model: str = DEFAULT_MODEL
+) -> tuple[Path, tuple[str, ...]]:
+    """The CPU-scale config of ``dataset`` and the overrides it needs for a ``model`` run:
+    ``<dataset>/cpu.yaml``, else ``<dataset>/lego_cpu.yaml``, else (LLFF) the scene's paper
+    config with the CPU sections (`cpu_sections`) of the Blender CPU config laid over it."""
     for name in ("cpu.yaml", "lego_cpu.yaml"):
         if (configs / dataset / name).is_file():
             return configs / dataset / name, ()
     if dataset == "blender":
         raise UserError(f"{configs / 'blender'}: no cpu.yaml or lego_cpu.yaml for --scale cpu")
-    base, sets = cpu_config("blender", configs, scene_config)
+    base, sets = cpu_config("blender", configs, scene_config, model)
     # Every key of the resolved sections, not just those the file spells out: a key it leaves
     # at its default (fused_kernels) must not keep the paper config's value.
-    cpu = to_dict(load_config(RunConfig, base, list(sets)))
-    return scene_config, tuple(_flatten({k: cpu[k] for k in CPU_SECTIONS}))
+    cpu = to_dict(load_config(RunConfig, base, [*sets, f"model={model}"]))
+    return scene_config, tuple(_flatten({k: cpu[k] for k in cpu_sections(model)}))
 
 
 def plan(
@@ -137,7 +157,8 @@ def plan(
     ``blender``/``llff`` for a whole table, or ``builtin``) and table ``methods``."""
     every = paper_scenes("llff") + paper_scenes("blender")
     scene_list = _split(scenes, [*every, "blender", "llff", BUILTIN], "scenes") or every
-    method_list = _split(methods, list(TABLE_METHODS), "methods") or list(TABLE_METHODS)
+    table = table_methods()
+    method_list = _split(methods, list(table), "methods") or list(table)
     part_list = _split(parts, list(PARTS), "parts") or list(PARTS)
     root = Path(out or f"runs/reproduce-{scale}")
     wanted = {
@@ -158,7 +179,7 @@ def plan(
         for scene in wanted[ds]:
             for name in method_list:
                 key = (ds, scene, name)
-                settings.setdefault(key, [[], TABLE_METHODS[name]])[0].append(part)
+                settings.setdefault(key, [[], table[name]])[0].append(part)
     runs = []
     for (ds, scene, name), (in_parts, method_sets) in settings.items():
         runs.append(
@@ -186,7 +207,7 @@ def _run(ds, scene, name, in_parts, method_sets, scale, data_root, root, user, c
         config = configs / ds / "paper.yaml"  # one preset per dataset and scale
         base = (f"name={ds}_{scene}",)  # the run name of the former per-scene presets
         if scale == "cpu":
-            config, base = cpu_config(ds, configs, config)
+            config, base = cpu_config(ds, configs, config, method_model(method_sets))
         base = (*base, f"data.path={data}")
     if not config.is_file():
         raise UserError(f"{config}: shipped config not found")
