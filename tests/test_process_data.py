@@ -91,10 +91,12 @@ def run_cli(*args: str) -> int:
 
 
 def assert_failed(capsys, out: Path, *words: str) -> None:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("autoint: error: "), err
+    lines = capsys.readouterr().err.strip().splitlines()  # progress lines, then the error
+    errors = [line for line in lines if line.startswith("autoint: error: ")]
+    assert len(errors) == 1 and lines[-1] == errors[0], lines
+    assert not any("Traceback" in line for line in lines)
     for w in words:
-        assert w in err[0], err[0]
+        assert w in errors[0], errors[0]
     assert not out.exists()
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.partial")]
 
@@ -125,10 +127,16 @@ def test_colmap_model_gives_the_known_cameras(rendered, tmp_path, capsys):
     # transforms.json: a normalised frame, equal to the known one up to a similarity
     t = load_scene(out, format="transforms")
     assert t.format == "transforms" and t.images.shape == (12, 48, 64, 3)
-    s, rot, _ = umeyama(written.poses[:, :3, 3], t.poses[:, :3, 3].astype(np.float64))
-    rel = np.einsum("nji,njk->nik", t.poses[:, :3, :3], rot @ written.poses[:, :3, :3])
-    angle = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
-    assert angle.max() < 1e-3
+    # one rotation q takes every known camera to its normalised pose, and one similarity the
+    # centres (float32 poses: tolerances of float32)
+    q = t.poses[0, :3, :3].astype(np.float64) @ written.poses[0, :3, :3].T
+    qs = np.einsum("nij,nkj->nik", t.poses[:, :3, :3].astype(np.float64), written.poses[:, :3, :3])
+    np.testing.assert_allclose(qs, np.broadcast_to(q, qs.shape), atol=1e-5)
+    s, rot, shift = umeyama(written.poses[:, :3, 3], t.poses[:, :3, 3].astype(np.float64))
+    np.testing.assert_allclose(rot, q, atol=1e-4)
+    np.testing.assert_allclose(
+        s * written.poses[:, :3, 3] @ rot.T + shift, t.poses[:, :3, 3], atol=1e-5
+    )
     assert t.intrinsics[0].focal_x == pytest.approx(k.focal_x)
     assert 0 < t.near < t.far
     np.testing.assert_allclose(

@@ -7,9 +7,9 @@ import time
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..errors import UserError
+from ..progress import Progress
 
 FORMATS = {"llff": ("llff",), "transforms": ("transforms",), "both": ("llff", "transforms")}
 
@@ -69,45 +69,39 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: what each phase counts
+UNITS = {"frames": "frames", "matching": "pairs", "features": "images", "mapping": "images"}
+
+
 class Reporter:
-    """``progress(phase, done, total)`` as a rich bar per phase, or as plain lines (a line per
-    phase start and end, and every tenth in between)."""
+    """``progress(phase, done, total)`` of the data layer as one :class:`Progress` display per
+    phase (a rich bar on a terminal, plain lines elsewhere); ``note`` prints above it."""
 
     def __init__(self, console: Console):
         self.console = console
-        self.bars = None
-        self.tasks: dict[str, int] = {}
-        self.last: dict[str, int] = {}
-        if console.is_terminal:
-            self.bars = Progress(
-                TextColumn("{task.description:>15}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                console=console,
-            )
-            self.bars.start()
+        self.phase: str | None = None
+        self.bar: Progress | None = None
+        self.sequential = False  # matching counts images, not pairs
 
     def __call__(self, phase: str, done: int, total: int) -> None:
-        if self.bars is not None:
-            if phase not in self.tasks:
-                self.tasks[phase] = self.bars.add_task(phase, total=total or None)
-            self.bars.update(
-                self.tasks[phase], completed=done, **({"total": total} if total else {})
-            )
-            return
-        step = max(1, total // 10)
-        prev = self.last.get(phase)
-        if prev is None or done == total or done - prev >= step or total == 0:
-            self.last[phase] = done
-            self.console.print(f"{phase}: {done}/{total or done}", markup=False, highlight=False)
+        if phase != self.phase or self.bar is None:
+            self.close()
+            unit = UNITS.get(phase, "images" if phase != "writing poses" else "files")
+            if phase == "matching" and self.sequential:
+                unit = "images"
+            self.phase, self.bar = phase, Progress(phase, total, unit, console=self.console)
+        if total and total != self.bar.total:
+            self.bar.add_total(total - self.bar.total)
+        if done > self.bar.done:
+            self.bar.advance(done - self.bar.done)
 
     def note(self, text: str) -> None:
         self.console.print(f"note: {text}", markup=False, highlight=False, soft_wrap=True)
 
     def close(self) -> None:
-        if self.bars is not None:
-            self.bars.stop()
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def run(args) -> int:
@@ -119,6 +113,9 @@ def run(args) -> int:
         raise UserError(f"--frames {args.frames}: must be >= 3")
     console = Console(stderr=True, highlight=False)
     report = Reporter(console)
+    report.sequential = args.matcher == "sequential" or (
+        args.matcher == "auto" and Path(args.input).is_file()
+    )
     start = time.perf_counter()
     try:
         cap = process(

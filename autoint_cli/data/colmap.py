@@ -142,15 +142,16 @@ def run_sfm(
         note(f"no features found in {len(no_features)} image(s): {', '.join(no_features)}")
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
-    pairs = len(names) * (len(names) - 1) // 2
-    progress("matching", 0, pairs if matcher == "exhaustive" else len(names))
+    # exhaustive: every pair; sequential: each image with its next few (counted per image)
+    count = len(names) * (len(names) - 1) // 2 if matcher == "exhaustive" else len(names)
+    progress("matching", 0, count)
     if matcher == "sequential":
         pycolmap.match_sequential(db, matching_options=matching, device=cpu)
     else:
         pycolmap.match_exhaustive(db, matching_options=matching, device=cpu)
     with contextlib.closing(pycolmap.Database.open(db)) as d:
         verified = d.num_verified_image_pairs()
-    progress("matching", pairs if matcher == "exhaustive" else len(names), 0)
+    progress("matching", count, count)
     note(f"{verified} image pairs share verified matches")
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = threads
