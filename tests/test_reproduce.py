@@ -207,7 +207,7 @@ def test_local_cpu_reproduction_of_builtin_scene_makes_both_tables(tmp_path, cap
             assert row in tables
         psnr_block = tables.split("\n\n")[0]
         assert psnr_block.startswith("| PSNR")
-        row = r"^\| (?:NeRF|AutoInt N=8) \| ([\d.]+) \|"
+        row = r"^\| (?:NeRF|AutoInt N=8) \| ([\d.]+)(?: ± [\d.]+)? \|"  # mean ± std over views
         psnr = [float(m) for m in re.findall(row, psnr_block, re.M)]
         assert len(psnr) == 2 and all(5 < p < 60 for p in psnr)  # measured, not placeholders
     # A second launch finds every run done and trains nothing.
