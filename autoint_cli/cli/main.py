@@ -33,6 +33,7 @@ COMMANDS = [
     "scene_info",
     "setup_metrics",
     "reproduce",
+    "compare",
     "download",
     "completion",
 ]

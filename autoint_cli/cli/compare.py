@@ -1,0 +1,78 @@
+"""``autoint compare``: AutoInt at several N against NeRF on Blender/LLFF scenes, equal budget
+each (the logic: `autoint_cli.reproduce.compare`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..errors import UserError
+from ..fileio import write_json
+from ..reproduce.compare import Settings, compare, evaluate, scene_name, time_frames
+from . import add_set_argument
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="AutoInt N=8/16/32 against NeRF on scenes, the same training budget each",
+        description="Train AutoInt at each --sections N and the NeRF baseline for the same "
+        "budget (--minutes of --clock) on each scene, render every --every-th test view "
+        "(PSNR, SSIM, LPIPS, evaluations per ray) and time one frame per method in --rounds "
+        "interleaved rounds. Writes OUT/results.json and OUT/table.md and prints the table "
+        "with the targets (N=8 ≥ 15× faster per frame than NeRF, N=32 ≥ 4×, N=32 within 2 dB). "
+        "Finished run folders are reused. Plumbing smoke: autoint compare builtin --minutes 0.1",
+    )
+    p.add_argument("scenes", nargs="*", metavar="SCENE", help="Blender or LLFF folders, or builtin")
+    p.add_argument("--minutes", type=float, default=30.0, help="training budget per method")
+    p.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="what --minutes counts")
+    p.add_argument(
+        "--config",
+        help="preset name or YAML (default: blender/cpu, llff/cpu; builtin: blender/builtin_cpu)",
+    )
+    p.add_argument("--sections", type=int, nargs="+", default=[8, 16, 32], help="AutoInt N")
+    p.add_argument("--no-nerf", action="store_true", help="skip the NeRF baseline")
+    p.add_argument("--every", type=int, default=8, help="render every k-th test view")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds")
+    p.add_argument("--parallel", type=int, default=4, help="processes at a time (train, render)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process (0: all)")
+    p.add_argument("--lpips", choices=("alex", "none"), default="alex", help="LPIPS backbone")
+    p.add_argument(
+        "--out", type=Path, help="output folder (default: runs/compare_SCENE; several: OUT/SCENE)"
+    )
+    add_set_argument(p, "passed to every `autoint train`, e.g. --set train.lr=1e-3")
+    p.add_argument("--eval-only", action="store_true", help="skip training, render the runs")
+    p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
+    p.add_argument("--timing", type=Path, nargs="+", help=argparse.SUPPRESS)  # phase 3
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.worker:
+        row = evaluate(args.worker, args.every, args.threads, args.lpips)
+        write_json(args.worker / "compare_row.json", row)
+        return 0
+    if args.timing:
+        print(json.dumps(time_frames(args.timing, args.rounds, args.threads)))
+        return 0
+    if not args.scenes:
+        raise UserError("SCENE: give at least one scene folder, or builtin")
+    for flag in ("minutes", "every", "rounds", "parallel"):
+        if getattr(args, flag) <= 0:
+            raise UserError(f"--{flag} {getattr(args, flag)}: must be > 0")
+    if min(args.sections) < 1:
+        raise UserError(f"--sections {min(args.sections)}: must be ≥ 1")
+    s = Settings(
+        args.minutes, args.clock, args.config, tuple(args.sections), not args.no_nerf,
+        args.every, args.rounds, args.parallel, args.threads, args.lpips, args.overrides,
+        args.eval_only,
+    )  # fmt: skip
+    for scene in args.scenes:
+        name = scene_name(scene)
+        if args.out is None:
+            out = Path("runs") / f"compare_{name}"
+        else:
+            out = args.out if len(args.scenes) == 1 else args.out / name
+        print(compare(scene, out.resolve(), s), flush=True)
+    return 0
