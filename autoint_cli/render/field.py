@@ -29,6 +29,7 @@ from ..engine.ops import linear_activation
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
+from .hierarchical import field_phi_sigma, hierarchical_posts
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 from .spec import ModelSpec, Sections
@@ -57,7 +58,11 @@ class FieldConfig:
     # and lost 3.2 dB (README "Figure 6 (CPU)").
     sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: Literal["relu", "softplus"] = "relu"  # relu (the paper), per section
-    sampler: Literal["paper", "quantile"] = "paper"  # paper: that N only; quantile: any N
+    # paper: that N only; quantile: any N; hierarchical: no network, posts at the quantiles of
+    # Φσ's own coarse pass at any N (render/hierarchical.py)
+    sampler: Literal["paper", "quantile", "hierarchical"] = "paper"
+    coarse_sections: int = 16  # hierarchical sampler: N_c coarse bins (N_c + 1 Φσ evaluations)
+    hierarchical_floor: float = 0.1  # hierarchical sampler: ε of the pdf's uniform floor
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
     train_sections_min: int = 0  # quantile sampler: N drawn per step ≥ this (0: train at N)
     train_sections_max: int = 0  # quantile sampler: N drawn per step ≤ this (0: train at N)
@@ -88,6 +93,11 @@ class FieldConfig:
             raise ConfigValueError("train_sections_min", "needs sampler: quantile")
         if self.negative_penalty < 0:
             raise ConfigValueError("negative_penalty", "must be ≥ 0")
+        # the hierarchical sampler's settings
+        if not 1 <= self.coarse_sections <= 1024:
+            raise ConfigValueError("coarse_sections", "must be in 1..1024")
+        if not 0.0 < self.hierarchical_floor <= 1.0:
+            raise ConfigValueError("hierarchical_floor", "must be in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -194,7 +204,7 @@ class RadianceField(nn.Module):
                 min_width=cfg.min_section_width,
                 bins=cfg.sampler_bins if cfg.sampler == "quantile" else 0,
             )
-            if cfg.use_sampler
+            if cfg.use_sampler and cfg.sampler != "hierarchical"  # that one has no network
             else None
         )
 
@@ -210,13 +220,28 @@ class RadianceField(nn.Module):
         return [{"params": rest, "lr": lr}, {"params": sampler, "lr": lr * scale}]
 
     # -- posts -------------------------------------------------------------------------------
-    def posts(self, rays: Rays, n_sections: int | None = None, use_sampler: bool = True) -> Tensor:
+    def posts(
+        self,
+        rays: Rays,
+        n_sections: int | None = None,
+        use_sampler: bool = True,
+        generator: torch.Generator | None = None,
+        jitter: bool = False,
+    ) -> Tensor:
         """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N: the sampler's posts where
-        it serves that N (the paper's sampler: its trained N only; the quantile sampler: any N),
-        else uniform posts; ``use_sampler=False`` takes uniform posts at every N."""
+        it serves that N (the paper's sampler: its trained N only; the quantile and hierarchical
+        samplers: any N), else uniform posts; ``use_sampler=False`` takes uniform posts at every
+        N. ``generator``/``jitter``: the hierarchical sampler's stratified quantiles (training)."""
+        n = n_sections or self.cfg.n_sections
+        if use_sampler and self._hierarchical:
+            c = self.cfg
+            return hierarchical_posts(
+                field_phi_sigma(self, rays), rays.near, rays.far, n, c.coarse_sections,
+                c.hierarchical_floor, c.min_section_width, c.density_activation, generator, jitter,
+            )  # fmt: skip
         if self._uses_sampler(n_sections, use_sampler):
             return self.sampler(rays.origins, rays.directions, rays.near, rays.far, n_sections)
-        return uniform_posts(rays.near, rays.far, n_sections or self.cfg.n_sections)
+        return uniform_posts(rays.near, rays.far, n)
 
     @staticmethod
     def _inputs(rays: Rays, t: Tensor) -> Tensor:
@@ -288,6 +313,8 @@ class RadianceField(nn.Module):
             orient = 2 * _orientation_features(self.cfg) * self.cfg.width
             total -= len(self.nets) * orient * ((n + 1) - -(-n // group))
         uses = self._uses_sampler(options.n_sections, options.use_sampler)
+        if uses and self._hierarchical:  # the coarse pass: the density network at N_c + 1 posts
+            return float(total + (self.cfg.coarse_sections + 1) * linear_flops(self.nets[0]))
         return float(total + (linear_flops(self.sampler) if uses else 0))
 
     # -- training: grad networks sampled inside sections --------------------------------------
@@ -309,7 +336,7 @@ class RadianceField(nn.Module):
         a loss output); with ``negative_penalty`` > 0 ``loss_negative_penalty`` (0-dim, weighted).
         """
         k = samples_per_section or self.cfg.samples_per_section
-        posts = self.posts(rays, n_sections)
+        posts = self.posts(rays, n_sections, generator=generator, jitter=jitter)
         t = stratified_samples(posts, k, generator, jitter)  # [n_rays, N, K]
         samples = self._evaluate(self._inputs(rays, t), grad=True)  # [n_rays, N, K, 4]
         mean = samples.mean(-2)  # [n_rays, N, 4]
@@ -365,13 +392,26 @@ class RadianceField(nn.Module):
         out = render_hits(self._integral, rays, background, o)
         out["evals_per_ray"] = torch.tensor(
             (1 + (o.n_sections or self.cfg.n_sections)) * len(self.nets)
-            + self._uses_sampler(o.n_sections, o.use_sampler)
+            + self._sampler_evals(o.n_sections, o.use_sampler)
         )
         return out
 
     def _uses_sampler(self, n_sections: int | None, use_sampler: bool = True) -> bool:
         """Whether the posts at ``n_sections`` (None: the trained N) come from the sampler."""
+        if use_sampler and self._hierarchical:
+            return True
         return use_sampler and self.sampler is not None and self.sampler.serves(n_sections)
+
+    @property
+    def _hierarchical(self) -> bool:
+        return self.cfg.use_sampler and self.cfg.sampler == "hierarchical"
+
+    def _sampler_evals(self, n_sections: int | None, use_sampler: bool = True) -> int:
+        """Network evaluations per ray that place the posts: the sampling network once, the
+        hierarchical sampler's coarse pass N_c + 1 (the density network), uniform posts 0."""
+        if not self._uses_sampler(n_sections, use_sampler):
+            return 0
+        return self.cfg.coarse_sections + 1 if self._hierarchical else 1
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
@@ -403,7 +443,7 @@ class RadianceField(nn.Module):
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
-        evals = n * self._uses_sampler(n_sections, use_sampler)  # the sampler: once per ray
+        evals = n * self._sampler_evals(n_sections, use_sampler)  # placing the posts
         for s in range(0, n_sec, group):
             e = min(s + group, n_sec)
             sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]
@@ -458,7 +498,9 @@ AUTOINT = ModelSpec(
     RadianceField,
     section="field",  # the historical key of existing configs and run folders
     render_options=render_options,
-    sections=lambda f: Sections(f.n_sections, f.use_sampler, f.sampler == "quantile"),
+    sections=lambda f: Sections(
+        f.n_sections, f.use_sampler, f.sampler in ("quantile", "hierarchical")
+    ),
     summary=lambda f, n: f"AutoInt N={n or f.n_sections}",
     flop_width=lambda f: f.width,
     table_methods=lambda: {
