@@ -84,4 +84,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from autoint_cli.errors import UserError
+
+    try:
+        sys.exit(main())
+    except UserError as e:
+        sys.exit(f"check_poses: error: {e}")
