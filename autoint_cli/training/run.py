@@ -283,5 +283,6 @@ def scene_source(cfg: RunConfig) -> SceneRaySource:
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
     alpha = {"keep_alpha": True} if d.aabb == "estimate" and fmt == "blender" else {}
-    scene = load_scene(path, fmt, d.factor, d.background, **alpha)
+    scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
+    scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
     return SceneRaySource(scene, scene_box(cfg, scene))
