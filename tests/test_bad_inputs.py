@@ -646,7 +646,8 @@ def test_file_size_limit_is_one_line_and_keeps_checkpoints(scene, run):
         args, capture_output=True, text=True, env=ENV, preexec_fn=small_files, timeout=300
     )
     assert done.returncode == 2, done.stderr
-    assert_one_error(done.stderr, "step-00000006.pt", "cannot write checkpoint")
+    # refused by the start-up check (a checkpoint-sized test file), before any step
+    assert_one_error(done.stderr, "checkpoints", "cannot write checkpoint")
     after = {k: v for k, v in snapshot(run).items() if k.startswith("checkpoints")}
     assert after == before
 

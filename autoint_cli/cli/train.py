@@ -125,7 +125,11 @@ def train_with_progress(
         trainer = run_.train(config, overrides, restart, on_start, on_log, on_val)
     except Interrupted as stop:
         bar.stop()
-        if distributed.is_main():  # every rank stopped at the same step; rank 0 saved it
+        if stop.step is None:  # while the run was being set up: nothing of it was kept
+            console.print(
+                f"{stop}: stopped before training started; {run_.folder or 'the run'} is as it was"
+            )
+        elif distributed.is_main():  # every rank stopped at the same step; rank 0 saved it
             console.print(
                 f"{stop}: saved checkpoint at step {stop.step} in {run_.folder}; run the same "
                 "command to resume"

@@ -176,7 +176,7 @@ def load_weights(module: torch.nn.Module, weights: dict, path, what: str = "mode
     """``module.load_state_dict(weights)`` with a mismatch as a one-line `UserError`."""
     try:
         module.load_state_dict(weights)
-    except (RuntimeError, ValueError, KeyError, TypeError) as e:
+    except (RuntimeError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
         first = next((ln.strip() for ln in str(e).splitlines()[1:] if ln.strip()), str(e))
         raise UserError(f"{path}: {what} state does not fit this config ({first[:120]})") from None
 
@@ -198,3 +198,70 @@ def require_finite(path, weights: dict) -> None:
             + (f" and {len(bad) - 1} more" if len(bad) > 1 else "")
             + "): the run diverged; retrain with a lower train.lr"
         )
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
+    """Check every field of a checkpoint against the run config ``config`` before any of it is
+    used (resume, render, eval): one `UserError` line naming the file and the field. The model's
+    weights are compared, name by name, with the shapes and dtypes of ``config``'s model built
+    on the meta device (no memory): a missing, extra or mis-shaped tensor, or a list or string
+    in place of the weights, is refused here rather than deep inside ``load_state_dict``. The
+    training state (optimizer, scheduler, RNG states, step, timings) is checked where present;
+    render and eval need only ``model`` and ``step``."""
+    from ..config import from_dict
+    from .config import RunConfig
+    from .trainer import build_model
+
+    check_fits(path, state, config)
+    step = state.get("step")
+    if not isinstance(step, int) or isinstance(step, bool) or not 0 <= step < 2**63:
+        raise UserError(f"{path}: step: {step!r} is not a step number (a whole number ≥ 0)")
+    weights = state.get("model")
+    if not isinstance(weights, dict) or not all(torch.is_tensor(t) for t in weights.values()):
+        raise UserError(f"{path}: model: not a set of named weight tensors")
+    with torch.device("meta"):
+        expected = build_model(from_dict(RunConfig, config)).state_dict()
+    missing = [k for k in expected if k not in weights]
+    extra = [k for k in weights if k not in expected]
+    wrong = [
+        k
+        for k, t in expected.items()
+        if k in weights and (weights[k].shape != t.shape or weights[k].dtype != t.dtype)
+    ]
+    for what, names in (("missing", missing), ("unexpected", extra)):
+        if names:
+            more = f" and {len(names) - 1} more" if len(names) > 1 else ""
+            raise UserError(f"{path}: model: {what} weight {names[0]}{more}")
+    if wrong:
+        k = wrong[0]
+        raise UserError(
+            f"{path}: model: {k} is {tuple(weights[k].shape)} {weights[k].dtype}, this config "
+            f"needs {tuple(expected[k].shape)} {expected[k].dtype}"
+        )
+    require_finite(path, weights)
+    for key in ("train_seconds", "train_cpu_seconds"):
+        value = state.get(key, 0.0)
+        if not _is_number(value) or not 0 <= value < float("inf"):
+            raise UserError(f"{path}: {key}: {value!r} is not a time in seconds (finite, ≥ 0)")
+    if not isinstance(state.get("history", []), list):
+        raise UserError(f"{path}: history: not a list")
+    for key in ("optimizer", "scheduler"):
+        if key in state and not isinstance(state[key], dict):
+            raise UserError(f"{path}: {key}: not a state dict")
+    rngs = (("generator", torch.device(device)), ("torch_rng", torch.device("cpu")))
+    for key, where in rngs:
+        if key not in state:
+            continue
+        value = state[key]
+        try:
+            if not torch.is_tensor(value) or value.dtype != torch.uint8:
+                raise TypeError
+            torch.Generator(device=where).set_state(value)
+        except (TypeError, RuntimeError, ValueError):
+            raise UserError(
+                f"{path}: {key}: not the random-number state of a {where.type} generator"
+            ) from None

@@ -21,18 +21,17 @@ from ..data.builtin import builtin_format, builtin_path
 from ..data.carve import estimate_box
 from ..device import pick_device
 from ..errors import UserError
-from ..fileio import TEMP_PREFIX, write_text
+from ..fileio import TEMP_PREFIX, write_atomic, write_text
 from ..rays import SceneRaySource
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
-    check_fits,
     checkpoint_dir,
     config_differences,
     describe,
     list_checkpoints,
     load_latest,
     remove_temporaries,
-    require_finite,
+    validate_checkpoint,
 )
 from .config import RunConfig
 
@@ -153,13 +152,58 @@ def _stale(holder: str) -> bool:
     return False
 
 
-def _require_writable(folder: Path) -> None:
+def _require_writable(folder: Path, size: int = 0, what: str = "") -> None:
+    """Fail now, not after an hour of steps: write (and delete) a file of ``size`` bytes, the
+    size of a checkpoint, so a disk that is nearly full or a file size limit (``ulimit -f``)
+    is found before anything of the run is written."""
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder, prefix=TEMP_PREFIX):
-            pass
+        with tempfile.TemporaryFile(dir=folder, prefix=TEMP_PREFIX) as f:
+            block = b"\0" * min(size, 1 << 20)
+            left = size
+            while left > 0:
+                left -= f.write(block[:left])
+            f.flush()
+            os.fsync(f.fileno())
     except OSError as e:
-        raise UserError(f"{folder}: cannot write checkpoints ({e.strerror})") from None
+        what = what or f"checkpoint files of {size / 2**20:.1f} MiB"
+        raise UserError(f"{folder}: cannot write {what} ({e.strerror})") from None
+
+
+def checkpoint_bytes(cfg: RunConfig) -> int:
+    """About the size of one checkpoint of ``cfg``'s model: weights and Adam's two moments in
+    float32, plus 1 MiB for the RNG states, config and history. The model is built on the meta
+    device, so nothing is allocated."""
+    import torch
+
+    from .trainer import build_model
+
+    with torch.device("meta"):
+        params = sum(p.numel() for p in build_model(cfg).parameters())
+    return 3 * 4 * params + (1 << 20)
+
+
+@contextlib.contextmanager
+def _terminate_raises() -> Iterator[None]:
+    """While the run folder is being set up: SIGTERM raises (so the folder is cleaned up on the
+    way out) instead of killing the process with half a run folder written."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        from .signals import Interrupted
+
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGTERM) is stop:  # not if training set SIG_IGN on its way out
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _requested(config, overrides: list[str], run_dir) -> RunConfig:
@@ -190,40 +234,82 @@ def training_run(
     A folder with checkpoints resumes when the requested config (``config`` or, without one,
     the saved config; plus ``overrides``) equals the saved one up to `RESUMABLE_KEYS`; any other
     difference is a `UserError` listing the keys. ``restart`` deletes the run's checkpoints,
-    renders and eval results and trains from step 0. A folder this call created is removed
-    again if the run fails before its first checkpoint."""
+    renders and eval results and trains from step 0.
+
+    Nothing is written before every check has passed, in this order: the config (parsed and
+    validated by `load_config`), the device, then (resuming) the latest checkpoint, every field
+    of it (`validate_checkpoint`), then that a checkpoint-sized file can be written; only then
+    are the folder, its lock and ``config.yaml`` written and ``--restart``'s deletions made.
+    The caller loads and checks the dataset before this (see `Run.train`). Until the first
+    checkpoint, a failure (a diverging run, a full disk, SIGTERM) takes back what was written:
+    a folder this call created is removed, and in a folder that was there the files it added
+    are removed and ``config.yaml`` gets its old bytes back."""
     cfg = _requested(config, overrides, run_dir)
     folder = Path(run_dir) if run_dir else default_run_dir(cfg.name)
+    device = pick_device(cfg.device)  # a bogus device, or cuda on a CPU machine: nothing written
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"{folder}: is a file, not a run folder")
     created = not folder.exists()
-    with RunLock(folder):
-        remove_temporaries(folder)
-        _require_writable(checkpoint_dir(folder))  # fail now, not after an hour of steps
-        resuming = bool(list_checkpoints(folder))
-        if resuming and restart:
-            for name in DERIVED:
-                shutil.rmtree(folder / name, ignore_errors=True)
-            resuming = False
-        changed = {}
-        if resuming:
-            if not (folder / CONFIG_NAME).is_file():
-                raise UserError(f"{folder}: has checkpoints but no {CONFIG_NAME}")
-            saved = load_config(RunConfig, folder / CONFIG_NAME)
-            changed = config_differences(to_dict(saved), to_dict(cfg))
-            fixed = {k: v for k, v in changed.items() if k not in RESUMABLE_KEYS}
-            if fixed:
-                raise UserError(
-                    f"{folder}: the requested config differs from its {CONFIG_NAME} in "
-                    f"{describe(fixed)}; pass --restart to train it anew from step 0, or "
-                    "use another --run-dir"
-                )
-        if not resuming or changed:
-            header = stamp_lines(stamps(pick_device(cfg.device), cfg.train.seed))
-            write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
+    had = set() if created else {p.name for p in folder.iterdir()}
+    old_config = None
+    if (folder / CONFIG_NAME).is_file():
+        old_config = (folder / CONFIG_NAME).read_bytes()
+    resuming = bool(list_checkpoints(folder)) and not restart
+    changed: dict = {}
+    if resuming:
+        if old_config is None:
+            raise UserError(f"{folder}: has checkpoints but no {CONFIG_NAME}")
+        saved = load_config(RunConfig, folder / CONFIG_NAME)
+        changed = config_differences(to_dict(saved), to_dict(cfg))
+        fixed = {k: v for k, v in changed.items() if k not in RESUMABLE_KEYS}
+        if fixed:
+            raise UserError(
+                f"{folder}: the requested config differs from its {CONFIG_NAME} in "
+                f"{describe(fixed)}; pass --restart to train it anew from step 0, or "
+                "use another --run-dir"
+            )
+        path, state, _ = load_latest(folder)
+        validate_checkpoint(path, state, to_dict(cfg), device)  # before config.yaml changes
+        del state
+    for probe, size, what in (
+        (folder, 0, "the run folder"),
+        (checkpoint_dir(folder), checkpoint_bytes(cfg), ""),
+    ):
+        while not probe.exists():  # a fresh run: its nearest existing parent takes the test
+            probe = probe.parent
+        _require_writable(probe, size, what)
+
+    top = folder  # the topmost folder this call creates (a fresh run's parents too)
+    while not top.parent.exists():
+        top = top.parent
+
+    def undo() -> None:
+        """Take back what this call wrote (called while the run has no checkpoint)."""
+        if created:
+            shutil.rmtree(top, ignore_errors=True)
+            return
+        for p in folder.iterdir():
+            if p.name not in had and p.name != LOCK_NAME:
+                shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+        if old_config is not None:
+            write_atomic(folder / CONFIG_NAME, old_config)
+
+    with _terminate_raises():
         try:
-            yield cfg, folder, resuming
+            with RunLock(folder):
+                remove_temporaries(folder)
+                if restart:
+                    for name in DERIVED:
+                        shutil.rmtree(folder / name, ignore_errors=True)
+                checkpoint_dir(folder).mkdir(exist_ok=True)
+                if not resuming or changed:
+                    header = stamp_lines(stamps(device, cfg.train.seed))
+                    write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
+                yield cfg, folder, resuming
         except BaseException:
-            if created and not list_checkpoints(folder):  # e.g. a bad dataset: leave no trace
-                shutil.rmtree(folder, ignore_errors=True)
+            if not list_checkpoints(folder):
+                with contextlib.suppress(OSError):
+                    undo()
             raise
 
 
@@ -245,8 +331,7 @@ def load_run(run_dir: str, overrides: list[str] = ()) -> tuple[RunConfig, dict]:
     path, state, notes = load_latest(folder)
     if state is None:
         raise UserError(f"{folder}: no checkpoint yet (train it first)")
-    check_fits(path, state, to_dict(cfg))
-    require_finite(path, state["model"])
+    validate_checkpoint(path, state, to_dict(cfg))
     for text in notes:
         note(text)
     return cfg, state

@@ -25,13 +25,12 @@ from ..render.registry import model_spec
 from ..stamps import stamps
 from . import distributed
 from .checkpoint import (
-    check_fits,
     latest_checkpoint,
     load_latest,
     load_weights,
     non_finite,
-    require_finite,
     save_checkpoint,
+    validate_checkpoint,
 )
 from .config import RunConfig
 from .signals import Interrupted, stop_requests
@@ -125,13 +124,12 @@ class Trainer:
         }
 
     def _restore(self, path, state: dict) -> None:
-        check_fits(path, state, to_dict(self.cfg))
-        require_finite(path, state["model"])
+        validate_checkpoint(path, state, to_dict(self.cfg), self.device)  # every field, first
         load_weights(self.model, state["model"], path)
         load_weights(self.opt, state["optimizer"], path, "optimiser")
         load_weights(self.sched, state["scheduler"], path, "scheduler")
         self.generator.set_state(state["generator"])
-        self.scaler.load_state_dict(state.get("scaler", {}))
+        load_weights(self.scaler, state.get("scaler", {}), path, "gradient scaler")
         torch.set_rng_state(state["torch_rng"])
         self.history = state.get("history", [])
         self.train_seconds = float(state.get("train_seconds", 0.0))

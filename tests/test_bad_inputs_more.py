@@ -1,0 +1,242 @@
+"""More bad inputs against `autoint` (see `test_bad_inputs`): nothing is written before the
+checks pass, nothing already written is lost, and checkpoints are checked field by field.
+
+Every case asserts the exit code, exactly one ``autoint: error:`` line naming the file or key,
+no traceback, and that the run folder is byte-identical afterwards (or, for a fresh run, that
+it was never created)."""
+
+from __future__ import annotations
+
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import time
+
+import pytest
+import torch
+
+from autoint_cli.cli.main import main
+from autoint_cli.training.checkpoint import list_checkpoints, load_checkpoint
+
+from .test_bad_inputs import CLI, ENV, assert_one_error, snapshot, tiny_args
+from .test_bad_inputs import run as run  # noqa: F401 — fixtures
+from .test_bad_inputs import scene as scene  # noqa: F401
+from .test_bad_inputs import trained as trained  # noqa: F401
+
+
+def rewrite_all(run, change) -> None:
+    """Apply ``change(state) -> state`` to every checkpoint of ``run`` (so none is usable)."""
+    for path in list_checkpoints(run):
+        torch.save(change(load_checkpoint(path)), path)
+
+
+def first_weight(state: dict) -> str:
+    return next(iter(state["model"]))
+
+
+def mis_shaped(state):
+    k = first_weight(state)
+    state["model"][k] = torch.zeros(3, 3)
+    return state
+
+
+def missing_weight(state):
+    del state["model"][first_weight(state)]
+    return state
+
+
+def extra_weight(state):
+    state["model"]["bogus.weight"] = torch.zeros(2)
+    return state
+
+
+def nan_weight(state):
+    k = first_weight(state)
+    state["model"][k] = torch.full_like(state["model"][k], float("nan"))
+    return state
+
+
+def field(key, value):
+    def change(state):
+        state[key] = value
+        return state
+
+    return change
+
+
+def truncate(run):
+    for path in list_checkpoints(run):
+        path.write_bytes(path.read_bytes()[:100])
+
+
+def foreign(run):
+    rewrite_all(run, field("config", {"model": "nerf"}))
+
+
+def pickled(run):
+    import pickle
+
+    for path in list_checkpoints(run):
+        path.write_bytes(pickle.dumps({"model": {}, "step": 1}))
+
+
+CHECKPOINT_CASES = [  # (id, spoil(run), names in the line)
+    ("truncated", truncate, ["step-", "truncated"]),
+    ("foreign model", foreign, ["step-", "model"]),
+    ("pickled", pickled, ["step-"]),
+    ("mis-shaped weight", lambda r: rewrite_all(r, mis_shaped), ["step-", "model:", "needs"]),
+    ("missing weight", lambda r: rewrite_all(r, missing_weight), ["model: missing weight"]),
+    ("extra weight", lambda r: rewrite_all(r, extra_weight), ["bogus.weight"]),
+    ("list for weights", lambda r: rewrite_all(r, field("model", [1, 2])), ["model:"]),
+    ("string for weights", lambda r: rewrite_all(r, field("model", "w")), ["model:"]),
+    ("NaN weight", lambda r: rewrite_all(r, nan_weight), ["not finite"]),
+    ("generator", lambda r: rewrite_all(r, field("generator", "x")), ["generator"]),
+    (
+        "short generator",
+        lambda r: rewrite_all(r, field("generator", torch.zeros(3, dtype=torch.uint8))),
+        ["generator"],
+    ),  # noqa: E501
+    ("torch_rng", lambda r: rewrite_all(r, field("torch_rng", [1])), ["torch_rng"]),
+    ("step", lambda r: rewrite_all(r, field("step", "four")), ["step:"]),
+    ("negative step", lambda r: rewrite_all(r, field("step", -3)), ["step:"]),
+    ("train_seconds", lambda r: rewrite_all(r, field("train_seconds", "x")), ["train_seconds"]),
+    (
+        "NaN train_seconds",
+        lambda r: rewrite_all(r, field("train_seconds", float("nan"))),
+        ["train_seconds"],
+    ),  # noqa: E501
+    ("optimizer", lambda r: rewrite_all(r, field("optimizer", [])), ["optimizer"]),
+]
+
+
+@pytest.mark.parametrize(
+    "spoil,names", [c[1:] for c in CHECKPOINT_CASES], ids=[c[0] for c in CHECKPOINT_CASES]
+)
+def test_refused_resume_changes_nothing(spoil, names, scene, run, capsys):  # noqa: F811
+    """A resume with a new allow-listed value (train.steps) refused for its checkpoint leaves
+    config.yaml (values and stamp) and everything else byte-identical."""
+    spoil(run)
+    before = snapshot(run)
+    rc = main(["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert snapshot(run) == before
+
+
+RENDER_CASES = [c for c in CHECKPOINT_CASES if c[0] not in ("generator", "short generator",
+                "torch_rng", "train_seconds", "NaN train_seconds", "optimizer")]  # fmt: skip
+
+
+@pytest.mark.parametrize("command", ["render", "eval"])
+@pytest.mark.parametrize(
+    "spoil,names", [c[1:] for c in RENDER_CASES], ids=[c[0] for c in RENDER_CASES]
+)
+def test_render_and_eval_check_the_checkpoint(command, spoil, names, run, capsys):  # noqa: F811
+    spoil(run)
+    before = snapshot(run)
+    extra = ["--lpips", "none"] if command == "eval" else ["--limit", "1"]
+    rc = main([command, str(run), *extra])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert snapshot(run) == before
+
+
+def test_restart_with_a_missing_dataset_loses_nothing(run, tmp_path, capsys):  # noqa: F811
+    before = snapshot(run)
+    missing = tmp_path / "no-such-scene"
+    rc = main(["train", "--run-dir", str(run), "--restart", *tiny_args(missing)])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "no-such-scene")
+    assert snapshot(run) == before
+    assert list_checkpoints(run)
+
+
+def test_bad_dataset_keeps_a_folders_own_config(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "config.yaml").write_text("name: mine  # my own file\n")
+    before = snapshot(folder)
+    rc = main(["train", "--run-dir", str(folder), *tiny_args(tmp_path / "nowhere")])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "nowhere")
+    assert snapshot(folder) == before
+    assert sorted(p.name for p in folder.iterdir()) == ["config.yaml"]
+
+
+def test_diverging_run_keeps_a_folders_own_config(scene, tmp_path, capsys):  # noqa: F811
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "config.yaml").write_text("name: mine  # my own file\n")
+    before = snapshot(folder)
+    args = tiny_args(scene, "train.steps=20", "train.lr=1e30", "train.ckpt_every=100")
+    rc = main(["train", "--run-dir", str(folder), *args])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "diverged")
+    assert snapshot(folder) == before
+    assert sorted(p.name for p in folder.iterdir()) in (["config.yaml"], [".lock", "config.yaml"])
+
+
+@pytest.mark.parametrize("device", ["bogus", "cuda:99"])
+def test_bad_device_writes_nothing(device, scene, tmp_path, capsys):  # noqa: F811
+    new = tmp_path / "new"
+    rc = main(["train", "--run-dir", str(new), *tiny_args(scene), "--device", device])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "device")
+    assert not new.exists()
+
+
+def test_file_size_limit_on_a_fresh_run_writes_nothing(scene, tmp_path):  # noqa: F811
+    new = tmp_path / "new"
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    done = subprocess.run(
+        [*CLI, "train", "--run-dir", str(new), *tiny_args(scene)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        preexec_fn=small_files,
+        timeout=300,
+    )
+    assert done.returncode == 2, done.stderr
+    assert_one_error(done.stderr, "cannot write checkpoint", "File too large")
+    assert not new.exists()
+
+
+def test_sigterm_while_setting_up_leaves_no_folder(scene, tmp_path, monkeypatch, capsys):  # noqa: F811
+    """SIGTERM once the folder is being set up (here: while the trainer is built, where the
+    heavy imports and allocations are) is an exit 143 with the folder taken back."""
+    from autoint_cli import runs
+
+    real = runs.Trainer
+
+    def terminated(*a, **k):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises before this ends
+        return real(*a, **k)
+
+    monkeypatch.setattr(runs, "Trainer", terminated)
+    new = tmp_path / "new"
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        rc = main(["train", "--run-dir", str(new), *tiny_args(scene)])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert rc == 143
+    assert "Traceback" not in capsys.readouterr().err
+    assert not new.exists()
+
+
+def test_sigterm_before_the_folder_is_touched(scene, tmp_path):  # noqa: F811
+    """SIGTERM at any moment before the folder step (here: at once, while Python imports)
+    leaves nothing: the folder is the last thing start-up creates."""
+    new = tmp_path / "new"
+    proc = subprocess.Popen([*CLI, "train", "--run-dir", str(new), *tiny_args(scene)], env=ENV)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) in (-signal.SIGTERM, 143)
+    assert not new.exists()
+    shutil.rmtree(new, ignore_errors=True)
