@@ -1,5 +1,5 @@
 # AutoInt and the NeRF baseline on any NeRF-synthetic scene at 100×100 (factor 8), sized for a
-# 2-core CPU (screened on lego). scripts/compare.py trains AutoInt N=8/16/32
+# 2-core CPU (screened on lego). `autoint compare` trains AutoInt N=8/16/32
 # (--set field.n_sections=N) and NeRF (--set model=nerf, the `nerf:` section) each for the same
 # budget (train.max_minutes of train.clock); only data.path changes between scenes
 # (--data datasets/nerf_synthetic/<scene>, default lego). Rays are clipped to the box carved

@@ -1,7 +1,7 @@
 # AutoInt and the NeRF baseline on any LLFF forward-facing scene at 1/24 of the photos
 # (fern: 168×126) in NDC, sized for a 2-core CPU (screened on fern, see README "Results (CPU)"):
 # blender/cpu's networks, schedule and budget with the LLFF data section, NeRF's LLFF noise and
-# 512 rays per step. scripts/compare.py trains AutoInt N=8/16/32 (--set field.n_sections=N) and
+# 512 rays per step. `autoint compare` trains AutoInt N=8/16/32 (--set field.n_sections=N) and
 # NeRF (--set model=nerf, the `nerf:` section) each for the same budget (train.max_minutes of
 # train.clock); only data.path changes between scenes (--data datasets/nerf_llff_data/<scene>,
 # default fern).
