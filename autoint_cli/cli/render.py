@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from pathlib import Path
 
 from rich.console import Console
 
 from ..errors import UserError
-from ..evaluation.views import SPLITS, split_views
+from ..evaluation.views import SPLITS, render_split, split_views
 from ..progress import Progress
+from ..rays.camera_path import parse_resolution, read_camera_path
 from ..runs import open_run
 from ..training import distributed
 
@@ -42,6 +45,30 @@ def register(sub) -> None:
         "eval reuses them instead of rendering again",
     )
     p.add_argument("--device", help="auto, cpu, cuda, mps (default: the run's)")
+    p.add_argument(
+        "--camera-path",
+        metavar="FILE",
+        help="render the frames of a nerfstudio camera-path JSON (camera_path list of "
+        "camera_to_world + fov; render_height/width, fps) instead of --split, into "
+        "RUN/renders/camera-path-<FILE's stem> with an MP4 (default: none)",
+    )
+    p.add_argument(
+        "--resolution",
+        metavar="WxH",
+        help="camera path: frame size, e.g. 1280x720 (default: the file's render_width x "
+        "render_height, else the scene's)",
+    )
+    p.add_argument(
+        "--factor",
+        type=float,
+        help="camera path: divide the frame size by this, e.g. 2 (default: 1)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        help="camera path: video frame rate (default: the file's fps, else frames/seconds, "
+        "else the run's render.fps)",
+    )
     p.set_defaults(func=run)
 
 
@@ -66,6 +93,11 @@ def run(args) -> int:
 
 
 def render_run(args) -> int:
+    if args.camera_path is not None:
+        return render_camera_path(args)
+    for flag in ("resolution", "factor", "fps"):
+        if getattr(args, flag) is not None:
+            raise UserError(f"--{flag}: needs --camera-path (a split renders at its own views)")
     console = Console(stderr=True)
     check_range("--sections", args.sections, 1, MAX_SECTIONS)
     check_range("--every", args.every, 1)
@@ -95,4 +127,58 @@ def render_run(args) -> int:
         console.print("note: depth EXRs skipped (OpenImageIO is not installed)")
     if s["negative_sections"]:
         console.print(f"note: {s['negative_sections']} sections had ΔΦσ < 0 (clamped to 0)")
+    return 0
+
+
+def render_camera_path(args) -> int:
+    """``--camera-path FILE``: the file's frames rendered as the run's render path is (frames,
+    depth, MP4, stats.json), with the file's pose and intrinsics per frame instead."""
+    console = Console(stderr=True)
+    check_range("--sections", args.sections, 1, MAX_SECTIONS)
+    check_range("--every", args.every, 1)
+    check_range("--limit", args.limit, 1)
+    if args.fps is not None and not args.fps > 0:
+        raise UserError(f"--fps {args.fps:g}: must be > 0")
+    check_out(args.out)
+    if args.resolution is not None:
+        parse_resolution(args.resolution)
+    if args.factor is not None and not args.factor > 0:
+        raise UserError(f"--factor {args.factor:g}: must be > 0")
+    path = read_camera_path(args.camera_path)  # bad input fails before the run loads
+    run_ = open_run(args.run, args.device)
+    scene = run_.source.scene
+    height, width = path.size((scene.height, scene.width), args.resolution, args.factor)
+    # The path split of a copy of the run's rays: its render poses are the file's, its view 0
+    # has the file's intrinsics (near/far, NDC and box stay the scene's).
+    source = copy.copy(run_.source)
+    source.scene = dataclasses.replace(
+        scene,
+        render_poses=path.poses,
+        intrinsics=[path.intrinsics(height, width), *scene.intrinsics[1:]],
+    )
+    fps = args.fps or path.fps or run_.cfg.render.fps
+    cfg = dataclasses.replace(run_.cfg, render=dataclasses.replace(run_.cfg.render, fps=fps))
+    folder = (
+        Path(args.out) if args.out else run_.folder / "renders" / f"camera-path-{path.source.stem}"
+    )
+    views = split_views(source, "path", args.every, args.limit)
+    with Progress(
+        "render camera path",
+        len(distributed.shard(views)),
+        "frames",
+        console,
+        distributed.is_main(),
+    ) as bar:
+        res = render_split(
+            run_.model, cfg, source, "path", folder, run_.device, args.every,
+            run_.options(args.sections), args.limit, True, run_.step, args.save_float, None, bar,
+        )  # fmt: skip
+    if not distributed.is_main():
+        return 0
+    s = res.stats
+    console.print(
+        f"rendered {s['views']} frame(s) of {path.source} at {width}×{height}, "
+        f"{path.fov:g}° vertical fov, {fps:g} fps (step {run_.step}) in "
+        f"{s['ms_per_frame_mean']:.1f} ms/frame on {run_.device} → {res.folder}/video.mp4"
+    )
     return 0
