@@ -297,9 +297,10 @@ def test_train_data_sets_the_scene_and_the_run_name(written, tmp_path, monkeypat
     assert main(["train", "blender/cpu", "--data", str(scene), "--set", "name=mine", *tiny]) == 0
     assert (tmp_path / "runs" / "mine" / "config.yaml").is_file()
     capsys.readouterr()
-    # A preset's default scene that is not there: the loader's one line.
+    # A preset's default scene that is not there: the loader's one line, with the download.
     assert cli_error(capsys, ["train", "blender/paper"]) == (
-        "datasets/nerf_synthetic/lego: dataset folder not found"
+        "datasets/nerf_synthetic/lego: dataset folder not found: fetch it with "
+        "`autoint download blender --scenes lego`, or pass --data PATH"
     )
 
 
