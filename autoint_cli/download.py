@@ -50,7 +50,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .data.catalog import DATA_FOLDERS, paper_scenes, scene_problem
+from .catalog import DATA_FOLDERS, paper_scenes
+from .data import scene_problem
 from .errors import UserError
 from .fileio import write_text
 

@@ -22,7 +22,19 @@ import autoint_cli
 
 ROOT = Path(autoint_cli.__file__).parent
 LAYERS = [
-    {"errors", "fileio", "paths", "config", "stamps", "device", "presets", "jobs", "threads"}
+    {
+        "errors",
+        "fileio",
+        "paths",
+        "config",
+        "stamps",
+        "device",
+        "presets",
+        "jobs",
+        "threads",
+        "budget",
+        "catalog",
+    }
     | {"progress", "__init__"},
     {"engine"},
     {"data"},

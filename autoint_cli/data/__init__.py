@@ -6,15 +6,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..catalog import FORMATS
 from ..errors import UserError
 from .blender import load_blender
-from .catalog import FORMATS
 from .deepvoxels import load_deepvoxels
 from .llff import load_llff
 from .scene import Intrinsics, SceneData, require_folder
 from .transforms import load_transforms
 
-__all__ = ["FORMATS", "Intrinsics", "SceneData", "detect_format", "load_scene"]
+__all__ = ["FORMATS", "Intrinsics", "SceneData", "detect_format", "load_scene", "scene_problem"]
 
 #: downscale factor used when none is given: LLFF trains at 1/8 (504×378) as in AutoInt/NeRF.
 DEFAULT_FACTOR = {"blender": 1, "llff": 8, "deepvoxels": 1, "transforms": 1}
@@ -116,3 +116,14 @@ def _scene_options(root: Path, format: str, options: dict) -> dict:
             )
         out["llffhold" if key == "holdout_every" and format == "llff" else key] = value
     return out
+
+
+def scene_problem(folder: Path, dataset: str) -> str | None:
+    """What keeps ``folder`` from being a ``dataset`` scene, as the loaders see it (None: ok)."""
+    if not folder.is_dir():
+        return f"{folder}: no such folder"
+    try:
+        found = detect_format(folder)
+    except UserError as e:
+        return str(e)
+    return None if found == dataset else f"{folder}: a {found} scene, not {dataset}"

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..catalog import FORMATS
 from ..errors import UserError
 from ..fileio import to_uint8, write_png
 from ..paths import cache_root
 from . import images as imgs
-from .catalog import FORMATS
 from .procedural import CAMERA_ANGLE_X, ProceduralScene
 from .scene import Intrinsics
 

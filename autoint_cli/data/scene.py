@@ -147,8 +147,8 @@ def require_folder(root: Path) -> None:
 def _download_hint(root: Path) -> str:
     """How to get a missing paper scene folder ``<data root>/nerf_synthetic/lego``: the
     ``autoint download`` command that unpacks it there (nothing for any other folder)."""
+    from ..catalog import DATA_FOLDERS, paper_scenes
     from ..paths import data_root
-    from .catalog import DATA_FOLDERS, paper_scenes
 
     for dataset, folder in DATA_FOLDERS.items():
         if root.parent.name == folder and root.name in paper_scenes(dataset):

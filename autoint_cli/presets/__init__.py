@@ -82,7 +82,7 @@ def resolve_config(name: str | os.PathLike | None) -> Path | None:
 
 def _hint(text: str) -> str:
     """What to try instead of the unknown config ``text``."""
-    from ..data.catalog import DATA_FOLDERS, paper_scenes
+    from ..catalog import DATA_FOLDERS, paper_scenes
     from ..paths import data_root
 
     dataset, _, scene = text.partition("/")

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import yaml
 
+from ..catalog import DATA_FOLDERS, paper_scenes
 from ..config import load_config, to_dict
-from ..data.catalog import DATA_FOLDERS, paper_scenes, scene_problem
+from ..data import scene_problem
 from ..errors import UserError
 from ..paths import data_root as default_data_root
 from ..presets import presets_root

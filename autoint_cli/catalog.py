@@ -18,8 +18,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import UserError
-
 #: Every scene format the loaders read (``data.format``; ``auto`` detects one of these).
 FORMATS = ("blender", "llff", "deepvoxels")
 #: The paper datasets' folders under the data root (as the official archives unpack).
@@ -38,16 +36,3 @@ def paper_scenes(dataset: str) -> list[str]:
 def scene_folder(dataset: str, scene: str, root: Path) -> Path:
     """Where ``scene`` of the paper ``dataset`` lives under the data root ``root``."""
     return Path(root) / DATA_FOLDERS[dataset] / scene
-
-
-def scene_problem(folder: Path, dataset: str) -> str | None:
-    """What keeps ``folder`` from being a ``dataset`` scene, as the loaders see it (None: ok)."""
-    from . import detect_format  # the package imports this module for FORMATS
-
-    if not folder.is_dir():
-        return f"{folder}: no such folder"
-    try:
-        found = detect_format(folder)
-    except UserError as e:
-        return str(e)
-    return None if found == dataset else f"{folder}: a {found} scene, not {dataset}"
