@@ -2,6 +2,7 @@
 config.yaml, the checkpoints, stats.json and the evaluation files."""
 
 import csv
+import importlib.util
 import json
 import os
 import stat
@@ -45,6 +46,8 @@ def run(written, tmp_path_factory):
     try:
         run = tmp_path_factory.mktemp("run") / "r"
         steps = ["train.steps=6", "train.log_every=2", "train.ckpt_every=3"]
+        if importlib.util.find_spec("tensorboard"):  # events for the TensorBoard test
+            steps.append("train.logger=tensorboard")
         train(run, written["root"] / "blender", *steps)
         assert main(["render", str(run), "--split", "test", "--limit", "1"]) == 0
         assert main(["eval", str(run), "--lpips", "none", "--every", "2"]) == 0
