@@ -240,3 +240,51 @@ def test_sigterm_before_the_folder_is_touched(scene, tmp_path):  # noqa: F811
     assert proc.wait(timeout=120) in (-signal.SIGTERM, 143)
     assert not new.exists()
     shutil.rmtree(new, ignore_errors=True)
+
+
+# -- every value bounded ------------------------------------------------------------------------
+
+BIG = "1000000000000"
+BOUND_CASES = [  # (--set item, names in the line)
+    *[(f"data.{k}={BIG}", [f"data.{k}", "needs about", "this machine has"])
+      for k in ("builtin_size", "builtin_views")],
+    *[(f"field.{k}={BIG}", [f"field.{k}", "needs about", "for the weights"])
+      for k in ("width", "layers", "position_bands", "orientation_bands", "sampler_width",
+                "sampler_layers")],
+    ("field.width=1000000000000000000000000000000", ["field.width", "needs about"]),
+    (f"train.rays_per_step={BIG}", ["train.rays_per_step", "needs about"]),
+    (f"train.threads={BIG}", ["train.threads", "per CPU core"]),
+    ("train.seed=-1", ["train.seed", "2**63-1"]),
+    (f"train.seed={2**64}", ["train.seed", "2**63-1"]),
+    ("train.lr=1e39", ["train.lr", "float32"]),
+    ("field.sampler_lr_scale=1e300", ["field.sampler_lr_scale", "float32"]),
+    ("render.fps=1000000000000", ["render.fps", "≤"]),
+    ("field.sampler=quantile", None),  # placeholder, replaced below
+]  # fmt: skip
+BOUND_CASES[-1] = (
+    "field.train_sections_max=2",
+    ["field.train_sections_max"],
+    ["field.sampler=quantile", "field.train_sections_min=4"],
+)
+BOUND_CASES = [c if len(c) == 3 else (*c, []) for c in BOUND_CASES]
+NERF = [f"nerf.{k}" for k in ("width", "layers", "position_bands", "direction_bands",
+                              "coarse_samples", "fine_samples")]  # fmt: skip
+
+
+@pytest.mark.parametrize("item,names,extra", BOUND_CASES, ids=[c[0] for c in BOUND_CASES])
+def test_sizes_are_bounded(item, names, extra, scene, tmp_path, capsys):  # noqa: F811
+    new = tmp_path / "new"
+    args = tiny_args(scene, *extra, item)
+    rc = main(["train", "--run-dir", str(new), *args])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert not new.exists()
+
+
+@pytest.mark.parametrize("key", NERF)
+def test_nerf_sizes_are_bounded(key, scene, tmp_path, capsys):  # noqa: F811
+    new = tmp_path / "new"
+    rc = main(["train", "--run-dir", str(new), *tiny_args(scene, "model=nerf", f"{key}={BIG}")])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, key, "needs about")
+    assert not new.exists()

@@ -14,6 +14,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
+from ..budget import mlp_params, require_float32, require_model_fits
 from ..config import ConfigValueError
 from ..engine import (
     Concat,
@@ -82,13 +83,16 @@ class FieldConfig:
                 raise ConfigValueError(key, "must be ≥ 0")
         if not 0.0 <= self.min_section_width < 1.0:
             raise ConfigValueError("min_section_width", "must be in [0, 1)")
+        self._require_fits()
         if self.sampler_lr_scale <= 0:
             raise ConfigValueError("sampler_lr_scale", "must be > 0")
+        require_float32("sampler_lr_scale", self.sampler_lr_scale * 1e-3)  # × lr, in float32
         if not 1 <= self.sampler_bins <= 1024:
             raise ConfigValueError("sampler_bins", "must be in 1..1024")
         lo, hi = self.train_sections_min, self.train_sections_max
         if (lo or hi) and not 1 <= lo <= hi <= 256:
-            raise ConfigValueError("train_sections_min", "must satisfy 1 ≤ min ≤ max ≤ 256")
+            key = "train_sections_max" if 1 <= lo <= 256 else "train_sections_min"
+            raise ConfigValueError(key, "must satisfy 1 ≤ min ≤ max ≤ 256")
         if (lo or hi) and self.sampler != "quantile":
             raise ConfigValueError("train_sections_min", "needs sampler: quantile")
         if self.negative_penalty < 0:
@@ -98,6 +102,18 @@ class FieldConfig:
             raise ConfigValueError("coarse_sections", "must be in 1..1024")
         if not 0.0 < self.hierarchical_floor <= 1.0:
             raise ConfigValueError("hierarchical_floor", "must be in (0, 1]")
+
+    def _require_fits(self) -> None:
+        """The four integral networks (σ and colour, or one shared trunk) and the sampling
+        network must fit in memory, as must one encoded input."""
+        inputs = IN_FEATURES + 6 * self.position_bands + 12 * self.orientation_bands
+        nets = 1 if self.shared_trunk else 2
+        params = nets * mlp_params(inputs, self.width, self.layers, 4)
+        if self.use_sampler:
+            params += mlp_params(inputs, self.sampler_width, self.sampler_layers, 64)
+        sizes = {"width": 256, "layers": 10, "position_bands": 10, "orientation_bands": 4,
+                 "sampler_width": 256, "sampler_layers": 6}  # fmt: skip
+        require_model_fits(self, sizes, params)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from ..budget import mlp_params, require_fits, require_model_fits
 from ..config import ConfigValueError
 from ..rays import Rays
 from .aabb import render_hits
@@ -62,6 +63,15 @@ class NerfConfig:
             raise ConfigValueError("fine_samples", "must be ≥ 0")
         if self.raw_noise_std < 0:
             raise ConfigValueError("raw_noise_std", "must be ≥ 0")
+        # two MLPs (coarse, fine) of the trunk's size; the sample counts scale each ray's cost
+        inputs = 3 + 6 * self.position_bands + 3 + 6 * max(self.direction_bands, 0)
+        params = 2 * mlp_params(inputs, self.width, self.layers + 2, 4)
+        sizes = {"width": 256, "layers": 8, "position_bands": 10, "direction_bands": 4}
+        require_model_fits(self, sizes, params)
+        per_ray = (self.coarse_samples + self.fine_samples) * self.width * 4 * 2
+        require_fits("coarse_samples" if self.coarse_samples > self.fine_samples
+                     else "fine_samples", self.coarse_samples + self.fine_samples, per_ray,
+                     "one ray's activations")  # fmt: skip
 
 
 class NerfMLP(nn.Module):

@@ -213,8 +213,8 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
     training state (optimizer, scheduler, RNG states, step, timings) is checked where present;
     render and eval need only ``model`` and ``step``."""
     from ..config import from_dict
+    from ..render.registry import model_spec
     from .config import RunConfig
-    from .trainer import build_model
 
     check_fits(path, state, config)
     step = state.get("step")
@@ -224,7 +224,8 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
     if not isinstance(weights, dict) or not all(torch.is_tensor(t) for t in weights.values()):
         raise UserError(f"{path}: model: not a set of named weight tensors")
     with torch.device("meta"):
-        expected = build_model(from_dict(RunConfig, config)).state_dict()
+        cfg = from_dict(RunConfig, config)
+        expected = model_spec(cfg.model).model(cfg).state_dict()
     missing = [k for k in expected if k not in weights]
     extra = [k for k in weights if k not in expected]
     wrong = [

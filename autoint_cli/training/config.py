@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from dataclasses import dataclass
 from dataclasses import field as _field
 from typing import Literal
 
+from ..budget import require_fits, require_float32
 from ..config import ConfigValueError, describe_fields
 from ..render.field import STOP_GROUP
 from ..render.registry import ModelSpec, model_names, model_spec, model_specs
 
+MAX_THREADS_PER_CORE = 4  # more CPU threads than this per core only adds overhead
+MAX_FPS = 240  # frame rates video encoders (libx264 in MP4) accept
 ZERO_MEANS = {"threads": "torch's default", "val_every": "never", "lr_decay_steps": "the whole run"}
 AABB_MODES = ("scene", "estimate")
 
@@ -54,6 +58,12 @@ class DataConfig:
                 raise ConfigValueError(key, "must be ≥ 1")
         if self.builtin_size < 8:
             raise ConfigValueError("builtin_size", "must be ≥ 8 pixels")
+        # the built-in scene's images (float32 RGBA) and its rays (6 floats per pixel)
+        pixels = self.builtin_size**2
+        require_fits("builtin_size", self.builtin_size, pixels * 40 * 2, "two views")
+        require_fits(
+            "builtin_views", self.builtin_views, pixels * 40 * self.builtin_views, "the images"
+        )
         if isinstance(self.aabb, str) and self.aabb not in AABB_MODES:
             raise ConfigValueError(
                 "aabb", "must be a box [[x, y, z], [x, y, z]], scene or estimate"
@@ -99,6 +109,19 @@ class TrainConfig:
                 raise ConfigValueError(key, "must be ≥ 0 (0: " + ZERO_MEANS[key] + ")")
         if self.lr <= 0:
             raise ConfigValueError("lr", "must be > 0")
+        require_float32("lr", self.lr)
+        if self.threads > MAX_THREADS_PER_CORE * (os.cpu_count() or 1):
+            raise ConfigValueError(
+                "threads",
+                f"must be ≤ {MAX_THREADS_PER_CORE * (os.cpu_count() or 1)} "
+                f"({MAX_THREADS_PER_CORE} per CPU core; this machine has {os.cpu_count()})",
+            )
+        if not 0 <= self.seed <= 2**63 - 1:
+            raise ConfigValueError("seed", "must be in 0..2**63-1")
+        # a step's ray batch (origins, directions, colours: 9 float32 each) and one chunk's
+        # activations (at least 64 KiB per ray: 64 samples × 256 wide × 4 bytes)
+        require_fits("rays_per_step", self.rays_per_step, self.rays_per_step * 36, "the rays")
+        require_fits("chunk", self.chunk, min(self.chunk, self.rays_per_step) * 2**16, "one chunk")
         if not 0 < self.lr_decay_gamma <= 1:
             raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
         if self.max_minutes < 0:
@@ -117,6 +140,8 @@ class RenderConfig:
         for key in ("chunk", "fps"):
             if getattr(self, key) < 1:
                 raise ConfigValueError(key, "must be ≥ 1")
+        if self.fps > MAX_FPS:
+            raise ConfigValueError("fps", f"must be ≤ {MAX_FPS} (video encoders refuse more)")
         if not 0.0 <= self.early_stop < 1.0:
             raise ConfigValueError("early_stop", "must be in [0, 1)")
         if self.stop_group < 1:

@@ -175,10 +175,10 @@ def checkpoint_bytes(cfg: RunConfig) -> int:
     device, so nothing is allocated."""
     import torch
 
-    from .trainer import build_model
+    from ..render.registry import model_spec
 
     with torch.device("meta"):
-        params = sum(p.numel() for p in build_model(cfg).parameters())
+        params = sum(p.numel() for p in model_spec(cfg.model).model(cfg).parameters())
     return 3 * 4 * params + (1 << 20)
 
 
