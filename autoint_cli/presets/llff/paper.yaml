@@ -12,3 +12,5 @@ data:
 train:
   rays_per_step: 1024
   chunk: 512
+nerf:
+  raw_noise_std: 1.0  # NeRF's LLFF setting (its Blender setting, 0, comes from blender/paper)
