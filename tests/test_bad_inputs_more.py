@@ -14,6 +14,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -287,4 +288,60 @@ def test_nerf_sizes_are_bounded(key, scene, tmp_path, capsys):  # noqa: F811
     rc = main(["train", "--run-dir", str(new), *tiny_args(scene, "model=nerf", f"{key}={BIG}")])
     assert rc == 2
     assert_one_error(capsys.readouterr().err, key, "needs about")
+    assert not new.exists()
+
+
+# -- the scene cache: entries checked by content, rebuilt with a note -------------------------
+
+
+@pytest.fixture
+def cached(tmp_path, monkeypatch):
+    """A 16-px Blender scene loaded once into a private cache: (root, entry, reference)."""
+    from autoint_cli.data import builtin
+    from autoint_cli.data.blender import load_blender
+
+    builtin.write_blender(tmp_path / "scene", 16, views=3, test_views=1, seed=4, n_samples=32)
+    monkeypatch.setenv("AUTOINT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("AUTOINT_SCENE_CACHE", "1")
+    ref = load_blender(tmp_path / "scene", factor=2).images
+    (entry,) = (tmp_path / "cache" / "scenes").glob("*.npz")
+    return tmp_path / "scene", entry, ref
+
+
+def _as_directory(entry):
+    entry.unlink()
+    entry.mkdir()
+
+
+@pytest.mark.parametrize(
+    "spoil,why",
+    [
+        (lambda e: np.savez(e, images=np.zeros((5, 2, 2, 3), np.float32)), "shape"),
+        (lambda e: np.savez(e, images=np.full((5, 8, 8, 3), np.nan, np.float32)), "finite"),
+        (lambda e: np.savez(e, images=np.zeros((5, 8, 8, 3), np.float64)), "float32"),
+        (_as_directory, "not a file"),
+    ],
+    ids=["wrong shape", "all NaN", "float64", "directory"],
+)
+def test_bad_cache_entry_is_rebuilt(spoil, why, cached, capsys):
+    from autoint_cli.data.blender import load_blender
+
+    root, entry, ref = cached
+    spoil(entry)
+    again = load_blender(root, factor=2).images
+    np.testing.assert_array_equal(again, ref)  # decoded anew, not the planted arrays
+    err = capsys.readouterr().err
+    assert "autoint: note: scene cache entry" in err and why in err, err
+    assert "autoint: error" not in err
+    with np.load(entry, allow_pickle=False) as z:  # rewritten whole
+        np.testing.assert_array_equal(z["images"], ref)
+
+
+def test_cache_size_limit_not_a_number(cached, monkeypatch, tmp_path, capsys):  # noqa: F811
+    root, _, _ = cached
+    monkeypatch.setenv("AUTOINT_SCENE_CACHE_MAX_MB", "abc")
+    new = tmp_path / "new"
+    rc = main(["train", "--run-dir", str(new), *tiny_args(root)])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "AUTOINT_SCENE_CACHE_MAX_MB", "abc")
     assert not new.exists()

@@ -15,14 +15,18 @@ Opt out with ``AUTOINT_SCENE_CACHE=0``. Stacks above ``AUTOINT_SCENE_CACHE_MAX_M
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import shutil
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import UserError
 from ..fileio import atomic_path
 from ..paths import cache_root
 
@@ -48,20 +52,61 @@ def cache_key(paths: Sequence[Path], **params) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
-def _read(path: Path, n: int, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
-    """The arrays of a cache entry, or None when it is missing, unreadable or inconsistent."""
+def _note(path: Path, why: str) -> None:
+    print(f"autoint: note: scene cache entry {path}: {why}; rebuilding it", file=sys.stderr)
+
+
+def _drop(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+
+
+def _read(
+    path: Path, n: int, names: tuple[str, ...], shapes: dict[str, tuple] | None = None
+) -> dict[str, np.ndarray] | None:
+    """The arrays of a cache entry, or None when it is missing or fails a content check (then
+    it is deleted, with a note): unreadable, not float32, not finite, or not the shape the
+    source files give (``shapes``: {name: shape}; else only the view count ``n`` is known)."""
+    if not path.exists() and not path.is_symlink():
+        return None
+    if not path.is_file():
+        _note(path, "not a file")
+        _drop(path)
+        return None
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in names}
-    except FileNotFoundError:
+    except Exception:  # noqa: BLE001 — truncated zip, bad header, missing member…: rebuild it
+        _note(path, "unreadable")
+        _drop(path)
         return None
-    except Exception:  # truncated zip, bad header, missing member…: rebuild it
-        path.unlink(missing_ok=True)
-        return None
-    if any(a.dtype != np.float32 or a.shape[0] != n for a in arrays.values()):
-        path.unlink(missing_ok=True)
-        return None
+    for k, a in arrays.items():
+        want = shapes.get(k) if shapes else None
+        why = (
+            f"{k} is {a.dtype}, not float32" if a.dtype != np.float32
+            else f"{k} has shape {a.shape}, the files give {want}" if want and a.shape != want
+            else f"{k} holds {a.shape[0] if a.ndim else 0} views, the files {n}"
+            if a.ndim == 0 or a.shape[0] != n
+            else f"{k} is not finite" if not np.isfinite(a).all()
+            else None
+        )  # fmt: skip
+        if why:
+            _note(path, why)
+            _drop(path)
+            return None
     return arrays
+
+
+def max_bytes() -> float:
+    """``AUTOINT_SCENE_CACHE_MAX_MB`` in bytes (a bad value: one-line `UserError`)."""
+    raw = os.environ.get("AUTOINT_SCENE_CACHE_MAX_MB", "4096")
+    try:
+        mb = float(raw)
+    except ValueError:
+        mb = float("nan")
+    if not 0 <= mb < float("inf"):
+        raise UserError(f"AUTOINT_SCENE_CACHE_MAX_MB: {raw!r} is not a size in MB (a number ≥ 0)")
+    return mb * 2**20
 
 
 def _write(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -78,21 +123,27 @@ def cached_arrays(
     paths: Sequence[Path],
     names: tuple[str, ...],
     build: Callable[[], dict[str, np.ndarray]],
+    shapes: Callable[[], dict[str, tuple]] | None = None,
     **params,
 ) -> dict[str, np.ndarray]:
     """``build()`` (arrays named ``names``, each [len(paths), ...] float32), or the cached result
-    of an earlier call with the same files and ``params``."""
+    of an earlier call with the same files and ``params``; ``shapes()``: {name: the shape the
+    files give} (from their headers), which a cached entry must have."""
     if not enabled():
         return build()
+    limit = max_bytes()
     try:
         path = scene_cache_dir() / f"{cache_key(paths, arrays=names, **params)}.npz"
     except OSError:  # a missing source file: let the decoder report it
         return build()
-    hit = _read(path, len(paths), names)
+    try:
+        want = shapes() if shapes else None
+    except Exception:  # noqa: BLE001 — an unreadable header: the decoder will say why
+        return build()
+    hit = _read(path, len(paths), names, want)
     if hit is not None:
         return hit
     arrays = build()
-    limit = float(os.environ.get("AUTOINT_SCENE_CACHE_MAX_MB", "4096")) * 2**20
     if sum(a.nbytes for a in arrays.values()) <= limit:
         _write(path, arrays)
     return arrays

@@ -155,7 +155,14 @@ def load_stack(
         images = _decode_stack(paths, factor, background, source, fix, masks)
         return dict(zip(names, [images, *(masks or [])]))
 
-    arrays = cached_arrays(paths, names, build, tag=cache_tag, factor=factor, background=background)
+    def shapes() -> dict[str, tuple]:  # what the files give, from the first one's header
+        h, w = check_factor(paths[0], iio.improps(paths[0]).shape[:2], factor)
+        return {"images": (len(paths), h, w, 3 if background is not None else 4),
+                "alpha": (len(paths), h, w)}  # fmt: skip
+
+    arrays = cached_arrays(
+        paths, names, build, shapes, tag=cache_tag, factor=factor, background=background
+    )
     if alpha is not None:
         alpha.append(arrays["alpha"])
     return arrays["images"]
