@@ -345,3 +345,66 @@ def test_cache_size_limit_not_a_number(cached, monkeypatch, tmp_path, capsys):  
     assert rc == 2
     assert_one_error(capsys.readouterr().err, "AUTOINT_SCENE_CACHE_MAX_MB", "abc")
     assert not new.exists()
+
+
+# -- malformed dataset files: one line naming the file and key --------------------------------
+
+
+def edit_transforms(change):
+    def spoil(root):
+        import json
+
+        for js in root.glob("transforms_*.json"):
+            meta = json.loads(js.read_text())
+            change(meta)
+            js.write_text(json.dumps(meta))
+
+    return spoil
+
+
+def set_key(key, value):
+    return edit_transforms(lambda meta: meta.__setitem__(key, value))
+
+
+def poses_file(make):
+    def spoil(root):
+        path = root / "poses_bounds.npy"
+        n = np.load(path).shape[0]
+        np.save(path, make(n))
+
+    return spoil
+
+
+def zero_poses(n):
+    arr = np.zeros((n, 17))
+    arr[:, 15:] = [1.0, 5.0]  # valid depth bounds: only the poses are degenerate
+    return arr
+
+
+DATA_CASES = [  # (id, format, spoil(root), names in the line)
+    ("bounding_box of 3", "blender", set_key("bounding_box", [1, 2, 3]), ["bounding_box"]),
+    ("bounding_box a word", "blender", set_key("bounding_box", "big"), ["bounding_box"]),
+    ("w a word", "blender", set_key("w", "abc"), ["'w'", "abc"]),
+    ("w zero", "blender", set_key("w", 0), ["'w'"]),
+    ("poses of strings", "llff", poses_file(lambda n: np.full((n, 17), "x")), ["poses_bounds"]),
+    (
+        "structured poses",
+        "llff",
+        poses_file(lambda n: np.zeros(n, dtype=[("a", "f8", (17,))])),
+        ["poses_bounds"],
+    ),
+    ("all-zero poses", "llff", poses_file(zero_poses), ["poses_bounds", "not a rotation"]),
+]
+
+
+@pytest.mark.parametrize(
+    "fmt,spoil,names", [c[1:] for c in DATA_CASES], ids=[c[0] for c in DATA_CASES]
+)
+def test_malformed_dataset_is_one_line(fmt, spoil, names, scene_copy, tmp_path, capsys):
+    root = scene_copy(fmt)
+    spoil(root)
+    new = tmp_path / "new"
+    rc = main(["train", "--run-dir", str(new), *tiny_args(root)])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert not new.exists()

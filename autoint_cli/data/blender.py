@@ -59,17 +59,44 @@ def _frame_pose(js: Path, i: int, frame: dict) -> np.ndarray:
     return m
 
 
+def _box(js: Path, value) -> np.ndarray:
+    """The file's ``bounding_box``: [[xmin, ymin, zmin], [xmax, ymax, zmax]] → [2, 3]."""
+    try:
+        box = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        box = None
+    if box is None or box.dtype.kind not in "fiu" or box.size != 6:
+        raise UserError(
+            f"{js}: 'bounding_box' must be [[xmin, ymin, zmin], [xmax, ymax, zmax]], "
+            f"got {str(value)[:60]}"
+        )
+    box = box.reshape(2, 3)
+    require_finite(js, box, "'bounding_box'")
+    if (box[0] >= box[1]).any():
+        raise UserError(f"{js}: 'bounding_box' min corner must be below max corner on every axis")
+    return box.astype(np.float32)
+
+
 def _intrinsics(js: Path, meta: dict, frame: dict, h: int, w: int) -> Intrinsics:
     """Full-resolution intrinsics of one frame for an image of h × w pixels."""
     get = lambda k: frame.get(k, meta.get(k))  # noqa: E731 — frame keys override the file's
-    fw, fh = float(get("w") or w), float(get("h") or h)
-    sx, sy = w / fw, h / fh  # rescale when the file describes another resolution
 
     def number(key: str) -> float:
         value = get(key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise UserError(f"{js}: '{key}' must be a number, got {value!r}")
         return float(value)
+
+    def size(key: str, default: int) -> float:
+        if get(key) is None:
+            return float(default)
+        value = number(key)
+        if not 0 < value < float("inf"):
+            raise UserError(f"{js}: '{key}' must be an image size in pixels > 0, got {value:g}")
+        return value
+
+    fw, fh = size("w", w), size("h", h)
+    sx, sy = w / fw, h / fh  # rescale when the file describes another resolution
 
     def angle(key: str) -> float:
         a = number(key)
@@ -168,7 +195,7 @@ def load_blender(
         if not has_focal and not all(isinstance(f, dict) and "fl_x" in f for f in frames):
             raise UserError(f"{js}: missing 'camera_angle_x' (the horizontal field of view)")
         if "bounding_box" in meta:
-            bounding_box = np.asarray(meta["bounding_box"], np.float32).reshape(2, 3)
+            bounding_box = _box(js, meta["bounding_box"])
         step = 1 if split == "train" else eval_every
         start = len(files)
         for i, frame in list(enumerate(frames))[::step]:

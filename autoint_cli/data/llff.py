@@ -134,6 +134,8 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
         arr = np.load(path, allow_pickle=False)
     except Exception as e:
         raise UserError(f"{path}: cannot read as a .npy array ({e})") from None
+    if arr.dtype.names is not None or arr.dtype.kind not in "fiu":
+        raise UserError(f"{path}: holds {arr.dtype} values, expected numbers (float)")
     if arr.ndim != 2 or arr.shape[1] != 17 or arr.shape[0] == 0:
         raise UserError(
             f"{path}: shape {arr.shape}, expected [n_images, 17] (3x5 pose + 2 bounds per row)"
@@ -143,7 +145,18 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
     bds = arr[:, 15:17]
     if (bds <= 0).any():
         raise UserError(f"{path}: bounds must be positive depths, got min {bds.min():g}")
-    return arr[:, :15].reshape(-1, 3, 5), bds
+    poses = arr[:, :15].reshape(-1, 3, 5)
+    # a camera rotation has determinant ±1 (LLFF's [down, right, back] axes: -1 or +1 by
+    # convention); all-zero or scaled poses would only surface later as a "diverged" run
+    det = np.linalg.det(poses[:, :, :3])
+    bad = np.flatnonzero(np.abs(np.abs(det) - 1) > 1e-2)
+    if bad.size:
+        i = int(bad[0])
+        raise UserError(
+            f"{path}: pose {i} is not a rotation (determinant {det[i]:.3g}, expected ±1): "
+            "degenerate camera poses (re-run the pose estimation)"
+        )
+    return poses, bds
 
 
 def _image_files(root: Path, factor: int, n_poses: int, npy: Path) -> tuple[list[Path], int]:
