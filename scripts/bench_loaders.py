@@ -4,7 +4,7 @@
 
 Each case runs in a fresh subprocess so its RSS high-water mark (``ru_maxrss``) is its own; the
 table also gives the RSS after imports (before loading) and the size of the loaded image array.
-Defaults point at the development copies under /work/shared/data (not part of the repository).
+Defaults: the scenes under the data root (``datasets/``, as `autoint download` puts them).
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def one(path: str, factor: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lego", default="/work/shared/data/nerf_synthetic/lego")
-    ap.add_argument("--fern", default="/work/shared/data/nerf_llff_data/fern")
+    ap.add_argument("--lego", default="datasets/nerf_synthetic/lego")
+    ap.add_argument("--fern", default="datasets/nerf_llff_data/fern")
     ap.add_argument("--one", nargs=2, metavar=("PATH", "FACTOR"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Integral rendering against a plain matmul, interleaved in one process (issue 15's ≥ 70 %).
+"""Integral rendering against a plain matmul, interleaved in one process (target: ≥ 70 %).
 
 Rounds alternate: render ``--rays`` rays of a lego_cpu-sized field (shared trunk, 6 × 128 Swish,
 N posts, no early termination) through the inference path, the same through the jet path it

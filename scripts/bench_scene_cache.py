@@ -37,7 +37,7 @@ def timed_load(scene: str, factor: int, cache: str) -> tuple[float, float]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--scene", default="/work/shared/data/nerf_synthetic/lego")
+    p.add_argument("--scene", default="datasets/nerf_synthetic/lego")
     p.add_argument("--factor", type=int, default=8)
     p.add_argument("--rounds", type=int, default=2)
     args = p.parse_args()

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Issue 14's two tables: remedies for the training/rendering mismatch, and the N-agnostic
+"""Two studies beyond the paper: remedies for the training/rendering mismatch, and the N-agnostic
 (quantile) sampler against per-N paper samplers and uniform posts.
 
 ``remedies``: trains the paper's method and each remedy for the same CPU-time budget
@@ -17,7 +17,8 @@ e.g. scripts/fig6.py's output, else trained here).
     python scripts/consistency.py sampler --scene lego --steps 500 --per-n runs/fig6_lego
 
 Run folders are reused when finished (``autoint train`` resumes); writes OUT/table.md and
-OUT/results.json (OUT: runs/issue14_<mode>_<scene>).
+OUT/results.json (OUT: runs/consistency_<mode>_<scene>). The lego scene is read from the data
+root (``datasets/nerf_synthetic/lego``, or ``AUTOINT_DATA``).
 """
 
 from __future__ import annotations
@@ -29,8 +30,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CANDIDATES = [REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data", REPO / "data"]
-LEGO = next((c for c in CANDIDATES if c.is_dir()), CANDIDATES[0]) / "nerf_synthetic" / "lego"
+sys.path.insert(0, str(REPO))  # run from a checkout without installing
+from autoint_cli.paths import data_root  # noqa: E402
+
+LEGO = REPO / data_root() / "nerf_synthetic" / "lego"
 SCENES = {  # scene → (config, overrides)
     "builtin": ("configs/builtin.yaml", []),
     "lego": ("configs/blender/cpu.yaml", [f"data.path={LEGO}"]),
@@ -167,9 +170,9 @@ def main() -> None:
     p.add_argument("--every", type=int, default=8, help="every k-th test view")
     p.add_argument("--extra", nargs="*", default=[], help="remedies: more run folders in OUT")
     p.add_argument("--no-train", action="store_true", help="evaluate existing runs only")
-    p.add_argument("--out", type=Path, help="default: runs/issue14_<mode>_<scene>")
+    p.add_argument("--out", type=Path, help="default: runs/consistency_<mode>_<scene>")
     args = p.parse_args()
-    args.out = args.out or REPO / "runs" / f"issue14_{args.mode}_{args.scene}"
+    args.out = args.out or REPO / "runs" / f"consistency_{args.mode}_{args.scene}"
     args.out.mkdir(parents=True, exist_ok=True)
     if args.mode == "remedies":
         args.sections = args.sections[0] if args.sections else None

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The prepared GPU check (issue 15): on a CUDA machine set up by scripts/setup.sh (this installs
+# The prepared GPU check: on a CUDA machine set up by scripts/setup.sh (this installs
 # nothing), in about 8 minutes:
 #   1. the engine benchmark on CUDA (paper size, batch 32768, interleaved rounds),
 #   2. lego at 400×400 (factor 2) trained for TRAIN_MINUTES each with AutoInt N=8 and NeRF,

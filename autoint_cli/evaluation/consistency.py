@@ -1,4 +1,4 @@
-"""How far AutoInt's training render is from its test-time render (issue 14).
+"""How far AutoInt's training render is from its test-time render.
 
 Training composites the grad network sampled inside sections (relu/sigmoid per section mean);
 rendering composites ΔΦ between the posts (relu of ΔΦσ). Where ∂Φσ/∂t changes sign inside a
