@@ -408,3 +408,46 @@ def test_malformed_dataset_is_one_line(fmt, spoil, names, scene_copy, tmp_path, 
     assert rc == 2
     assert_one_error(capsys.readouterr().err, *names)
     assert not new.exists()
+
+
+# -- command-line arguments: one line, exit 2, nothing written ----------------------------------
+
+
+def _file(tmp):
+    (tmp / "afile").write_text("x")
+    return tmp / "afile"
+
+
+ARG_CASES = [  # (id, argv builder(tmp), names in the line)
+    ("demo --steps 0", lambda t: ["demo", "--steps", "0", "--run-dir", str(t / "new")],
+     ["--steps"]),
+    ("experiment --threads", lambda t: ["experiment", "1d", "--threads", BIG,
+                                        "--out", str(t / "new")], ["--threads"]),
+    ("experiment --out a file", lambda t: ["experiment", "1d", "--out", str(_file(t))],
+     ["--out", "is a file"]),
+    ("experiment --out below a file", lambda t: ["experiment", "1d", "--out",
+                                                 str(_file(t) / "x")], ["--out"]),
+    ("make-scene --size", lambda t: ["make-scene", str(t / "new"), "--size", "1000000000"],
+     ["--size"]),
+    ("make-scene --views", lambda t: ["make-scene", str(t / "new"), "--views", BIG], ["--views"]),
+    *[(f"reproduce {flag} {v}", lambda t, flag=flag, v=v: ["reproduce", "--dry-run", "--out",
+       str(t / "new"), flag, v], [flag])
+      for flag, v in (("--every", "0"), ("--gpus-per-task", "0"), ("--cpus-per-task", "-1"),
+                      ("--parallel", "0"))],
+    *[(f"reproduce --set {item}", lambda t, item=item: ["reproduce", "--dry-run", "--out",
+       str(t / "new"), "--set", item], names)
+      for item, names in (("bogus.key=1", ["bogus"]), ("field.width=0", ["field.width"]),
+                          ("novalue", ["novalue"]))],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("build,names", [c[1:] for c in ARG_CASES], ids=[c[0] for c in ARG_CASES])
+def test_bad_arguments(build, names, tmp_path, capsys):
+    argv = build(tmp_path)
+    try:
+        rc = main(argv)
+    except SystemExit as e:  # argparse
+        rc = e.code
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert not (tmp_path / "new").exists()

@@ -10,6 +10,7 @@ from rich.table import Table
 from ..evaluation.metrics import psnr, ssim
 from ..presets import resolve_config
 from ..runs import open_run
+from . import int_in
 from .train import train_with_progress
 
 #: The preset the demo trains (sized for a 2-core CPU: ~3 minutes reach ~28 dB).
@@ -24,7 +25,7 @@ def register(sub) -> None:
         "(CPU: a few minutes), render its test views and orbit video, and print the test-view "
         "PSNR/SSIM. Re-running resumes the run folder.",
     )
-    p.add_argument("--steps", type=int, help="training steps (default: the preset's, 1500)")
+    p.add_argument("--steps", type=int_in(1), help="training steps (default: the preset's, 1500)")
     p.add_argument("--run-dir", default="runs/demo", help="run folder (resumed if it exists)")
     p.add_argument("--device", help="auto, cpu, cuda, cuda:k or mps (default: the preset's, auto)")
     p.set_defaults(func=run)

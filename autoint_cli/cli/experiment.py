@@ -25,7 +25,7 @@ from ..experiments import EXPERIMENTS, load
 from ..fileio import write_json, write_text
 from ..presets import resolve_config
 from ..stamps import stamps
-from . import add_set_argument
+from . import add_set_argument, int_in
 
 
 def register(sub) -> None:
@@ -43,7 +43,7 @@ def register(sub) -> None:
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:k or mps")
     p.add_argument(
         "--threads",
-        type=int,
+        type=int_in(0, 4 * (os.cpu_count() or 1)),
         default=0,
         help="CPU threads for torch (default: torch's choice; 1 is often fastest for these "
         "small networks, and much faster on a busy machine)",
@@ -72,6 +72,11 @@ def run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "experiments", args.name)
+    here = os.path.abspath(out)
+    while not os.path.exists(here):  # the nearest existing folder of OUT must be a folder
+        here = os.path.dirname(here)
+    if not os.path.isdir(here):
+        raise UserError(f"--out {out}: {here} is a file, not a folder")
     console.print(f"[bold]autoint experiment {args.name}[/] on {device} → {out}")
     start = time.perf_counter()
     with Progress(

@@ -8,6 +8,7 @@ from pathlib import Path
 from rich.console import Console
 
 from ..errors import UserError
+from . import int_in
 
 CHOICES = {
     "blender": ("blender",),
@@ -33,11 +34,19 @@ def register(sub) -> None:
         default="both",
         help="dataset format(s) to write (both: blender and llff)",
     )
-    p.add_argument("--size", type=int, default=64, help="image width in pixels (LLFF: 4:3)")
-    p.add_argument("--views", type=int, default=20, help="train views (LLFF/DeepVoxels: all)")
-    p.add_argument("--test-views", type=int, default=5, help="Blender val and test views each")
+    p.add_argument(
+        "--size", type=int_in(8, 8192), default=64, help="image width in pixels (LLFF: 4:3)"
+    )
+    p.add_argument(
+        "--views", type=int_in(1, 10000), default=20, help="train views (LLFF/DeepVoxels: all)"
+    )
+    p.add_argument(
+        "--test-views", type=int_in(1, 10000), default=5, help="Blender val and test views each"
+    )
     p.add_argument("--seed", type=int, default=0, help="seeds the camera poses")
-    p.add_argument("--samples", type=int, default=256, help="quadrature samples per ray")
+    p.add_argument(
+        "--samples", type=int_in(1, 65536), default=256, help="quadrature samples per ray"
+    )
     p.add_argument("--force", action="store_true", help="write into a non-empty OUT")
     p.set_defaults(func=run)
 
@@ -57,15 +66,20 @@ def run(args) -> int:
             raise UserError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 1")
     console = Console()
     start = time.perf_counter()
-    folders = make_scene(
-        out,
-        CHOICES[args.format],
-        size=args.size,
-        views=args.views,
-        test_views=args.test_views,
-        seed=args.seed,
-        n_samples=args.samples,
-    )
+    try:
+        folders = make_scene(
+            out,
+            CHOICES[args.format],
+            size=args.size,
+            views=args.views,
+            test_views=args.test_views,
+            seed=args.seed,
+            n_samples=args.samples,
+        )
+    except OSError as e:  # disk full, file size limit: name the file (or at least OUT)
+        raise UserError(
+            f"{e.filename or out}: cannot write the scene ({e.strerror or e})"
+        ) from None
     for fmt, folder in folders.items():
         console.print(f"[bold]{fmt}[/]: {folder}")
     console.print(f"rendered in {time.perf_counter() - start:.1f} s")

@@ -21,7 +21,7 @@ from ..reproduce import (
 )
 from ..reproduce.launch import GPU_REQUESTS, run_eval
 from ..reproduce.plan import table_methods
-from . import add_set_argument
+from . import add_set_argument, int_in
 
 
 def register(sub) -> None:
@@ -60,9 +60,13 @@ def register(sub) -> None:
         choices=("local", "slurm"),
         help="run here, or write a job array (default: none, list the runs)",
     )
-    p.add_argument("--parallel", type=int, default=1, help="local: runs at once; slurm: %%limit")
-    p.add_argument("--gpus-per-task", type=int, default=1, help="slurm: GPUs per run")
-    p.add_argument("--cpus-per-task", type=int, default=8, help="slurm: CPU cores per run")
+    p.add_argument(
+        "--parallel", type=int_in(1), default=1, help="local: runs at once; slurm: %%limit"
+    )
+    p.add_argument("--gpus-per-task", type=int_in(1, 1024), default=1, help="slurm: GPUs per run")
+    p.add_argument(
+        "--cpus-per-task", type=int_in(1, 4096), default=8, help="slurm: CPU cores per run"
+    )
     p.add_argument(
         "--gpu-request",
         choices=GPU_REQUESTS,
@@ -82,7 +86,7 @@ def register(sub) -> None:
     p.add_argument(
         "--lpips", choices=("alex", "vgg", "none"), default="alex", help="eval: LPIPS backbone"
     )
-    p.add_argument("--every", type=int, default=1, help="eval: every k-th test view")
+    p.add_argument("--every", type=int_in(1), default=1, help="eval: every k-th test view")
     p.set_defaults(func=run)
 
 
@@ -96,6 +100,7 @@ def run(args) -> int:
     )
     if not runs:
         raise UserError("--scenes/--parts: no run selected (Fig. 6 needs lego)")
+    _check_configs(runs)
     missing = [(r, why) for r in runs if (why := r.missing_data())]
     for r, why in missing:
         console.print(f"missing data: {r.folder}: {why}")
@@ -161,3 +166,18 @@ def run(args) -> int:
 def _print_collect(commands: dict[str, list]) -> None:
     for command in commands.values():
         print(f"autoint {shlex.join(command)}")
+
+
+def _check_configs(runs) -> None:
+    """Every run's config with its --set items, checked before anything is written or
+    launched: a bad key or value is one line now, not one failure per task later."""
+    from ..config import load_config
+    from ..presets import resolve_config
+    from ..training.config import RunConfig
+
+    checked = set()
+    for r in runs:
+        key = (str(r.config), tuple(r.overrides))
+        if key not in checked:
+            checked.add(key)
+            load_config(RunConfig, resolve_config(str(r.config)), list(r.overrides))
