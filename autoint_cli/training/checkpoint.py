@@ -213,6 +213,7 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
     training state (optimizer, scheduler, RNG states, step, timings) is checked where present;
     render and eval need only ``model`` and ``step``."""
     from ..config import from_dict
+    from ..device import make_generator
     from ..render.registry import model_spec
     from .config import RunConfig
 
@@ -261,7 +262,7 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
         try:
             if not torch.is_tensor(value) or value.dtype != torch.uint8:
                 raise TypeError
-            torch.Generator(device=where).set_state(value)
+            make_generator(where, 0).set_state(value)  # the generator the trainer makes
         except (TypeError, RuntimeError, ValueError):
             raise UserError(
                 f"{path}: {key}: not the random-number state of a {where.type} generator"
