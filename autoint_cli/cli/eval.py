@@ -161,7 +161,7 @@ def eval_run(args) -> int:
     if not distributed.is_main():
         return 0
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
-    scenes = aggregate(views, lpips_text if lpips_model is None else "")
+    scenes = aggregate(views, lpips_text if lpips_model is None else lpips_model.skip_note)
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
     tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
     write_metrics_json(
