@@ -1,5 +1,5 @@
 """Commands run as local subprocesses, a few at a time: the one launcher behind `autoint
-reproduce`'s local mode, `autoint compare` and `scripts/fig6.py`.
+reproduce`'s local mode, `autoint compare` and the ``autoint reproduce`` studies.
 
 Each job's output is appended to its log file; each finished job reports its exit status and
 the CPU time it used (user + system, from ``wait4``), which is what CPU-time budgets on a

@@ -1,13 +1,10 @@
 """The figures: one colour/marker per variant everywhere, plain-number log ticks, PNGs written
-from tiny fake data (speed plot, scripts/fig6.py's plot, the experiments' plots)."""
+from tiny fake data (speed plot, autoint reproduce fig6's plot, the experiments' plots)."""
 
-import importlib.util
-import json
 from pathlib import Path
 
 import matplotlib
 import numpy as np
-import pytest
 
 matplotlib.use("Agg", force=True)
 import matplotlib.pyplot as plt  # noqa: E402
@@ -22,11 +19,7 @@ from autoint_cli.evaluation.style import (  # noqa: E402
     variant_style,
 )
 from autoint_cli.experiments import integral_1d, multivar  # noqa: E402
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "fig6.py"
-spec = importlib.util.spec_from_file_location("fig6_plots", SCRIPT)
-fig6 = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(fig6)
+from autoint_cli.reproduce import fig6  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -132,16 +125,6 @@ def test_fig6_plot_uses_the_same_colours_and_distinct_markers(tmp_path, monkeypa
     assert (ours_off.get_color(), ours_off.get_marker()) == (UNIFORM["color"], UNIFORM["marker"])
     assert paper_on.get_color() == SAMPLER["color"] and paper_on.get_linestyle() == "--"
     real_close(captured["fig"])
-
-
-def test_fig6_replot_from_saved_results_without_training(tmp_path):
-    rows = fig6_rows()
-    (tmp_path / "results.json").write_text(json.dumps(rows))
-    (tmp_path / "table.md").write_text("Figure 6 (CPU): lego, 5 steps per run\n\n| … |\n")
-    assert fig6.main(["--replot", "--out", str(tmp_path)]) == 0
-    assert is_png(tmp_path / "fig6.png")
-    with pytest.raises(SystemExit, match="not found"):
-        fig6.main(["--replot", "--out", str(tmp_path / "empty")])
 
 
 def test_experiment_plots_keep_the_suptitle_clear_of_the_panel_titles(tmp_path, monkeypatch):

@@ -1,5 +1,6 @@
 """``autoint reproduce``: the paper's Tables 1–2 and Fig. 6 as independent `autoint train` runs,
-listed (``--dry-run``), run here (``--launcher local``) or written as a SLURM job array."""
+listed (``--dry-run``), run here (``--launcher local``) or written as a SLURM job array; its
+subcommands ``fig6`` and ``consistency`` are studies run here (`reproduce_studies`)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from ..reproduce import (
 )
 from ..reproduce.launch import GPU_REQUESTS, run_eval
 from ..reproduce.plan import table_methods
-from . import add_set_argument, int_in
+from . import add_set_argument, int_in, reproduce_studies
 
 
 def register(sub) -> None:
@@ -31,8 +32,10 @@ def register(sub) -> None:
         description="The paper's Tables 1-2 and Fig. 6 as independent autoint train runs: "
         "list them (--dry-run, also without --launcher), train them here (--launcher local) "
         "or write a SLURM job array (--launcher slurm); then the eval commands that collect "
-        "the tables.",
+        "the tables. The subcommands fig6 and consistency are studies that train, evaluate and "
+        "tabulate their own runs here (see autoint reproduce fig6 --help).",
     )
+    reproduce_studies.register(p.add_subparsers(dest="study_command", metavar="STUDY"))
     p.add_argument("--parts", help=f"comma-separated, of {', '.join(PARTS)} (default: all)")
     p.add_argument(
         "--scenes",

@@ -1,7 +1,7 @@
 """One look for every figure: the colour and marker of each variant, plain-number log ticks.
 
-Variants (the same in ``speed.png`` of ``autoint eval --speed``, ``scripts/fig6.py``'s plot and the
-experiments' figures):
+Variants (the same in ``speed.png`` of ``autoint eval --speed``, ``autoint reproduce fig6``'s plot
+and the experiments' figures):
 
 - **sampler**: AutoInt's posts placed by the sampling network — orange circles;
 - **uniform**: evenly spaced posts (no sampling network, or one switched off) — blue squares;

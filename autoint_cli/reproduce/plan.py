@@ -24,6 +24,7 @@ from ..errors import UserError
 from ..paths import data_root as default_data_root
 from ..presets import presets_root
 from ..render.registry import model_spec, model_specs
+from ..runs import SPEED_SECTIONS as FIG6_SECTIONS  # the N of Figure 6, defined once
 from ..training.checkpoint import list_checkpoints
 from ..training.config import DEFAULT_MODEL, RunConfig
 
@@ -31,7 +32,6 @@ CONFIGS = presets_root()  # the shipped presets: <dataset>/paper.yaml, <dataset>
 TABLE_DATASETS = {"table1": "llff", "table2": "blender"}
 PARTS = ("table1", "table2", "fig6")
 PART_TITLES = {"table1": "Table 1 (LLFF)", "table2": "Table 2 (Blender)", "fig6": "Fig. 6 (lego)"}
-FIG6_SECTIONS = (2, 4, 8, 16, 32, 64)
 BUILTIN = "builtin"  # the procedural scene, in both formats, in place of the paper's scenes
 DONE_MARKER = "reproduce.done"  # written when `autoint train` of the run exited 0
 # The CPU settings the LLFF paper config borrows from the Blender CPU config when there is no

@@ -1,39 +1,30 @@
-#!/usr/bin/env python
-"""The supplement's Figure 6 at CPU scale: AutoInt on lego at N = 2…64, with and without the
-sampling network, the same number of training steps per run.
+"""``autoint reproduce fig6``: the supplement's Figure 6 at CPU scale — AutoInt on lego at
+N = 2…64 (`runs.SPEED_SECTIONS`), with and without the sampling network, the same number of
+training steps per run.
 
-Phase 1 trains every (N, sampler on/off) with `autoint train` (``train.steps`` = ``--steps``,
-no wall-clock limit; a finished run folder is reused), ``--parallel`` at a time (most expensive
-first), each process with ``--threads`` torch threads. Phase 2 renders every ``--every``-th
-test view of each run with the integral renderer (runs with the sampler also with uniform posts
-at the same N: what the learned posts alone are worth) and writes the table in Fig. 6's layout
-beside the paper's rows and the PSNR-vs-N plot.
+Vocabulary: a *run* is one (N, sampler on/off) setting, named by `run_name` (``N8_sampler``,
+``N8_uniform``), trained in ``OUT/<name>``; its *row* is its evaluation (`evaluate`).
 
-    python scripts/fig6.py --steps 1000 --parallel 2 --threads 1
-    python scripts/fig6.py --scene builtin --steps 5 --sections 2 4   # plumbing smoke
-    python scripts/fig6.py --replot --out runs/fig6_lego      # redraw the plot only
-
-Writes ``OUT/results.json``, ``OUT/table.md`` and ``OUT/fig6.png`` (OUT: ``runs/fig6_<scene>``).
+Phase 1 trains every run with ``autoint train`` (``train.steps`` = ``steps``, no wall-clock
+limit; a finished run folder is resumed, so reused), ``parallel`` at a time (most expensive
+first), each process with ``threads`` torch threads (`autoint_cli.jobs`). Phase 2 renders
+every ``every``-th test view of each run in a worker process of its own (``autoint reproduce
+fig6 --worker RUN`` → ``RUN/fig6_row.json``) with the integral renderer — runs with the sampler
+also with uniform posts at the same N: what the learned posts alone are worth — and writes the
+table in Fig. 6's layout beside the paper's rows and the PSNR-vs-N plot: ``OUT/table.md``,
+``OUT/results.json`` (run name → row) and ``OUT/fig6.png``. `replot` redraws the plot alone.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
 import sys
 import textwrap
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # autoint_cli from this checkout
-from autoint_cli.fileio import write_text  # noqa: E402
-from autoint_cli.jobs import Finished, Job, run_jobs, thread_env  # noqa: E402
-from autoint_cli.paths import data_root  # noqa: E402
+from ..errors import UserError
+from ..fileio import read_json, write_json, write_text
+from ..jobs import Finished, Job, run_jobs
 
-# lego under the data root: $AUTOINT_DATA, else the checkout's datasets/ (`autoint download`).
-LEGO = REPO / data_root() / "nerf_synthetic" / "lego"
 # The built-in scene: a tiny field without view input, box from the scene (plumbing only).
 BUILTIN = [
     "data.path=builtin",
@@ -48,20 +39,25 @@ BUILTIN = [
     "train.rays_per_step=256",
     "train.chunk=256",
 ]
-SECTIONS = [2, 4, 8, 16, 32, 64]
+ROW_FILE = "fig6_row.json"  # a worker's row, in the run folder
 
 
 def run_name(n: int, sampler: bool) -> str:
     return f"N{n}_{'sampler' if sampler else 'uniform'}"
 
 
-def plan(sections: list[int]) -> dict[str, tuple[int, bool]]:
+def plan(sections) -> dict[str, tuple[int, bool]]:
     """Run name → (N, sampler), the most expensive first (cost per step grows with N)."""
     runs = [(n, s) for n in sorted(sections, reverse=True) for s in (True, False)]
     return {run_name(n, s): (n, s) for n, s in runs}
 
 
+def _autoint(*args: str) -> list[str]:
+    return [sys.executable, "-m", "autoint_cli", *args]
+
+
 def train_command(args, n: int, sampler: bool) -> list[str]:
+    """``autoint train`` of one run; ``args``: the flags of ``autoint reproduce fig6``."""
     data = BUILTIN if args.scene == "builtin" else [f"data.path={args.data}"]
     items = [
         *data,
@@ -74,18 +70,29 @@ def train_command(args, n: int, sampler: bool) -> list[str]:
         f"train.threads={args.threads}",
         "device=cpu",
     ]
-    cmd = [sys.executable, "-m", "autoint_cli.cli.main", "train", str(args.config)]
-    for item in items:
-        cmd += ["--set", item]
-    return cmd + ["--run-dir", str(args.out / run_name(n, sampler))]
+    cmd = _autoint("train", str(args.config))
+    return (
+        cmd
+        + [a for item in items for a in ("--set", item)]
+        + [
+            "--run-dir",
+            str(args.out / run_name(n, sampler)),
+        ]
+    )
+
+
+def _run_all(jobs: list[Job], parallel: int, on_start=None, on_finish=None) -> None:
+    failed = [f.job.name for f in run_jobs(jobs, parallel, on_start, on_finish) if f.returncode]
+    if failed:
+        raise UserError(f"{jobs[0].log.parent}: failed: {', '.join(failed)} (see NAME.log there)")
 
 
 def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
-    """`autoint train` per run, ``args.parallel`` processes at a time; logs in OUT/NAME.log,
-    each run's CPU time (seconds) in OUT/NAME.cpu."""
+    """`train_command` per run, ``args.parallel`` at a time; logs in OUT/NAME.log, each run's
+    CPU time (seconds) in OUT/NAME.cpu."""
     jobs = [
-        Job(name, train_command(args, n, sampler), args.out / f"{name}.log", args.threads)
-        for name, (n, sampler) in runs.items()
+        Job(name, train_command(args, n, s), args.out / f"{name}.log", args.threads)
+        for name, (n, s) in runs.items()
     ]
 
     def started(job: Job) -> None:
@@ -96,9 +103,7 @@ def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
         print(f"{f.job.name}: training finished (exit {f.returncode}, "
               f"{f.cpu_seconds / 60:.1f} CPU-min)", flush=True)  # fmt: skip
 
-    failed = [f.job.name for f in run_jobs(jobs, args.parallel, started, finished) if f.returncode]
-    if failed:
-        sys.exit(f"training failed for {', '.join(failed)} (see {args.out}/<name>.log)")
+    _run_all(jobs, args.parallel, started, finished)
 
 
 def evaluate(run_dir: Path, every: int, threads: int) -> dict:
@@ -107,64 +112,57 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     import numpy as np
     import torch
 
-    from autoint_cli.evaluation.metrics import psnr
-    from autoint_cli.runs import open_run
+    from ..evaluation.metrics import psnr
+    from ..runs import open_run
 
     if threads:
         torch.set_num_threads(threads)
-    device = torch.device("cpu")
-    run = open_run(run_dir, device)
-    state = run.state
-    n, sampler = run.cfg.field.n_sections, run.cfg.field.use_sampler
+    run = open_run(run_dir, torch.device("cpu"))
+    sampler = run.cfg.field.use_sampler
 
     def mean_psnr(with_sampler: bool) -> float:
         res = run.render("test", every=every, sampler=with_sampler, reuse=True)
         return float(np.mean([psnr(np.clip(p, 0, 1), g) for p, g in zip(res.rgb, res.gt)]))
 
+    record = run_dir.parent / f"{run_dir.name}.cpu"  # written by `train_all`
     return {
-        "N": n,
+        "N": run.cfg.field.n_sections,
         "sampler": sampler,
         "psnr": mean_psnr(sampler),
         "psnr_uniform_posts": mean_psnr(False) if sampler else None,
         "steps": run.step,
-        "train_minutes": float(state.get("train_seconds", 0.0)) / 60.0,
-        "train_cpu_minutes": _cpu_minutes(run_dir),
+        "train_minutes": float(run.state.get("train_seconds", 0.0)) / 60.0,
+        "train_cpu_minutes": float(record.read_text()) / 60.0 if record.is_file() else None,
         "views": len(range(0, run.source.num_views("test"), every)),
     }
 
 
 def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
     """`evaluate` of every run in a worker process each (its memory is returned when it ends),
-    ``args.parallel`` at a time."""
-
-    def work(name: str) -> dict:
-        print(f"evaluating {name} (every {args.every}th test view)", flush=True)
-        cmd = [sys.executable, __file__, "--worker", str(args.out / name)]
-        cmd += ["--every", str(args.every), "--threads", str(args.threads)]
-        done = subprocess.run(cmd, capture_output=True, text=True, env=thread_env(args.threads))
-        if done.returncode:
-            sys.exit(f"{name}: evaluation failed:\n{done.stderr[-2000:]}")
-        return json.loads(done.stdout.strip().splitlines()[-1])
-
-    with ThreadPoolExecutor(max(args.parallel, 1)) as pool:
-        return dict(zip(runs, pool.map(work, runs), strict=True))
-
-
-def _cpu_minutes(run_dir: Path) -> float | None:
-    """CPU time of the run's last training process (written by `train_all`), in minutes."""
-    record = run_dir.parent / f"{run_dir.name}.cpu"
-    return float(record.read_text()) / 60.0 if record.is_file() else None
+    ``args.parallel`` at a time; logs in OUT/NAME.eval.log."""
+    flags = ["--every", str(args.every), "--threads", str(args.threads)]
+    jobs = [
+        Job(
+            name,
+            _autoint("reproduce", "fig6", "--worker", str(args.out / name), *flags),
+            args.out / f"{name}.eval.log",
+            args.threads,
+        )
+        for name in runs
+    ]
+    print(f"evaluating {len(jobs)} runs (every {args.every}th test view)", flush=True)
+    _run_all(jobs, args.parallel)
+    return {name: read_json(args.out / name / ROW_FILE) for name in runs}
 
 
 def paper_row() -> dict:
-    from autoint_cli.evaluation.tables import paper_tables
+    from ..evaluation.tables import paper_tables
 
     return paper_tables()["figure6"]
 
 
 def table(rows: dict[str, dict], sections: list[int]) -> list[str]:
     """Fig. 6's layout: a column per N; our rows, the paper's rows, and the sampler's gain."""
-
     paper = paper_row()
     ours = {
         s: {n: rows[run_name(n, s)]["psnr"] for n in sections if run_name(n, s) in rows}
@@ -206,8 +204,8 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from autoint_cli.evaluation.style import plain_log_ticks, variant_style
-    from autoint_cli.fileio import save_figure
+    from ..evaluation.style import plain_log_ticks, variant_style
+    from ..fileio import save_figure
 
     paper = paper_row()
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100, layout="constrained")
@@ -240,50 +238,21 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
 def replot(out: Path) -> Path:
     """``OUT/fig6.png`` again from ``OUT/results.json`` and the setting in ``OUT/table.md``
     (no training, no rendering)."""
-    rows = json.loads((out / "results.json").read_text())
+    for name in ("results.json", "table.md"):
+        if not (out / name).is_file():
+            raise UserError(f"{out / name}: not found (run without --replot first)")
+    rows = read_json(out / "results.json")
     setting = (out / "table.md").read_text().splitlines()[0].removeprefix("Figure 6 (CPU): ")
     sections = sorted({r["N"] for r in rows.values()})
     return plot(rows, sections, out / "fig6.png", f"Figure 6 at CPU scale: {setting}")
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=1000, help="training steps of every run")
-    p.add_argument("--scene", choices=("lego", "builtin"), default="lego")
-    p.add_argument("--data", type=Path, default=LEGO, help="the lego folder (scene lego)")
-    p.add_argument("--config", type=Path, help="default: configs/blender/cpu.yaml")
-    p.add_argument("--sections", type=int, nargs="+", default=SECTIONS, help="N to train")
-    p.add_argument("--every", type=int, default=8, help="evaluate every k-th test view")
-    p.add_argument("--parallel", type=int, default=2, help="runs trained at the same time")
-    p.add_argument("--threads", type=int, default=1, help="torch threads per process (0: all)")
-    p.add_argument("--out", type=Path, help="default: runs/fig6_<scene>")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--dry-run", action="store_true", help="print the training commands only")
-    p.add_argument("--eval-only", action="store_true", help="skip training, evaluate the runs")
-    p.add_argument(
-        "--replot", action="store_true", help="only redraw OUT/fig6.png from OUT/results.json"
-    )
-    p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
-    args = p.parse_args(argv)
-    if args.worker:
-        print(json.dumps(evaluate(args.worker, args.every, args.threads)))
-        return 0
-    if args.steps < 1 or min(args.sections) < 1:
-        p.error("--steps and --sections must be ≥ 1")
-    args.config = args.config or REPO / "configs" / "blender" / "cpu.yaml"
-    args.out = (args.out or Path("runs") / f"fig6_{args.scene}").resolve()
-    if args.replot:
-        if not (args.out / "results.json").is_file():
-            sys.exit(f"{args.out / 'results.json'}: not found (run without --replot first)")
-        print(f"wrote {replot(args.out)}")
-        return 0
+def fig6(args) -> str:
+    """Both phases (phase 2 only with ``args.eval_only``); writes the three outputs and returns
+    the table's text. ``args``: the flags of ``autoint reproduce fig6``."""
     runs = plan(args.sections)
-    if args.dry_run:
-        for n, sampler in runs.values():
-            print(" ".join(train_command(args, n, sampler)))
-        return 0
     if args.scene == "lego" and not (args.data / "transforms_train.json").is_file():
-        sys.exit(f"{args.data}: not a NeRF-synthetic scene folder (give --data)")
+        raise UserError(f"{args.data}: not a NeRF-synthetic scene folder (give --data)")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
         train_all(args, runs)
@@ -294,13 +263,7 @@ def main(argv=None) -> int:
         f"({next(iter(rows.values()))['views']} views), integral renderer"
     )
     text = "\n".join([f"Figure 6 (CPU): {setting}", "", *table(rows, sections)])
-    print(text)
     write_text(args.out / "table.md", text + "\n")
-    write_text(args.out / "results.json", json.dumps(rows, indent=2) + "\n")
+    write_json(args.out / "results.json", rows)
     plot(rows, sections, args.out / "fig6.png", f"Figure 6 at CPU scale: {setting}")
-    print(f"wrote {args.out / 'table.md'}, {args.out / 'results.json'}, {args.out / 'fig6.png'}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return text

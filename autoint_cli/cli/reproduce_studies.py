@@ -1,0 +1,135 @@
+"""``autoint reproduce fig6`` and ``autoint reproduce consistency``: the studies that train and
+evaluate their own runs here and write a table (the logic: `autoint_cli.reproduce.fig6`,
+`autoint_cli.reproduce.consistency`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import UserError
+from ..paths import data_root
+from ..runs import SPEED_SECTIONS
+from . import add_set_argument, int_in
+
+
+def lego() -> Path:
+    """lego under the data root (see `autoint download`)."""
+    return data_root() / "nerf_synthetic" / "lego"
+
+
+def register(sub) -> None:
+    """The study parsers, as subcommands of ``autoint reproduce`` (``sub``: its subparsers)."""
+    p = sub.add_parser(
+        "fig6",
+        help="Figure 6 at CPU scale: lego N=2..64 with/without the sampler, equal steps",
+        description="Train AutoInt at every --sections N with and without the sampling network "
+        "for --steps steps each (--parallel at a time, most expensive first), render every "
+        "--every-th test view of each (runs with the sampler also with uniform posts) and write "
+        "OUT/table.md (Fig. 6's layout beside the paper's rows), OUT/results.json and "
+        "OUT/fig6.png. Finished run folders are reused. Plumbing smoke: autoint reproduce fig6 "
+        "--scene builtin --steps 5 --sections 2 4",
+    )
+    p.add_argument("--steps", type=int_in(1), default=1000, help="training steps of every run")
+    p.add_argument("--scene", choices=("lego", "builtin"), default="lego")
+    p.add_argument(
+        "--data", type=Path, help="the lego folder (default: DATA_ROOT/nerf_synthetic/lego)"
+    )
+    p.add_argument("--config", default="blender/cpu", help="preset name or YAML")
+    p.add_argument(
+        "--sections",
+        type=int_in(1, 256),
+        nargs="+",
+        default=list(SPEED_SECTIONS),
+        help="N to train",
+    )
+    p.add_argument("--every", type=int_in(1), default=8, help="evaluate every k-th test view")
+    p.add_argument("--parallel", type=int_in(1), default=2, help="runs trained at the same time")
+    p.add_argument(
+        "--threads", type=int_in(0), default=1, help="torch threads per process (0: all)"
+    )
+    p.add_argument("--out", type=Path, help="output folder (default: runs/fig6_SCENE)")
+    add_set_argument(p, "passed to every `autoint train`, e.g. --set train.lr=1e-3")
+    p.add_argument("--dry-run", action="store_true", help="print the training commands only")
+    p.add_argument("--eval-only", action="store_true", help="skip training, evaluate the runs")
+    p.add_argument(
+        "--replot", action="store_true", help="only redraw OUT/fig6.png from OUT/results.json"
+    )
+    p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
+    p.set_defaults(func=run_fig6)
+
+    c = sub.add_parser(
+        "consistency",
+        help="studies of the training/rendering mismatch: remedies, the N-agnostic sampler",
+        description="remedies: the paper's method, field.negative_penalty=1.0 and "
+        "field.integral_loss=true trained for the same --minutes of CPU time (1 thread), each "
+        "with its share of sections with ΔΦσ < 0, grad-vs-integral render PSNR, test PSNR and "
+        "steps. sampler: one quantile-sampler model (N drawn from --draw, --steps steps) "
+        "rendered at every --sections N with its sampler and uniform posts, beside per-N paper "
+        "samplers (--per-n: folder of N<k>_sampler runs, e.g. autoint reproduce fig6's OUT; "
+        "else trained here). Writes OUT/table.md and OUT/results.json; run folders are reused.",
+    )
+    c.add_argument("study", choices=("remedies", "sampler"))
+    c.add_argument("--scene", choices=("builtin", "lego"), default="builtin")
+    c.add_argument(
+        "--data", type=Path, help="the lego folder (default: DATA_ROOT/nerf_synthetic/lego)"
+    )
+    c.add_argument("--minutes", type=float, default=2.0, help="remedies: CPU-minutes per run")
+    c.add_argument(
+        "--sections",
+        type=int_in(1, 256),
+        nargs="+",
+        help="remedies: one N (default: the config's); sampler: a list (default: 4 8 16 32 64)",
+    )
+    c.add_argument("--steps", type=int_in(1), default=500, help="sampler: steps per run")
+    c.add_argument("--draw", type=int_in(1, 256), nargs=2, default=(4, 16), help="sampler: N range")
+    c.add_argument(
+        "--trained-n", type=int_in(1, 256), default=8, help="sampler: the model's default N"
+    )
+    c.add_argument(
+        "--per-n", type=Path, help="sampler: folder with N<k>_sampler runs (else trained)"
+    )
+    c.add_argument("--every", type=int_in(1), default=8, help="every k-th test view")
+    c.add_argument("--extra", nargs="*", default=[], help="remedies: more run folders in OUT")
+    c.add_argument("--no-train", action="store_true", help="evaluate existing runs only")
+    c.add_argument("--out", type=Path, help="output folder (default: runs/consistency_STUDY_SCENE)")
+    c.set_defaults(func=run_consistency)
+
+
+def run_fig6(args) -> int:
+    from ..reproduce import fig6
+
+    if args.worker:
+        from ..fileio import write_json
+
+        write_json(
+            args.worker / fig6.ROW_FILE, fig6.evaluate(args.worker, args.every, args.threads)
+        )
+        return 0
+    args.data = (args.data or lego()).resolve()
+    args.out = (args.out or Path("runs") / f"fig6_{args.scene}").resolve()
+    if args.replot:
+        print(f"wrote {fig6.replot(args.out)}")
+        return 0
+    if args.dry_run:
+        for n, sampler in fig6.plan(args.sections).values():
+            print(" ".join(fig6.train_command(args, n, sampler)))
+        return 0
+    print(fig6.fig6(args), flush=True)
+    print(f"wrote {args.out / 'table.md'}, {args.out / 'results.json'}, {args.out / 'fig6.png'}")
+    return 0
+
+
+def run_consistency(args) -> int:
+    from ..reproduce.consistency import study
+
+    if args.study == "remedies" and args.sections and len(args.sections) > 1:
+        raise UserError(f"--sections {' '.join(map(str, args.sections))}: remedies takes one N")
+    if args.minutes <= 0:
+        raise UserError(f"--minutes {args.minutes}: must be > 0")
+    if args.draw[0] > args.draw[1]:
+        raise UserError(f"--draw {args.draw[0]} {args.draw[1]}: the first must be ≤ the second")
+    args.data = (args.data or lego()).resolve()
+    args.out = (args.out or Path("runs") / f"consistency_{args.study}_{args.scene}").resolve()
+    print(study(args))
+    return 0
