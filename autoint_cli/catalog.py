@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: Every scene format the loaders read (``data.format``; ``auto`` detects one of these).
+#: The formats the built-in scene is written in (``builtin:<format>``, `autoint make-scene`);
+#: every format the loaders read is in `autoint_cli.data.format_names`.
 FORMATS = ("blender", "llff", "deepvoxels")
 #: The paper datasets' folders under the data root (as the official archives unpack).
 DATA_FOLDERS = {"blender": "nerf_synthetic", "llff": "nerf_llff_data"}

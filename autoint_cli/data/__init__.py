@@ -10,45 +10,84 @@ from ..catalog import FORMATS
 from ..errors import UserError
 from .blender import load_blender
 from .deepvoxels import load_deepvoxels
+from .formats import (
+    NEUTRAL_OPTIONS,
+    SceneFormat,
+    format_names,
+    formats,
+    register_format,
+    scene_format,
+)
 from .llff import load_llff
 from .scene import Intrinsics, SceneData, require_folder
 from .transforms import load_transforms
 
-__all__ = ["FORMATS", "Intrinsics", "SceneData", "detect_format", "load_scene", "scene_problem"]
+__all__ = [
+    "FORMATS",
+    "Intrinsics",
+    "SceneData",
+    "SceneFormat",
+    "detect_format",
+    "format_names",
+    "load_scene",
+    "register_format",
+    "scene_problem",
+]
 
-#: downscale factor used when none is given: LLFF trains at 1/8 (504×378) as in AutoInt/NeRF.
-DEFAULT_FACTOR = {"blender": 1, "llff": 8, "deepvoxels": 1, "transforms": 1}
-LOADERS = {
-    "blender": load_blender,
-    "llff": load_llff,
-    "deepvoxels": load_deepvoxels,
-    "transforms": load_transforms,
-}
-#: the scene options `load_scene` takes for every format, and the formats that use each
-SCENE_OPTIONS = {
-    "near": ("blender", "llff", "transforms", "deepvoxels"),
-    "far": ("blender", "llff", "transforms", "deepvoxels"),
-    "ndc": ("llff",),
-    "spherify": ("llff",),
-    "holdout_every": ("llff", "transforms"),  # the others have their own split files
-}
+# Detection order: LLFF's poses_bounds.npy first (an LLFF folder may hold a transforms.json
+# too), then Blender's split files, nerfstudio's single transforms.json, DeepVoxels.
+register_format(
+    SceneFormat(
+        "llff",
+        load_llff,
+        lambda p: (p / "poses_bounds.npy").is_file(),
+        "poses_bounds.npy",
+        default_factor=8,  # LLFF trains at 1/8 (504×378) as in AutoInt/NeRF
+        options={
+            "near": "near",
+            "far": "far",
+            "ndc": "ndc",
+            "spherify": "spherify",
+            "holdout_every": "llffhold",
+        },
+    )
+)
+register_format(
+    SceneFormat(
+        "blender",
+        load_blender,
+        lambda p: any(p.glob("transforms_*.json")),
+        "transforms_<split>.json",
+    )
+)
+register_format(
+    SceneFormat(
+        "transforms",
+        load_transforms,
+        lambda p: (p / "transforms.json").is_file(),
+        "transforms.json",
+        options={"near": "near", "far": "far", "holdout_every": "holdout_every"},
+    )
+)
+register_format(
+    SceneFormat(
+        "deepvoxels",
+        load_deepvoxels,
+        lambda p: (p / "intrinsics.txt").is_file() or any(p.glob("train/**/intrinsics.txt")),
+        "intrinsics.txt",
+    )
+)
 
 
 def detect_format(path: Path) -> str:
-    """'blender', 'llff', 'transforms' or 'deepvoxels' from the files in ``path``;
-    ``UserError`` if none."""
-    if (path / "poses_bounds.npy").is_file():
-        return "llff"
-    if any(path.glob("transforms_*.json")):
-        return "blender"
-    if (path / "transforms.json").is_file():
-        return "transforms"
-    if (path / "intrinsics.txt").is_file() or any(path.glob("train/**/intrinsics.txt")):
-        return "deepvoxels"
-    raise UserError(
-        f"{path}: not a recognised scene (no transforms_<split>.json, transforms.json, "
-        "poses_bounds.npy or intrinsics.txt)"
-    )
+    """The registered format whose marker ``path`` holds (tried in registration order:
+    ``llff``, ``blender``, ``transforms``, ``deepvoxels``, then any added); ``UserError`` if
+    none."""
+    for fmt in formats():
+        if fmt.detect(path):
+            return fmt.name
+    markers = ", ".join(f.marker for f in formats())
+    raise UserError(f"{path}: not a recognised scene (no {markers})")
 
 
 def load_scene(
@@ -89,32 +128,33 @@ def load_scene(
     require_folder(root)
     if format == "auto":
         format = detect_format(root)
-    if format not in LOADERS:  # the FORMATS of the paper datasets, and transforms.json
-        raise UserError(f"{root}: unknown format {format!r} (auto, {', '.join(LOADERS)})")
-    factor = DEFAULT_FACTOR[format] if factor is None else factor
-    loader = LOADERS[format]
-    options = _scene_options(root, format, options)
+    fmt = scene_format(format)
+    if fmt is None:
+        raise UserError(f"{root}: unknown format {format!r} (auto, {', '.join(format_names())})")
+    factor = fmt.default_factor if factor is None else factor
+    options = _scene_options(root, fmt, options)
     if background is not None:
         options["background"] = background
-    return loader(root, factor=factor, **options)
+    return fmt.load(root, factor=factor, **options)
 
 
-def _scene_options(root: Path, format: str, options: dict) -> dict:
+def _scene_options(root: Path, fmt: SceneFormat, options: dict) -> dict:
     """The format-neutral options (``near, far, ndc, spherify, holdout_every``; None: the
     format's default) as the format's loader names them; one set for a format without it is
-    refused."""
+    refused (``holdout_every`` is ignored there: such formats have their own split files)."""
     out = dict(options)
-    for key, formats in SCENE_OPTIONS.items():
+    for key in NEUTRAL_OPTIONS:
         value = out.pop(key, None)
         if value is None:
             continue
-        if format not in formats:
+        if key not in fmt.options:
             if key == "holdout_every":
                 continue
+            takes = [f.name for f in formats() if key in f.options]
             raise UserError(
-                f"{root}: {key} cannot be set for a {format} scene ({', '.join(formats)})"
+                f"{root}: {key} cannot be set for a {fmt.name} scene ({', '.join(takes)})"
             )
-        out["llffhold" if key == "holdout_every" and format == "llff" else key] = value
+        out[fmt.options[key]] = value
     return out
 
 

@@ -11,6 +11,7 @@ from typing import Literal
 
 from ..budget import require_fits, require_float32
 from ..config import ConfigValueError, describe_fields
+from ..data import format_names
 from ..render.field import STOP_GROUP
 from ..render.registry import ModelSpec, model_names, model_spec, model_specs
 
@@ -23,7 +24,7 @@ AABB_MODES = ("scene", "estimate")
 @dataclass
 class DataConfig:
     path: str = "builtin"  # scene folder, or 'builtin' for the procedural scene
-    format: Literal["auto", "blender", "llff", "deepvoxels", "transforms"] = "auto"  # the format
+    format: str = "auto"  # auto, or a registered format: blender, llff, transforms, deepvoxels
     factor: int = 1  # image downscale factor (Blender 800 → 100 is 8; LLFF 8 is 504×378)
     background: Literal["white", "black", "none"] = "white"  # Blender compositing
     val_views: int = 1  # validation views rendered at each validation step
@@ -42,6 +43,8 @@ class DataConfig:
     holdout_every: int = 8  # LLFF / transforms.json: every k-th view is a test view (0: none)
 
     def validate(self) -> None:
+        if self.format != "auto" and self.format not in format_names():
+            raise ConfigValueError("format", f"must be auto or one of {', '.join(format_names())}")
         if self.factor < 1:
             raise ConfigValueError("factor", "must be ≥ 1")
         if self.holdout_every < 0:
