@@ -35,7 +35,13 @@ def register(sub) -> None:
         "the tables. The subcommands fig6 and consistency are studies that train, evaluate and "
         "tabulate their own runs here (see autoint reproduce fig6 --help).",
     )
-    reproduce_studies.register(p.add_subparsers(dest="study_command", metavar="STUDY"))
+    reproduce_studies.register(
+        p.add_subparsers(
+            dest="study_command",
+            metavar="STUDY",
+            help="a study beside the paper tables: fig6 or consistency (none: the tables)",
+        )
+    )
     p.add_argument("--parts", help=f"comma-separated, of {', '.join(PARTS)} (default: all)")
     p.add_argument(
         "--scenes",
