@@ -83,8 +83,15 @@ def check_range(flag: str, value: int | None, low: int, high: int | None = None)
 
 
 def check_out(out: str | None) -> None:
-    if out is not None and Path(out).exists() and not Path(out).is_dir():
-        raise UserError(f"--out {out}: is a file, not a folder")
+    """``--out`` must be a folder or creatable as one: neither it nor a folder above it a file."""
+    if out is None:
+        return
+    for place in (Path(out), *Path(out).parents):
+        if place.exists():
+            if not place.is_dir():
+                what = "is a file" if place == Path(out) else f"lies below the file {place}"
+                raise UserError(f"--out {out}: {what}, not a folder")
+            return
 
 
 def run(args) -> int:
