@@ -21,6 +21,7 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import io
 import json
@@ -199,6 +200,8 @@ def write_video(path: str | os.PathLike, frames: list[np.ndarray], fps: int) -> 
         data = np.pad(data, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
     with atomic_path(path) as tmp:
         iio.imwrite(tmp, data, extension=".mp4", fps=fps, codec="libx264", macro_block_size=1)
+        if tmp.stat().st_size == 0:  # ffmpeg can give up (e.g. on a frame rate) without raising
+            raise OSError(errno.EIO, f"ffmpeg wrote no video at {fps} frames/s")
 
 
 def save_figure(fig, path: str | os.PathLike, **savefig) -> None:

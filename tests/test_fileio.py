@@ -64,3 +64,12 @@ def test_png_round_trip_and_rounding(tmp_path):
     back = iio.imread(tmp_path / "sub" / "x.png")
     assert back.dtype == np.uint8
     np.testing.assert_array_equal(back, np.rint(img * 255).astype(np.uint8))
+
+
+def test_a_video_ffmpeg_leaves_empty_is_an_error_and_no_file(tmp_path, monkeypatch):
+    import imageio.v3 as iio
+
+    monkeypatch.setattr(iio, "imwrite", lambda *args, **kwargs: None)  # ffmpeg gave up silently
+    with pytest.raises(OSError, match="no video"):
+        fileio.write_video(tmp_path / "video.mp4", [np.zeros((4, 4, 3))] * 2, 30)
+    assert list(tmp_path.iterdir()) == []
