@@ -189,7 +189,7 @@ def test_sigterm_and_resume_of_a_two_process_run_match_an_uninterrupted_run(tmp_
     trainer = Trainer(cfg, tmp_path / "whole", scene_source(cfg), CPU)  # 1 process, no stop
     trainer.fit()
     run = tmp_path / "stopped"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
+    cmd = [sys.executable, "-m", "autoint_cli.torchrun", "--standalone", "--nproc_per_node=2"]
     cmd += ["-m", "autoint_cli", "train", "--run-dir", str(run)]
     cmd += [arg for s in sets for arg in ("--set", s)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -206,11 +206,12 @@ def test_sigterm_and_resume_of_a_two_process_run_match_an_uninterrupted_run(tmp_
         os.kill(pid, signal.SIGTERM)
     _, err = launcher.communicate(timeout=120)
     stopped = _checkpoint_step(run)
-    assert launcher.returncode != 0, err  # torchrun's own status for "I was signalled"
+    assert launcher.returncode == 128 + signal.SIGTERM, err  # stopped, resumable
     assert 2 <= stopped < steps, err
     # rank 0 alone reports, once; no rank crashed on the way out
     said = " ".join(err.split())  # rich wraps long lines
     assert said.count(f"SIGTERM: saved checkpoint at step {stopped} in {run};") == 1, err
+    assert "autoint: stopped by SIGTERM" in err and "Traceback" not in err, err
     for crash in ("IndexError", "autoint: error", "Connection closed", "KeyboardInterrupt"):
         assert crash not in err, err
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)

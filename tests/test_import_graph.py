@@ -44,7 +44,7 @@ LAYERS = [
     {"runs"},
     {"reproduce"},
     {"download"},
-    {"cli", "__main__"},
+    {"cli", "__main__", "torchrun"},
 ]
 
 

@@ -15,16 +15,18 @@ from pathlib import Path
 from ..fileio import write_text
 from ..jobs import Finished, Job, run_jobs
 from ..progress import Progress
-from .plan import DONE_MARKER, PARTS, Run
+from .plan import DONE_MARKER, PARTS, PlannedRun
 
 LOG_NAME = "reproduce.log"  # a run's `autoint train` output under the local launcher
 
 
-def train_command(run: Run, python: str = sys.executable) -> list[str]:
+def train_command(run: PlannedRun, python: str = sys.executable) -> list[str]:
     return [python, "-m", "autoint_cli", "train", *run.train_args()]
 
 
-def collect_commands(runs: list[Run], out: Path, eval_args: list[str] = ()) -> dict[str, list]:
+def collect_commands(
+    runs: list[PlannedRun], out: Path, eval_args: list[str] = ()
+) -> dict[str, list]:
     """Per part (table1, table2, fig6): the `autoint eval` arguments that make its table from
     its runs, beside the published rows, into ``out/eval/<part>``."""
     commands = {}
@@ -37,8 +39,8 @@ def collect_commands(runs: list[Run], out: Path, eval_args: list[str] = ()) -> d
 
 
 def run_local(
-    runs: list[Run], parallel: int, say, python: str = sys.executable, console=None
-) -> list[Run]:
+    runs: list[PlannedRun], parallel: int, say, python: str = sys.executable, console=None
+) -> list[PlannedRun]:
     """Train the runs not yet done, ``parallel`` at a time (each resuming its folder, output
     appended to its log); exit status 0 marks a run done. Returns those that failed. Progress
     (runs done of those to train, how many are running and how many failed) on ``console``
@@ -106,7 +108,7 @@ class SlurmOptions:
     warn_seconds: int = 120  # SIGUSR1 this long before the time limit: stop and requeue
 
 
-def run_line(run: Run) -> str:
+def run_line(run: PlannedRun) -> str:
     """A runs-file line: the run folder, then the `autoint train` arguments (shell-quoted)."""
     return shlex.join([str(run.folder), *run.train_args()])
 
@@ -176,7 +178,7 @@ def slurm_script(runs_file: Path, n_tasks: int, logs: Path, opts: SlurmOptions) 
             "# --standalone: its rendezvous on a free port (tasks may share a node)",
             'train=("$PYTHON" -m autoint_cli train)',
             'if [ "$NPROC" -gt 1 ]; then',
-            '  train=("$PYTHON" -m torch.distributed.run --standalone',
+            '  train=("$PYTHON" -m autoint_cli.torchrun --standalone',
             '    --nproc_per_node="$NPROC" -m autoint_cli train)',
             "fi",
             'stop="" child=""',
@@ -214,7 +216,7 @@ def slurm_script(runs_file: Path, n_tasks: int, logs: Path, opts: SlurmOptions) 
     )
 
 
-def write_slurm(runs: list[Run], folder: Path, opts: SlurmOptions) -> tuple[Path, Path]:
+def write_slurm(runs: list[PlannedRun], folder: Path, opts: SlurmOptions) -> tuple[Path, Path]:
     """Write ``folder/runs.txt`` (one run a line) and ``folder/reproduce.sbatch``."""
     runs_file = folder / "runs.txt"
     write_text(runs_file, "".join(run_line(r) + "\n" for r in runs))
