@@ -89,11 +89,3 @@ def test_per_frame_intrinsics_override_camera_angle(scene_copy):
         js.write_text(json.dumps(meta))
     k = load_scene(root).intrinsics[3]
     assert (k.focal_x, k.focal_y, k.cx, k.cy) == (50.0, 45.0, 15.0, 17.0)
-
-
-def test_subset_keeps_one_split(written):
-    scene = load_scene(written["root"] / "blender")
-    test = scene.subset("test")
-    assert len(test) == 2 and test.splits == {"test": test.splits["test"]}
-    np.testing.assert_array_equal(test.images, scene.images[8:10])
-    assert test.image_paths[0].name == "r_0.png" and test.view_near_far(1) == (2.0, 6.0)

@@ -98,7 +98,7 @@ def test_make_scene_cli_round_trips_both_formats(tmp_path, capsys):
     blender = load_scene(out / "blender")
     llff = load_scene(out / "llff", factor=1)
     assert blender.images.shape == (6, 16, 16, 3) and llff.images.shape == (4, 12, 16, 3)
-    assert blender.white_background and llff.background == "white"
+    assert blender.background == "white" and llff.background == "white"
     # a second run into the same folder is refused without --force
     assert main(["make-scene", str(out)]) == 2
     assert "not empty" in capsys.readouterr().err

@@ -73,10 +73,6 @@ class SceneData:
     extra: dict = field(default_factory=dict)  # format-specific details (scale factors ...)
 
     @property
-    def white_background(self) -> bool:
-        return self.background == "white"
-
-    @property
     def height(self) -> int:
         return int(self.images.shape[1])
 
@@ -87,41 +83,11 @@ class SceneData:
     def __len__(self) -> int:
         return int(self.images.shape[0])
 
-    def focal(self) -> float:
-        """The shared focal length (x) — what NDC needs; all views must agree."""
-        f = {round(k.focal_x, 6) for k in self.intrinsics}
-        if len(f) != 1:
-            raise ValueError(f"{self.source}: views have different focal lengths {sorted(f)}")
-        return self.intrinsics[0].focal_x
-
     def view_near_far(self, view: int) -> tuple[float, float]:
         """(near, far) of one view, whether the scene stores scalars or per-view arrays."""
         n = self.near if np.isscalar(self.near) else self.near[view]
         f = self.far if np.isscalar(self.far) else self.far[view]
         return float(n), float(f)
-
-    def subset(self, split: str) -> SceneData:
-        """Only the views of ``split`` (a view, not a copy, where numpy allows)."""
-        idx = self.splits[split]
-        pick = lambda a: a if a is None or np.isscalar(a) else a[idx]  # noqa: E731
-        return SceneData(
-            images=self.images[idx],
-            poses=self.poses[idx],
-            intrinsics=[self.intrinsics[i] for i in idx],
-            near=pick(self.near),
-            far=pick(self.far),
-            splits={split: np.arange(len(idx))},
-            source=self.source,
-            format=self.format,
-            background=self.background,
-            ndc=self.ndc,
-            ndc_near=self.ndc_near,
-            render_poses=self.render_poses,
-            bounds=pick(self.bounds),
-            bounding_box=self.bounding_box,
-            image_paths=[self.image_paths[i] for i in idx] if self.image_paths else [],
-            extra=dict(self.extra),
-        )
 
 
 def require_finite(path: Path, array: np.ndarray, what: str) -> None:

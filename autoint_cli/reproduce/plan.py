@@ -67,7 +67,7 @@ def method_model(sets: tuple[str, ...]) -> str:
 
 
 @dataclass(frozen=True)
-class Run:
+class PlannedRun:
     parts: tuple[str, ...]  # the tables/figure this run is in, e.g. ("table2", "fig6")
     dataset: str  # blender or llff
     scene: str  # lego, fern, ... or builtin
@@ -153,7 +153,7 @@ def plan(
     out: str | None = None,
     overrides: list[str] = (),
     configs: Path = CONFIGS,
-) -> list[Run]:
+) -> list[PlannedRun]:
     """The runs of the selected ``parts`` (comma-separated; default all), ``scenes`` (names,
     ``blender``/``llff`` for a whole table, or ``builtin``) and table ``methods``."""
     every = paper_scenes("llff") + paper_scenes("blender")
@@ -200,7 +200,9 @@ def plan(
     return runs
 
 
-def _run(ds, scene, name, in_parts, method_sets, scale, data_root, root, user, configs) -> Run:
+def _run(
+    ds, scene, name, in_parts, method_sets, scale, data_root, root, user, configs
+) -> PlannedRun:
     if scene == BUILTIN:
         config, base, data = configs / "builtin.yaml", (f"data.path=builtin:{ds}",), None
     else:
@@ -213,12 +215,12 @@ def _run(ds, scene, name, in_parts, method_sets, scale, data_root, root, user, c
     if not config.is_file():
         raise UserError(f"{config}: shipped config not found")
     folder = root / ds / scene / name
-    return Run(
+    return PlannedRun(
         in_parts, ds, scene, name, _shown(config), (*base, *method_sets, *user), folder, data
     )
 
 
-def summary(runs: list[Run]) -> str:
+def summary(runs: list[PlannedRun]) -> str:
     """One line: runs per part, the shared ones, and the total."""
     counts = []
     for part in PARTS:

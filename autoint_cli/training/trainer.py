@@ -213,10 +213,17 @@ class Trainer:
         return record
 
     def diverged(self, what: str) -> UserError:
+        """The error for non-finite losses or weights. The scene was checked finite and its
+        poses proper at load, so the optimisation is the likely cause: fp16's range, else the
+        learning rate."""
         kept = latest_checkpoint(self.run_dir)
+        lr = self.cfg.train.lr
+        advice = f"try a lower train.lr (now {lr:g})"
+        if self.cfg.train.precision == "fp16":
+            advice = f"try train.precision=bf16 or fp32, or a lower train.lr (now {lr:g})"
         return UserError(
             f"{self.run_dir}: training diverged at step {self.step} ({what}); not saved, "
-            f"kept {kept.name if kept else 'no checkpoint'}; try a lower train.lr"
+            f"kept {kept.name if kept else 'no checkpoint'}; {advice}"
         )
 
     @property
