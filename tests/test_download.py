@@ -25,8 +25,8 @@ FILES = {
 def build_zip() -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:  # stored: big enough to cut
-        for name, data in FILES.items():
-            zf.writestr(name, data)
+        for name, data in FILES.items():  # fixed member times: the same bytes on every call
+            zf.writestr(zipfile.ZipInfo(name), data)
     return buf.getvalue()
 
 

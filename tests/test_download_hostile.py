@@ -30,8 +30,8 @@ def crafted(members: list[tuple[str, bytes, int | None]]) -> bytes:
     """A zip of the real lego files plus ``members`` (name, data, unix mode or None)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
-        for name, data in LEGO.items():
-            zf.writestr(name, data)
+        for name, data in LEGO.items():  # fixed member times: the same bytes on every call
+            zf.writestr(zipfile.ZipInfo(name), data)
         for name, data, mode in members:
             info = zipfile.ZipInfo(name)
             if mode is not None:
