@@ -95,6 +95,38 @@ def register(sub) -> None:
     c.add_argument("--out", type=Path, help="output folder (default: runs/consistency_STUDY_SCENE)")
     c.set_defaults(func=run_consistency)
 
+    from ..reproduce.samplers import SAMPLERS, SCENES
+
+    s = sub.add_parser(
+        "samplers",
+        help="the samplers side by side at equal CPU time: PSNR, speed, posts",
+        description="Train AutoInt with every --samplers sampler at every --sections N and "
+        "--seeds seed on every --settings scene variant (lego_nobox: lego without the carved "
+        "box, the paper's [near, far] = [2, 6]) for --minutes CPU-minutes each (1 thread, "
+        "--parallel at a time), evaluate every --every-th test view of each in a worker "
+        "(PSNR, ms/frame of fresh renders, evaluations per ray, surface-section width, posts of "
+        "a few rays) and write OUT/table.md, OUT/results.json, OUT/psnr.png and OUT/posts.png. "
+        "Finished run folders are reused. Plumbing smoke: autoint reproduce samplers "
+        "--settings builtin --minutes 0.05 --sections 4 --seeds 0",
+    )
+    s.add_argument("--settings", nargs="+", choices=list(SCENES), default=["lego"])
+    s.add_argument("--samplers", nargs="+", choices=list(SAMPLERS),
+                   default=["uniform", "paper", "grid"], help="samplers to compare")  # fmt: skip
+    s.add_argument("--sections", type=int_in(1, 256), nargs="+", default=[4, 8, 16, 32])
+    s.add_argument("--seeds", type=int_in(0), nargs="+", default=[0, 1], help="train.seed values")
+    s.add_argument("--minutes", type=float, default=2.0, help="CPU-minutes of training per run")
+    s.add_argument("--every", type=int_in(1), default=8, help="evaluate every k-th test view")
+    s.add_argument("--parallel", type=int_in(1), default=2, help="runs trained at the same time")
+    s.add_argument("--data-root", type=Path, help="where the scenes are (default: the data root)")
+    s.add_argument("--posts-n", type=int_in(1, 256), help="N of the posts plot (default: middle)")
+    s.add_argument("--out", type=Path, help="output folder (default: runs/samplers)")
+    add_set_argument(s, "passed to every `autoint train`, e.g. --set train.lr=1e-3")
+    s.add_argument("--eval-only", action="store_true", help="skip training, evaluate the runs")
+    s.add_argument("--reevaluate", action="store_true", help="evaluate runs already evaluated")
+    s.add_argument("--dry-run", action="store_true", help="print the training commands only")
+    s.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
+    s.set_defaults(func=run_samplers)
+
 
 def run_fig6(args) -> int:
     from ..reproduce import fig6
@@ -132,4 +164,27 @@ def run_consistency(args) -> int:
     args.data = (args.data or lego()).resolve()
     args.out = (args.out or Path("runs") / f"consistency_{args.study}_{args.scene}").resolve()
     print(study(args))
+    return 0
+
+
+def run_samplers(args) -> int:
+    from ..fileio import write_json
+    from ..reproduce import samplers
+
+    if args.worker:
+        write_json(args.worker / samplers.ROW_FILE, samplers.evaluate(args.worker, args.every))
+        return 0
+    if args.minutes <= 0:
+        raise UserError(f"--minutes {args.minutes}: must be > 0")
+    args.data_root = (args.data_root or data_root()).resolve()
+    args.out = (args.out or Path("runs") / "samplers").resolve()
+    if args.dry_run:
+        for r in samplers.plan(args):
+            print(" ".join(samplers.train_command(args, *r)))
+        return 0
+    print(samplers.study(args), flush=True)
+    out = args.out
+    print(
+        f"wrote {out / 'table.md'}, {out / 'results.json'}, {out / 'psnr.png'}, {out / 'posts.png'}"
+    )
     return 0

@@ -8,6 +8,8 @@ integrated; o, d and ω are conditioning inputs with no derivative streams.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,6 +32,7 @@ from ..engine.ops import linear_activation
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
+from .grid import DensityGrid, grid_densities
 from .hierarchical import field_phi_sigma, hierarchical_posts
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
@@ -60,10 +63,23 @@ class FieldConfig:
     sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: Literal["relu", "softplus"] = "relu"  # relu (the paper), per section
     # paper: that N only; quantile: any N; hierarchical: no network, posts at the quantiles of
-    # Φσ's own coarse pass at any N (render/hierarchical.py)
-    sampler: Literal["paper", "quantile", "hierarchical"] = "paper"
+    # Φσ's own coarse pass at any N (render/hierarchical.py); grid: no network, posts at the
+    # quantiles of a density grid fed by Φσ's exact bin integrals, any N (render/grid.py)
+    sampler: Literal["paper", "quantile", "hierarchical", "grid"] = "paper"
     coarse_sections: int = 16  # hierarchical sampler: N_c coarse bins (N_c + 1 Φσ evaluations)
     hierarchical_floor: float = 0.1  # hierarchical sampler: ε of the pdf's uniform floor
+    grid_resolution: int = 32  # grid sampler: R cells per axis of the training rays' box
+    grid_fraction: float = 0.0625  # grid sampler: share of each batch's rays in the grid pass
+    grid_bins: int = 64  # grid sampler: P bins of a grid-pass ray (P + 1 Φσ evaluations)
+    grid_every: int = 1  # grid sampler: a grid pass every this many steps
+    grid_decay: float = 0.98  # grid sampler: γ, a reached cell takes max(γ·G, its new density)
+    grid_samples: int = 64  # grid sampler: M lookups per ray that place the posts
+    # grid sampler: quantile (posts at the quantiles of the grid's weights) or span (a section
+    # before and after the grid's visible span, N − 2 equal sections across it)
+    grid_posts: Literal["quantile", "span"] = "span"
+    grid_warmup: int = 100  # grid sampler, span posts: steps before the grid may skip empty rays
+    grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
+    grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
     train_sections_min: int = 0  # quantile sampler: N drawn per step ≥ this (0: train at N)
     train_sections_max: int = 0  # quantile sampler: N drawn per step ≤ this (0: train at N)
@@ -102,6 +118,22 @@ class FieldConfig:
             raise ConfigValueError("coarse_sections", "must be in 1..1024")
         if not 0.0 < self.hierarchical_floor <= 1.0:
             raise ConfigValueError("hierarchical_floor", "must be in (0, 1]")
+        self._validate_grid()
+
+    def _validate_grid(self) -> None:
+        if not 2 <= self.grid_resolution <= 256:
+            raise ConfigValueError("grid_resolution", "must be in 2..256")
+        if not 0.0 < self.grid_fraction <= 1.0:
+            raise ConfigValueError("grid_fraction", "must be in (0, 1]")
+        for key in ("grid_bins", "grid_samples"):
+            if not 1 <= getattr(self, key) <= 1024:
+                raise ConfigValueError(key, "must be in 1..1024")
+        if self.grid_every < 1:
+            raise ConfigValueError("grid_every", "must be ≥ 1")
+        if not 0.0 <= self.grid_decay <= 1.0:
+            raise ConfigValueError("grid_decay", "must be in [0, 1]")
+        if not 0.0 < self.grid_floor <= 1.0:
+            raise ConfigValueError("grid_floor", "must be in (0, 1]")
 
     def _require_fits(self) -> None:
         """The four integral networks (σ and colour, or one shared trunk) and the sampling
@@ -109,8 +141,10 @@ class FieldConfig:
         inputs = IN_FEATURES + 6 * self.position_bands + 12 * self.orientation_bands
         nets = 1 if self.shared_trunk else 2
         params = nets * mlp_params(inputs, self.width, self.layers, 4)
-        if self.use_sampler:
+        if self.use_sampler and self.sampler in ("paper", "quantile"):
             params += mlp_params(inputs, self.sampler_width, self.sampler_layers, 64)
+        if self.use_sampler and self.sampler == "grid":
+            params += 2 * self.grid_resolution**3  # the grid and its pending update
         sizes = {"width": 256, "layers": 10, "position_bands": 10, "orientation_bands": 4,
                  "sampler_width": 256, "sampler_layers": 6}  # fmt: skip
         require_model_fits(self, sizes, params)
@@ -220,7 +254,19 @@ class RadianceField(nn.Module):
                 min_width=cfg.min_section_width,
                 bins=cfg.sampler_bins if cfg.sampler == "quantile" else 0,
             )
-            if cfg.use_sampler and cfg.sampler != "hierarchical"  # that one has no network
+            if cfg.use_sampler and cfg.sampler in ("paper", "quantile")  # the others: no network
+            else None
+        )
+        self.density_grid = (
+            DensityGrid(
+                cfg.grid_resolution,
+                cfg.grid_decay,
+                cfg.grid_samples,
+                cfg.grid_floor,
+                cfg.min_section_width,
+                cfg.grid_posts,
+            )
+            if self._grid
             else None
         )
 
@@ -249,6 +295,8 @@ class RadianceField(nn.Module):
         samplers: any N), else uniform posts; ``use_sampler=False`` takes uniform posts at every
         N. ``generator``/``jitter``: the hierarchical sampler's stratified quantiles (training)."""
         n = n_sections or self.cfg.n_sections
+        if use_sampler and self._grid:
+            return self.density_grid.posts(rays, n, generator, jitter and self.cfg.grid_jitter)
         if use_sampler and self._hierarchical:
             c = self.cfg
             return hierarchical_posts(
@@ -289,10 +337,40 @@ class RadianceField(nn.Module):
         if hi:  # the quantile sampler's N drawn per call from [lo, hi]
             dev = generator.device if generator is not None else "cpu"
             n_sections = int(torch.randint(lo, hi + 1, (1,), generator=generator, device=dev))
+        if self._grid:
+            self._grid_pass(rays)
+            rays = self.density_grid.carve(rays, self.cfg.grid_warmup)
         out = render_hits(self.render_grad, rays, background, generator, n_sections=n_sections)
         return train_output(out, ("rgb", "rgb_integral") if self.cfg.integral_loss else ("rgb",))
 
     forward = render_train  # DDP calls forward
+
+    # -- the grid sampler's training hooks (see the trainer) ----------------------------------
+    def prepare_training(self, rays: Rays) -> None:
+        """A fresh run's start: the grid sampler takes its box from ``rays`` (a large sample of
+        the training rays, the same on every rank). Other samplers: nothing to do."""
+        if self._grid:
+            self.density_grid.fit_bounds(rays)
+
+    def after_step(self, all_max: Callable[[Tensor], None] | None = None) -> None:
+        """The end of an optimiser step: the grid sampler applies this step's grid passes
+        (``all_max``: the in-place maximum over a data-parallel run's ranks)."""
+        if self._grid:
+            self.density_grid.apply_update(all_max)
+
+    def _grid_pass(self, rays: Rays) -> None:
+        """Record the exact bin densities of Φσ along the first ``grid_fraction`` of ``rays``
+        (those with a non-empty interval) every ``grid_every`` steps (`render.grid`)."""
+        grid, c = self.density_grid, self.cfg
+        if not bool(grid.fitted):  # a model trained outside the trainer: this batch's box
+            grid.fit_bounds(rays)
+        if int(grid.steps) % c.grid_every:
+            return
+        sub = rays[: max(1, math.ceil(c.grid_fraction * len(rays)))]
+        sub = sub[(sub.far > sub.near).nonzero().squeeze(-1)]
+        if len(sub):
+            phi_sigma = field_phi_sigma(self, sub)
+            grid.record(sub, *grid_densities(phi_sigma, sub.near, sub.far, c.grid_bins))
 
     def render(
         self,
@@ -329,6 +407,8 @@ class RadianceField(nn.Module):
             orient = 2 * _orientation_features(self.cfg) * self.cfg.width
             total -= len(self.nets) * orient * ((n + 1) - -(-n // group))
         uses = self._uses_sampler(options.n_sections, options.use_sampler)
+        if uses and self._grid:  # grid lookups only: no matmul
+            return float(total)
         if uses and self._hierarchical:  # the coarse pass: the density network at N_c + 1 posts
             return float(total + (self.cfg.coarse_sections + 1) * linear_flops(self.nets[0]))
         return float(total + (linear_flops(self.sampler) if uses else 0))
@@ -405,6 +485,8 @@ class RadianceField(nn.Module):
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
         o = options
+        if self._grid and o.use_sampler:
+            rays = self.density_grid.carve(rays, self.cfg.grid_warmup)
         out = render_hits(self._integral, rays, background, o)
         out["evals_per_ray"] = torch.tensor(
             (1 + (o.n_sections or self.cfg.n_sections)) * len(self.nets)
@@ -414,7 +496,7 @@ class RadianceField(nn.Module):
 
     def _uses_sampler(self, n_sections: int | None, use_sampler: bool = True) -> bool:
         """Whether the posts at ``n_sections`` (None: the trained N) come from the sampler."""
-        if use_sampler and self._hierarchical:
+        if use_sampler and (self._hierarchical or self._grid):
             return True
         return use_sampler and self.sampler is not None and self.sampler.serves(n_sections)
 
@@ -422,10 +504,15 @@ class RadianceField(nn.Module):
     def _hierarchical(self) -> bool:
         return self.cfg.use_sampler and self.cfg.sampler == "hierarchical"
 
+    @property
+    def _grid(self) -> bool:
+        return self.cfg.use_sampler and self.cfg.sampler == "grid"
+
     def _sampler_evals(self, n_sections: int | None, use_sampler: bool = True) -> int:
         """Network evaluations per ray that place the posts: the sampling network once, the
-        hierarchical sampler's coarse pass N_c + 1 (the density network), uniform posts 0."""
-        if not self._uses_sampler(n_sections, use_sampler):
+        hierarchical sampler's coarse pass N_c + 1 (the density network), the grid sampler and
+        uniform posts 0 (grid lookups are no network evaluation)."""
+        if self._grid or not self._uses_sampler(n_sections, use_sampler):
             return 0
         return self.cfg.coarse_sections + 1 if self._hierarchical else 1
 
@@ -515,7 +602,7 @@ AUTOINT = ModelSpec(
     section="field",  # the historical key of existing configs and run folders
     render_options=render_options,
     sections=lambda f: Sections(
-        f.n_sections, f.use_sampler, f.sampler in ("quantile", "hierarchical")
+        f.n_sections, f.use_sampler, f.sampler in ("quantile", "hierarchical", "grid")
     ),
     summary=lambda f, n: f"AutoInt N={n or f.n_sections}",
     flop_width=lambda f: f.width,

@@ -216,6 +216,12 @@ def all_max(values: list[float]) -> list[float]:
     return t.tolist()
 
 
+def all_max_(values: torch.Tensor) -> None:
+    """In place: the element-wise maximum of ``values`` over ranks (no-op in one process)."""
+    if active():
+        dist.all_reduce(values, op=dist.ReduceOp.MAX)
+
+
 def broadcast(obj: T) -> T:
     """Rank 0's ``obj`` on every rank (in-process objects only: never data read from files)."""
     if not active():

@@ -35,6 +35,9 @@ from .checkpoint import (
 from .config import RunConfig
 from .signals import Interrupted, stop_requests
 
+PREPARE_RAYS = 65536  # training rays a fresh run's model may look at first (`Trainer._prepare`)
+PREPARE_KEY = 2**40  # their stream: `piece_seed` of this "step", which training never reaches
+
 
 class RaySource(Protocol):
     """Where training and validation rays come from."""
@@ -104,8 +107,22 @@ class Trainer:
         path, state, self.notes = load_latest(run_dir, map_location="cpu")
         if state is not None:
             self._restore(path, state)
+        else:
+            self._prepare()
         # under torchrun: DDP (forward = render_train); every rank restored the same state
         self.ddp = distributed.wrap(self.model, device)
+
+    def _prepare(self) -> None:
+        """A fresh run: a model with ``prepare_training(rays)`` (the grid sampler: its box) sees
+        `PREPARE_RAYS` training rays drawn from a stream of their own (the same on every rank;
+        the training stream is untouched)."""
+        prepare = getattr(self.model, "prepare_training", None)
+        if prepare is not None:
+            seed = distributed.piece_seed(self.cfg.train.seed, PREPARE_KEY, 0)
+            stream = make_generator(self.device, seed)
+            rays, _ = self.source.sample(PREPARE_RAYS, stream)
+            with torch.no_grad():
+                prepare(rays)
 
     # -- state --------------------------------------------------------------------------------
     def state(self) -> dict:
@@ -173,6 +190,9 @@ class Trainer:
         self.scaler.step(self.opt)
         self.scaler.update()
         self.sched.step()
+        after_step = getattr(self.model, "after_step", None)  # e.g. the grid sampler's update
+        if after_step is not None:
+            after_step(distributed.all_max_)
         self.step += 1
         # the step's one device→host wait (float64 sums: the same numbers as Python floats)
         total, fine = (sums / len(rays)).cpu().tolist()

@@ -1,0 +1,214 @@
+"""Grid posts: sections at the quantiles of a density grid kept up to date by the field's own
+integral.
+
+``field.sampler: grid``. No network of its own and no network evaluation when rendering: the
+posts of a ray come from cheap lookups in a coarse 3-D density grid, and the grid learns from
+exact integrals of the field it serves.
+
+Vocabulary (per ray, all tensors batched over rays):
+
+- **grid** G [R, R, R]: a density (optical depth per unit length, ≥ 0) per cell of the box
+  ``bounds`` [2, 3] (lower and upper corner), which holds the training rays' segments
+  (`segment_bounds`). G starts at 0, which gives uniform posts.
+- **grid pass** (training): the primal density integral Φσ (no jets, no autograd) at the P + 1
+  uniform posts of a subset of the batch's rays. By the fundamental theorem of calculus each of
+  the P bins gets its exact mean density, relu(ΔΦσ_j)/δ_j — a thin surface inside a bin is not
+  missed the way a point sample can miss it. Each mean goes to the cell of its bin's midpoint.
+- **update** after the optimiser step: every cell the pass reached takes max(γ·G, the largest
+  density the pass found in it) (γ: ``field.grid_decay``: a running maximum that forgets what
+  the field no longer has); the other cells keep their value.
+- **bin weights** along a ray: the grid's density (trilinear) at the midpoints of M equal bins
+  of [near, far], τ_j = σ_j·δ_j, w_j = T_j (1 − e^(−τ_j)), T_j = exp(−Σ_{k<j} τ_k).
+- **fine posts**: the quantiles of the floored pdf (1 − ε)·w/Σw + ε/M (ε: ``field.grid_floor``)
+  at levels i/N (rendering) or stratified levels (training), each section widened to at least
+  ``min_section_width``·(far − near)/N, near and far exactly (`render.hierarchical`).
+
+Collapse guard: as for the hierarchical sampler, the pdf is ≥ ε per unit of normalised length,
+so one section spans at most `hierarchical.guard_share` of the ray whatever the grid holds.
+
+Cost: no network evaluation to place the posts (M trilinear lookups per ray); in training the
+grid pass adds P + 1 primal evaluations of the density network for ``field.grid_fraction`` of
+the batch's rays every ``field.grid_every`` steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import torch
+from torch import Tensor, nn
+
+from .compositing import weights_from_optical_depth
+from .hierarchical import coarse_pdf, posts_at_quantiles, quantile_levels
+from .sampling import posts_from_fractions, uniform_posts
+
+
+def segment_bounds(origins: Tensor, directions: Tensor, near: Tensor, far: Tensor) -> Tensor:
+    """The box [2, 3] (lower, upper corner) holding every ray segment o + t·d, t ∈ [near, far],
+    padded by 1 % of its extent per side; rays with an empty interval (far ≤ near) are left out
+    (none at all: the unit cube around the origin)."""
+    hit = far > near
+    if not bool(hit.any()):
+        return torch.tensor([[-1.0] * 3, [1.0] * 3], device=origins.device)
+    o, d = origins[hit], directions[hit]
+    ends = torch.cat([o + near[hit, None] * d, o + far[hit, None] * d])  # [2·n_hit, 3]
+    lo, hi = ends.min(0).values, ends.max(0).values
+    pad = 0.01 * (hi - lo).clamp_min(1e-3)
+    return torch.stack([lo - pad, hi + pad]).float()
+
+
+def grid_densities(
+    phi_sigma: Callable[[Tensor], Tensor], near: Tensor, far: Tensor, n_bins: int
+) -> tuple[Tensor, Tensor]:
+    """The grid pass along some rays: each bin's exact mean density from Φσ at its edges.
+
+    phi_sigma: t [n_rays, P+1] → Φσ [n_rays, P+1], the density integral at those distances
+    near, far: Tensor  # [n_rays]
+    Returns the bin midpoints t_mid [n_rays, P] and mean densities relu(ΔΦσ)/δ [n_rays, P]
+    (0 in a zero-length bin). No autograd.
+    """
+    with torch.no_grad():
+        t = uniform_posts(near, far, n_bins)  # [n_rays, P+1]
+        phi = phi_sigma(t).to(t.dtype)
+        delta = t.diff(dim=-1)
+        density = torch.where(delta > 0, torch.relu(phi.diff(dim=-1)) / delta.clamp_min(1e-12), 0)
+        return (0.5 * (t[:, 1:] + t[:, :-1])).clone(), density.clone()
+
+
+class DensityGrid(nn.Module):
+    """The sampler's state: the grid, its box and the step count (buffers: they travel in
+    checkpoints), plus the largest density per cell of this step's grid passes (not saved:
+    applied by `apply_update` at the step's end, so every piece of a step reads the same grid).
+
+    resolution: R, cells per axis; decay: γ of the update; samples: M, lookups per ray;
+    floor: ε of the pdf; min_width: each section ≥ this fraction of (far − near)/N."""
+
+    def __init__(
+        self, resolution: int, decay: float, samples: int, floor: float, min_width, mode="quantile"
+    ):
+        super().__init__()
+        self.resolution, self.decay, self.samples = resolution, decay, samples
+        self.floor, self.min_width = floor, min_width
+        self.mode = mode
+        self.register_buffer("grid", torch.zeros(resolution, resolution, resolution))
+        self.register_buffer("bounds", torch.tensor([[-1.0] * 3, [1.0] * 3]))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))  # bounds set yet
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64))  # updates applied
+        self.pending: Tensor | None = None  # [R³] this step's largest pass density, −1: none
+
+    def fit_bounds(self, rays) -> None:
+        """Set the box from ``rays`` (`segment_bounds`); the grid starts empty."""
+        self.bounds.copy_(segment_bounds(rays.origins, rays.directions, rays.near, rays.far))
+        self.grid.zero_()
+        self.fitted.fill_(True)
+
+    def cells(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Flat cell index [...] of points ``x`` [..., 3] and whether each lies inside the box."""
+        lo, hi = self.bounds[0], self.bounds[1]
+        r = self.resolution
+        ijk = torch.floor((x - lo) / (hi - lo) * r).long()
+        inside = ((ijk >= 0) & (ijk < r)).all(-1)
+        ijk = ijk.clamp(0, r - 1)
+        return (ijk[..., 0] * r + ijk[..., 1]) * r + ijk[..., 2], inside
+
+    def record(self, rays, t_mid: Tensor, density: Tensor) -> None:
+        """Keep a grid pass's densities [n_rays, P] at the points o + t_mid·d for the update."""
+        with torch.no_grad():
+            x = rays.origins.unsqueeze(1) + t_mid.unsqueeze(-1) * rays.directions.unsqueeze(1)
+            idx, inside = self.cells(x)
+            if self.pending is None:
+                self.pending = torch.full_like(self.grid.reshape(-1), -1.0)
+            values = density.to(self.pending.dtype)[inside]
+            self.pending.scatter_reduce_(0, idx[inside], values, "amax")
+
+    def apply_update(self, all_max: Callable[[Tensor], None] | None = None) -> None:
+        """End of an optimiser step: the cells this step's passes reached take max(γ·G, their
+        density) (``all_max`` maximises the pending densities over the ranks of a data-parallel
+        run, in place, so every rank updates alike); counts the step."""
+        if self.pending is not None:
+            if all_max is not None:
+                all_max(self.pending)
+            new, flat = self.pending, self.grid.view(-1)
+            flat.mul_(self.decay)  # every cell forgets: stale densities of the early field fade
+            flat.copy_(torch.where(new >= 0, torch.maximum(flat, new), flat))
+            self.pending = None
+        self.steps += 1
+
+    def lookup(self, x: Tensor) -> Tensor:
+        """Trilinear density [...] at points ``x`` [..., 3] (0 outside the box)."""
+        lo, hi = self.bounds[0], self.bounds[1]
+        u = ((x - lo) / (hi - lo) * 2 - 1).flip(-1)  # grid_sample's (W, H, D) order: (z, y, x)
+        shape = x.shape[:-1]
+        u = u.reshape(1, -1, 1, 1, 3).to(self.grid.dtype)
+        out = nn.functional.grid_sample(
+            self.grid[None, None], u, mode="bilinear", padding_mode="zeros", align_corners=False
+        )
+        return out.reshape(shape).to(x.dtype)
+
+    def carve(self, rays, warmup: int):
+        """``rays`` with the grid's empty rays emptied (far = near: the background at no cost,
+        `render.aabb.render_hits`): in span mode, once ``warmup`` updates are in, a ray whose
+        grid opacity is < 1 %. Otherwise ``rays`` itself."""
+        if self.mode != "span" or int(self.steps) < warmup:
+            return rays
+        with torch.no_grad():
+            empty = self.opacity(rays) < 0.01
+        if not bool(empty.any()):
+            return rays
+        return dataclasses.replace(rays, far=torch.where(empty, rays.near, rays.far))
+
+    def _bin_depths(self, rays) -> tuple[Tensor, Tensor]:
+        """The M equal bins of [near, far] [n_rays, M+1] and the grid's optical depth of each
+        [n_rays, M] (trilinear density at the bin's midpoint × its length)."""
+        t = uniform_posts(rays.near, rays.far, self.samples)  # [n_rays, M+1]
+        mid = 0.5 * (t[:, 1:] + t[:, :-1])
+        x = rays.origins.unsqueeze(1) + mid.unsqueeze(-1) * rays.directions.unsqueeze(1)
+        return t, self.lookup(x) * t.diff(dim=-1)
+
+    def opacity(self, rays) -> Tensor:
+        """The grid's opacity along each ray, 1 − exp(−Σ τ) [n_rays]."""
+        return -torch.expm1(-self._bin_depths(rays)[1].sum(-1))
+
+    def posts(
+        self,
+        rays,
+        n_sections: int,
+        generator: torch.Generator | None = None,
+        jitter: bool = False,
+    ) -> Tensor:
+        """Posts [n_rays, N+1] at the quantiles of the grid's floored bin weights along
+        ``rays`` (see the module); no autograd (a stop-gradient input of the render)."""
+        with torch.no_grad():
+            t, tau = self._bin_depths(rays)
+            if self.mode == "span" and n_sections >= 3:
+                return span_posts(tau, rays.near, rays.far, n_sections, self.min_width)
+            pdf = coarse_pdf(tau, self.floor)
+            levels = quantile_levels(len(t), n_sections, generator, jitter, t.dtype, t.device)
+            return posts_at_quantiles(pdf, rays.near, rays.far, levels, self.min_width)
+
+
+def span_posts(tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_width: float) -> Tensor:
+    """Posts [n_rays, N+1]: one section before the grid's visible span, N − 2 equal sections
+    across it, one after it. The span runs from the bin where the grid's weights reach 0.5 %
+    of their sum to the bin where they reach 99.5 %, one bin wider each side; a ray whose grid
+    opacity is < 1 % gets uniform posts.
+
+    tau: Tensor  # [n_rays, M] the grid's optical depth of M equal bins of [near, far]
+    """
+    m = tau.shape[-1]
+    w, _ = weights_from_optical_depth(tau)
+    total = w.sum(-1, keepdim=True)
+    cdf = torch.cumsum(w, -1) / total.clamp_min(1e-30)
+    levels = torch.tensor([0.005, 0.995], dtype=cdf.dtype, device=cdf.device).expand(len(w), 2)
+    j = torch.searchsorted(cdf.contiguous(), levels.contiguous()).clamp_max(m - 1)
+    lo = (j[:, 0] - 1).clamp_min(0).to(tau.dtype) / m  # fractions of [near, far]
+    hi = (j[:, 1] + 2).clamp_max(m).to(tau.dtype) / m
+    empty = total.squeeze(-1) < 0.01
+    lo, hi = torch.where(empty, 0.0, lo), torch.where(empty, 1.0, hi)
+    inner = torch.linspace(0, 1, n_sections - 1, dtype=tau.dtype, device=tau.device)
+    q = lo[:, None] + (hi - lo)[:, None] * inner  # [n_rays, N−1] the span's posts
+    zero, one = q.new_zeros(len(q), 1), q.new_ones(len(q), 1)
+    frac = torch.diff(torch.cat([zero, q, one], -1), dim=-1).clamp_min(0.0)
+    frac = frac / frac.sum(-1, keepdim=True)
+    return posts_from_fractions(frac, near, far, min_width)
