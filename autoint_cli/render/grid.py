@@ -204,10 +204,10 @@ def span_posts(tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_widt
     j = torch.searchsorted(cdf.contiguous(), levels.contiguous()).clamp_max(m - 1)
     lo = (j[:, 0] - 1).clamp_min(0).to(tau.dtype) / m  # fractions of [near, far]
     hi = (j[:, 1] + 2).clamp_max(m).to(tau.dtype) / m
-    empty = total.squeeze(-1) < 0.01
-    lo, hi = torch.where(empty, 0.0, lo), torch.where(empty, 1.0, hi)
     inner = torch.linspace(0, 1, n_sections - 1, dtype=tau.dtype, device=tau.device)
     q = lo[:, None] + (hi - lo)[:, None] * inner  # [n_rays, N−1] the span's posts
+    uniform = torch.arange(1, n_sections, dtype=tau.dtype, device=tau.device) / n_sections
+    q = torch.where(total < 0.01, uniform, q)  # nothing to follow
     zero, one = q.new_zeros(len(q), 1), q.new_ones(len(q), 1)
     frac = torch.diff(torch.cat([zero, q, one], -1), dim=-1).clamp_min(0.0)
     frac = frac / frac.sum(-1, keepdim=True)
