@@ -46,7 +46,10 @@ TINY = [
     "nerf.raw_noise_std=1.0", "train.rays_per_step=128", "train.chunk=32", "train.lr=3e-3",
     "train.threads=1", "train.log_every=1", "render.chunk=4096", "device=cpu",
 ]  # fmt: skip
-STEPS = {"autoint": 3, "nerf": 3}
+STEPS = {"autoint": 3, "nerf": 3, "grid": 3}
+# "grid": AutoInt with the grid sampler: each rank's pieces feed the grid; the ranks' updates
+# are maximised over the ranks, so the grid too must equal one process's
+GRID = ["model=autoint", "field.sampler=grid", "field.grid_resolution=6", "field.grid_warmup=1"]
 # 128 rays in pieces of 32: each of 2 ranks renders 2 pieces, so the step gradient is a sum of
 # 4 pieces that 1 and 2 processes must add in the same order (`distributed.PieceSum`) to agree
 # bit for bit; DDP's per-rank sums differed by ~3e-7 here.
@@ -54,8 +57,9 @@ TOL = 0.0
 
 
 def tiny(model: str, *extra: str) -> RunConfig:
+    which = GRID if model == "grid" else [f"model={model}"]
     return load_config(
-        RunConfig, None, [*TINY, f"model={model}", f"train.steps={STEPS[model]}",
+        RunConfig, None, [*TINY, *which, f"train.steps={STEPS[model]}",
                           "train.val_every=2", "train.ckpt_every=100", *extra]
     )  # fmt: skip
 

@@ -24,11 +24,12 @@ from .test_training import TINY
 
 def test_bin_densities_of_a_box_density():
     """σ = 3 on [1.5, 2.5] of [0, 4], P = 4 bins of width 1: means (0, 1.5, 1.5, 0)."""
-    t_mid, density = grid_densities(box_phi(1.5, 2.5, 3.0), torch.zeros(1), torch.full((1,), 4.0), 4)
+    near, far = torch.zeros(1), torch.full((1,), 4.0)
+    t_mid, density = grid_densities(box_phi(1.5, 2.5, 3.0), near, far, 4)
     torch.testing.assert_close(t_mid, torch.tensor([[0.5, 1.5, 2.5, 3.5]]))
     torch.testing.assert_close(density, torch.tensor([[0.0, 1.5, 1.5, 0.0]]))
     # a thin surface inside one bin is not missed (a midpoint sample would read 0 there)
-    _, thin = grid_densities(box_phi(1.1, 1.2, 50.0), torch.zeros(1), torch.full((1,), 4.0), 4)
+    _, thin = grid_densities(box_phi(1.1, 1.2, 50.0), near, far, 4)
     torch.testing.assert_close(thin, torch.tensor([[0.0, 5.0, 0.0, 0.0]]))
 
 
