@@ -71,7 +71,8 @@ def register(sub) -> None:
     p.add_argument(
         "--speed",
         action="store_true",
-        help="sweep N with and without the sampling network (Figure 6)",
+        help="sweep N with and without the sampling network (Figure 6); renders anew, so "
+        "every ms/frame is timed now under the same conditions",
     )
     p.add_argument(
         "--no-reuse",
@@ -136,7 +137,8 @@ def eval_run(args) -> int:
                 )
             images = out / "images" / r.folder.resolve().name if args.save_images else None
             for e in r.evaluate(
-                args.split, sections, args.speed, args.every, lpips_model, not args.no_reuse,
+                args.split, sections, args.speed, args.every, lpips_model,
+                not (args.no_reuse or args.speed),
                 args.save_float, images, bar,
             ):  # fmt: skip
                 # Tables: each run as trained (its N, its sampler); a single run's other N too.

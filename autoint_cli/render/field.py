@@ -72,7 +72,7 @@ class FieldConfig:
     grid_fraction: float = 0.0625  # grid sampler: share of each batch's rays in the grid pass
     grid_bins: int = 64  # grid sampler: P bins of a grid-pass ray (P + 1 Φσ evaluations)
     grid_every: int = 1  # grid sampler: a grid pass every this many steps
-    grid_decay: float = 0.98  # grid sampler: γ, a reached cell takes max(γ·G, its new density)
+    grid_decay: float = 0.98  # grid sampler: γ, each pass G ← γ·G, then max with what it found
     grid_samples: int = 64  # grid sampler: M lookups per ray that place the posts
     # grid sampler: quantile (posts at the quantiles of the grid's weights) or span (a section
     # before and after the grid's visible span, N − 2 equal sections across it)
@@ -476,7 +476,8 @@ class RadianceField(nn.Module):
         False: uniform posts even at the trained N.
 
         Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1],
-        negative_sections, evals_per_ray (nominal: (N+1)·nets + 1 with the sampler) and
+        negative_sections, evals_per_ray (nominal: (N+1)·nets, plus 1 for the sampling network
+        or N_c + 1 for the hierarchical coarse pass; the grid sampler's lookups are none) and
         evals_per_ray_actual (the mean over the rays of the evaluations made).
 
         Example::

@@ -8,7 +8,11 @@ A model is a ``torch.nn.Module`` with
   configured by a `RenderOptions` or the model's own subclass of it; a model raises
   ``ValueError`` for an option it cannot honour instead of ignoring it);
 - optionally ``param_groups(lr)`` (optimiser groups) and ``flops_per_ray(options)`` (matmul
-  FLOPs of one evaluation-render ray; default: every Linear layer once per nominal evaluation).
+  FLOPs of one evaluation-render ray; default: every Linear layer once per nominal evaluation);
+- optionally ``prepare_training(rays)`` (a fresh run's start: a large sample of the training
+  rays, the same on every rank) and ``after_step(all_max)`` (after every optimiser step;
+  ``all_max(t)`` maximises a tensor over the ranks in place) — AutoInt's grid sampler keeps
+  its density grid with them.
 
 `registry.py` maps the config's ``model:`` to the class that implements this, its settings
 dataclass and its render options.
