@@ -81,8 +81,10 @@ class FieldConfig:
     grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
     grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
-    train_sections_min: int = 0  # quantile sampler: N drawn per step ≥ this (0: train at N)
-    train_sections_max: int = 0  # quantile sampler: N drawn per step ≤ this (0: train at N)
+    # N drawn per training step from [min, max] (0: train at N); posts that serve every N only
+    # (uniform, quantile, hierarchical, grid): training at fewer sections buys steps
+    train_sections_min: int = 0  # N drawn per step ≥ this (0: train at N)
+    train_sections_max: int = 0  # N drawn per step ≤ this (0: train at N)
     negative_penalty: float = 0.0  # weight of mean relu(−∂Φσ/∂t·δ) over the training samples
     integral_loss: bool = False  # also render the batch from Φ at the posts (rgb_integral)
 
@@ -109,8 +111,11 @@ class FieldConfig:
         if (lo or hi) and not 1 <= lo <= hi <= 256:
             key = "train_sections_max" if 1 <= lo <= 256 else "train_sections_min"
             raise ConfigValueError(key, "must satisfy 1 ≤ min ≤ max ≤ 256")
-        if (lo or hi) and self.sampler != "quantile":
-            raise ConfigValueError("train_sections_min", "needs sampler: quantile")
+        if (lo or hi) and self.use_sampler and self.sampler == "paper":
+            raise ConfigValueError(
+                "train_sections_min", "needs posts for every N (sampler: quantile, hierarchical, "
+                "grid, or use_sampler: false)"
+            )
         if self.negative_penalty < 0:
             raise ConfigValueError("negative_penalty", "must be ≥ 0")
         # the hierarchical sampler's settings
