@@ -113,8 +113,9 @@ class FieldConfig:
             raise ConfigValueError(key, "must satisfy 1 ≤ min ≤ max ≤ 256")
         if (lo or hi) and self.use_sampler and self.sampler == "paper":
             raise ConfigValueError(
-                "train_sections_min", "needs posts for every N (sampler: quantile, hierarchical, "
-                "grid, or use_sampler: false)"
+                "train_sections_min",
+                "needs posts for every N (sampler: quantile, hierarchical, "
+                "grid, or use_sampler: false)",
             )
         if self.negative_penalty < 0:
             raise ConfigValueError("negative_penalty", "must be ≥ 0")
