@@ -180,13 +180,18 @@ def table(args, rows: dict[str, dict]) -> list[str]:
             for s in args.samplers
             for n in ns
         }
+        # only the N and samplers this setting has runs of
+        ns = [n for n in ns if any(got[s, n] for s in args.samplers)]
+        samplers = [s for s in args.samplers if any(got[s, n] for n in ns)]
+        if not ns:
+            continue
         lines += [f"### {setting}", "", "| sampler | " + " | ".join(f"N={n}" for n in ns) + " |"]
         lines.append("|---|" + "---|" * len(ns))
-        for s in args.samplers:
+        for s in samplers:
             cells = [spread(got[s, n]) if got[s, n] else "–" for n in ns]
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        for s in args.samplers:
-            if s == "uniform" or "uniform" not in args.samplers:
+        for s in samplers:
+            if s == "uniform" or "uniform" not in samplers:
                 continue
             cells = []
             for n in ns:
