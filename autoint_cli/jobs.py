@@ -22,6 +22,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import UserError
+
 
 @dataclass(frozen=True)
 class Job:
@@ -66,6 +68,21 @@ def run_jobs(
             if on_finish:
                 on_finish(result)
     return finished
+
+
+def run_all(
+    jobs: Sequence[Job],
+    parallel: int,
+    on_start: Callable[[Job], None] | None = None,
+    on_finish: Callable[[Finished], None] | None = None,
+) -> list[Finished]:
+    """`run_jobs`, then a `UserError` naming every job that failed (their logs are named by the
+    job, beside the first job's log)."""
+    done = run_jobs(jobs, parallel, on_start, on_finish)
+    failed = [f.job.name for f in done if f.returncode]
+    if failed:
+        raise UserError(f"{jobs[0].log.parent}: failed: {', '.join(failed)} (see NAME.log there)")
+    return done
 
 
 def thread_env(threads: int) -> dict[str, str]:

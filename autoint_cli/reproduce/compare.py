@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
-from ..jobs import Job, run_jobs, thread_env
+from ..jobs import Job, run_all, thread_env
 from ..render.registry import model_spec
 from .plan import BUILTIN, autoint
 
@@ -86,11 +86,8 @@ def overrides(scene: str, s: Settings, extra) -> list[str]:
 
 
 def _run_all(jobs: list[Job], parallel: int) -> None:
-    done = run_jobs(jobs, parallel, on_finish=lambda f: print(
+    run_all(jobs, parallel, on_finish=lambda f: print(
         f"{f.job.name}: finished (exit {f.returncode})", flush=True))  # fmt: skip
-    failed = [f.job.name for f in done if f.returncode]
-    if failed:
-        raise UserError(f"{jobs[0].log.parent}: failed: {', '.join(failed)} (see NAME.log there)")
 
 
 def _autoint(*args: str) -> list[str]:

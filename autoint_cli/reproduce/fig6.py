@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
-from ..jobs import Finished, Job, run_jobs
+from ..jobs import Finished, Job, run_all
 
 # The built-in scene: a tiny field without view input, box from the scene (plumbing only).
 BUILTIN = [
@@ -81,12 +81,6 @@ def train_command(args, n: int, sampler: bool) -> list[str]:
     )
 
 
-def _run_all(jobs: list[Job], parallel: int, on_start=None, on_finish=None) -> None:
-    failed = [f.job.name for f in run_jobs(jobs, parallel, on_start, on_finish) if f.returncode]
-    if failed:
-        raise UserError(f"{jobs[0].log.parent}: failed: {', '.join(failed)} (see NAME.log there)")
-
-
 def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
     """`train_command` per run, ``args.parallel`` at a time; logs in OUT/NAME.log, each run's
     CPU time (seconds) in OUT/NAME.cpu."""
@@ -103,7 +97,7 @@ def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
         print(f"{f.job.name}: training finished (exit {f.returncode}, "
               f"{f.cpu_seconds / 60:.1f} CPU-min)", flush=True)  # fmt: skip
 
-    _run_all(jobs, args.parallel, started, finished)
+    run_all(jobs, args.parallel, started, finished)
 
 
 def evaluate(run_dir: Path, every: int, threads: int) -> dict:
@@ -151,7 +145,7 @@ def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
         for name in runs
     ]
     print(f"evaluating {len(jobs)} runs (every {args.every}th test view)", flush=True)
-    _run_all(jobs, args.parallel)
+    run_all(jobs, args.parallel)
     return {name: read_json(args.out / name / ROW_FILE) for name in runs}
 
 

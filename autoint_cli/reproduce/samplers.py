@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
-from ..jobs import Job, run_jobs
+from ..jobs import Job, run_all
 
 #: sampler → ``--set`` items
 SAMPLERS = {
@@ -82,12 +82,6 @@ def train_command(args, setting: str, n: int, sampler: str, seed: int) -> list[s
     cmd = [sys.executable, "-m", "autoint_cli", "train", preset, "--data", data]
     cmd += ["--run-dir", str(folder(args, setting, n, sampler, seed))]
     return cmd + [a for item in items for a in ("--set", item)]
-
-
-def _run_all(jobs: list[Job], parallel: int) -> None:
-    failed = [f.job.name for f in run_jobs(jobs, parallel) if f.returncode]
-    if failed:
-        raise UserError(f"{jobs[0].log.parent}: failed: {', '.join(failed)} (see NAME.log there)")
 
 
 def trace_pixels(image, background, k: int = TRACE_RAYS) -> list[int]:
@@ -318,7 +312,7 @@ def study(args) -> str:
         jobs.append(Job(f"{r[0]}/{run_name(*r[1:])}", train_command(args, *r), log, 1))
     if not args.eval_only:
         print(f"training {len(jobs)} runs, {args.minutes:g} CPU-min each", flush=True)
-        _run_all(jobs, args.parallel)
+        run_all(jobs, args.parallel)
     evals = [
         Job(
             j.name,
@@ -342,7 +336,7 @@ def study(args) -> str:
     ]
     if evals:
         print(f"evaluating {len(evals)} runs (every {args.every}th test view)", flush=True)
-        _run_all(evals, args.parallel)
+        run_all(evals, args.parallel)
     rows = {
         j.name: read_json(args.out / j.name / ROW_FILE)
         for j in jobs
