@@ -110,7 +110,7 @@ def evaluate(run_dir: Path, every: int) -> dict:
     run = open_run(run_dir, torch.device("cpu"))
     model, source = run.model, run.source
     options, views = run.options(), range(0, source.num_views("test"), every)
-    bg = source.background
+    bg, activation = source.background, run.cfg.field.density_activation
     psnrs, seconds, evals, actual, widths = [], [], 0, [], []
     with torch.no_grad():
         for i in views:
@@ -124,7 +124,7 @@ def evaluate(run_dir: Path, every: int) -> dict:
             hit = (out["acc"] > 0.5) & (out["posts"][:, -1] > out["posts"][:, 0])
             if bool(hit.any()):
                 posts = out["posts"][hit]
-                w = _weights(field_phi_sigma(model, rays[hit])(posts), posts)
+                w = _weights(field_phi_sigma(model, rays[hit])(posts), posts, activation)
                 width = posts.diff(dim=-1).gather(-1, w.argmax(-1, keepdim=True)).squeeze(-1)
                 uniform = (rays.far[hit] - rays.near[hit]) / (posts.shape[-1] - 1)
                 widths.append(width / uniform)
@@ -132,7 +132,7 @@ def evaluate(run_dir: Path, every: int) -> dict:
         pick = torch.tensor(trace_pixels(image, bg))
         traced = model.render_integral(rays[pick], bg, options)
         t_posts = traced["posts"]
-        t_w = _weights(field_phi_sigma(model, rays[pick])(t_posts), t_posts)
+        t_w = _weights(field_phi_sigma(model, rays[pick])(t_posts), t_posts, activation)
     return {
         "N": run.cfg.field.n_sections,
         "psnr": float(np.mean(psnrs)),
@@ -147,13 +147,13 @@ def evaluate(run_dir: Path, every: int) -> dict:
     }
 
 
-def _weights(phi_sigma, posts):
-    """Compositing weights [n, N] of the sections between ``posts`` from Φσ at them."""
-    import torch
-
+def _weights(phi_sigma, posts, activation: str):
+    """Compositing weights [n, N] of the sections between ``posts`` from Φσ at them, with the
+    optical depth the integral render takes (``activation``: the run's density activation)."""
     from ..render.compositing import weights_from_optical_depth
+    from ..render.hierarchical import optical_depth
 
-    return weights_from_optical_depth(torch.relu(phi_sigma.diff(dim=-1)))[0]
+    return weights_from_optical_depth(optical_depth(phi_sigma, posts, activation))[0]
 
 
 def spread(values: list[float]) -> str:
