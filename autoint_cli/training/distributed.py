@@ -212,7 +212,7 @@ def all_max(values: list[float]) -> list[float]:
     if not active():
         return list(values)
     t = torch.tensor(values, dtype=torch.float64)
-    dist.all_reduce(t, op=dist.ReduceOp.MAX)
+    all_max_(t)
     return t.tolist()
 
 
