@@ -153,7 +153,7 @@ def test_the_grid_pass_leaves_the_step_gradient_untouched():
     grads = []
     for every in (1, 2):
         f = grid_field(grid_every=every)
-        f.prepare_training(rays)
+        f.prepare_training(lambda n: rays)
         f.density_grid.steps.fill_(1)  # step 1: a pass when every = 1, none when every = 2
         out = f.render_train(rays, 1.0, torch.Generator().manual_seed(0))
         assert (f.density_grid.pending is not None) == (every == 1)
@@ -168,7 +168,7 @@ def test_the_grid_pass_leaves_the_step_gradient_untouched():
 def test_empty_rays_are_skipped_after_the_warm_up():
     f = grid_field(grid_warmup=3)
     rays = make_rays(12)
-    f.prepare_training(rays)
+    f.prepare_training(lambda n: rays)
     before = f.render_integral(rays, 1.0)
     assert before["evals_per_ray_actual"].item() == pytest.approx(9 * 2)  # no grid yet
     f.density_grid.steps.fill_(3)  # warm-up over, the grid still empty: every ray skipped

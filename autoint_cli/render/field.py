@@ -32,7 +32,7 @@ from ..engine.ops import linear_activation
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
-from .grid import DensityGrid, grid_densities
+from .grid import BOUNDS_RAYS, DensityGrid, grid_densities
 from .hierarchical import field_phi_sigma, hierarchical_posts
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
@@ -352,11 +352,11 @@ class RadianceField(nn.Module):
     forward = render_train  # DDP calls forward
 
     # -- the grid sampler's training hooks (see the trainer) ----------------------------------
-    def prepare_training(self, rays: Rays) -> None:
-        """A fresh run's start: the grid sampler takes its box from ``rays`` (a large sample of
-        the training rays, the same on every rank). Other samplers: nothing to do."""
+    def prepare_training(self, sample: Callable[[int], Rays]) -> None:
+        """A fresh run's start: the grid sampler takes its box from `BOUNDS_RAYS` training rays,
+        ``sample(n)`` (the same on every rank). Other samplers draw none."""
         if self._grid:
-            self.density_grid.fit_bounds(rays)
+            self.density_grid.fit_bounds(sample(BOUNDS_RAYS))
 
     def after_step(self, all_max: Callable[[Tensor], None] | None = None) -> None:
         """The end of an optimiser step: the grid sampler applies this step's grid passes

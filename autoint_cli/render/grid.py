@@ -43,6 +43,8 @@ from .compositing import weights_from_optical_depth
 from .hierarchical import coarse_pdf, posts_at_quantiles, quantile_levels
 from .sampling import posts_from_fractions, uniform_posts
 
+BOUNDS_RAYS = 65536  # training rays the box is fitted to at a fresh run's start
+
 
 def segment_bounds(origins: Tensor, directions: Tensor, near: Tensor, far: Tensor) -> Tensor:
     """The box [2, 3] (lower, upper corner) holding every ray segment o + t·d, t ∈ [near, far],

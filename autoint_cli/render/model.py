@@ -9,8 +9,8 @@ A model is a ``torch.nn.Module`` with
   ``ValueError`` for an option it cannot honour instead of ignoring it);
 - optionally ``param_groups(lr)`` (optimiser groups) and ``flops_per_ray(options)`` (matmul
   FLOPs of one evaluation-render ray; default: every Linear layer once per nominal evaluation);
-- optionally ``prepare_training(rays)`` (a fresh run's start: a large sample of the training
-  rays, the same on every rank) and ``after_step(all_max)`` (after every optimiser step;
+- optionally ``prepare_training(sample)`` (a fresh run's start; ``sample(n)`` draws ``n``
+  training rays, the same on every rank) and ``after_step(all_max)`` (after every optimiser step;
   ``all_max(t)`` maximises a tensor over the ranks in place) — AutoInt's grid sampler keeps
   its density grid with them.
 

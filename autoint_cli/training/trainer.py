@@ -35,8 +35,7 @@ from .checkpoint import (
 from .config import RunConfig
 from .signals import Interrupted, stop_requests
 
-PREPARE_RAYS = 65536  # training rays a fresh run's model may look at first (`Trainer._prepare`)
-PREPARE_KEY = 2**40  # their stream: `piece_seed` of this "step", which training never reaches
+PREPARE_KEY = 2**40  # `Trainer._prepare`'s ray stream: the `piece_seed` of a step never reached
 
 
 class RaySource(Protocol):
@@ -113,16 +112,15 @@ class Trainer:
         self.ddp = distributed.wrap(self.model, device)
 
     def _prepare(self) -> None:
-        """A fresh run: a model with ``prepare_training(rays)`` (the grid sampler: its box) sees
-        `PREPARE_RAYS` training rays drawn from a stream of their own (the same on every rank;
-        the training stream is untouched)."""
+        """A fresh run: a model with ``prepare_training(sample)`` (the grid sampler: its box) may
+        draw ``sample(n)`` training rays from a stream of their own (the same on every rank; the
+        training stream is untouched); a model that needs none draws none."""
         prepare = getattr(self.model, "prepare_training", None)
         if prepare is not None:
             seed = distributed.piece_seed(self.cfg.train.seed, PREPARE_KEY, 0)
             stream = make_generator(self.device, seed)
-            rays, _ = self.source.sample(PREPARE_RAYS, stream)
             with torch.no_grad():
-                prepare(rays)
+                prepare(lambda n: self.source.sample(n, stream)[0])
 
     # -- state --------------------------------------------------------------------------------
     def state(self) -> dict:
