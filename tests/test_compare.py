@@ -53,6 +53,18 @@ def test_table_timing_and_targets():
     }
 
 
+def test_also_adds_autoint_with_another_sampler(capsys):
+    """``--also grid@8``: AutoInt N=8 with the grid sampler beside the preset's N=8, before NeRF."""
+    got = compare.methods([8, 16], True, (compare.parse_also("grid@8"),))
+    assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf"]
+    assert got["autoint8_grid"] == ("model=autoint", "field.n_sections=8", "field.sampler=grid")
+    assert compare.parse_also("uniform@16") == ("uniform", 16)
+    for bad in ("grid", "grid@0", "grid@x", "bogus@8"):
+        assert main(["compare", "builtin", "--also", bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"autoint: error: --also {bad}: expected SAMPLER@N") and "\n" not in err
+
+
 def test_the_format_picks_the_preset(written):
     root = written["root"]
     assert compare.scene_format(str(root / "blender")) == "blender"
@@ -87,11 +99,13 @@ def test_bad_input_is_one_line(capsys):
 @pytest.mark.skipif(not os.environ.get("AUTOINT_SLOW"), reason="slow: set AUTOINT_SLOW=1")
 def test_command_end_to_end_on_the_builtin_scene(tmp_path, capsys):
     args = ["compare", "builtin", "--minutes", "0.05", "--sections", "8", "--every", "4"]
+    args += ["--also", "uniform@8"]
     args += ["--parallel", "2", "--rounds", "2", "--lpips", "none", "--out", str(tmp_path)]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "| AutoInt | 8 |" in out and "| NeRF | – |" in out
+    assert "| AutoInt (uniform posts) | 8 |" in out
     assert "0.05 cpu min of training per method" in out
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"autoint8", "nerf"} and results["nerf"]["ms_per_frame"] > 0
+    assert set(results) == {"autoint8", "autoint8_uniform", "nerf"} and results["nerf"]["ms_per_frame"] > 0
     assert (tmp_path / "table.md").read_text().startswith("Comparison: builtin (blender, 48x48")

@@ -15,7 +15,13 @@ from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField
-from autoint_cli.render.grid import DensityGrid, grid_densities, segment_bounds, span_posts
+from autoint_cli.render.grid import (
+    DensityGrid,
+    grid_densities,
+    segment_bounds,
+    span_posts,
+    visible_span,
+)
 from autoint_cli.training.checkpoint import load_latest
 
 from .test_hierarchical_sampler import box_phi, make_rays
@@ -116,6 +122,34 @@ def test_span_posts_follow_the_visible_span():
     torch.testing.assert_close(empty, torch.linspace(0, 4, 9)[None])
 
 
+def test_clip_narrows_the_interval_to_the_visible_span():
+    """The slab of the span test: clip posts keep [9/32, 12/32] of [0, 4] and put all N sections
+    across it, uniformly; a haze of optical depth 0.005 per bin widens the span unless the
+    threshold (0.01) drops it; an empty ray gets an empty interval (the background)."""
+    tau = torch.zeros(2, 32)
+    tau[:, 10:12] = 10.0
+    tau[1] = 1e-5  # nothing to see
+    near, far = visible_span(tau, torch.zeros(2), torch.full((2,), 4.0))
+    torch.testing.assert_close(near, torch.tensor([9 / 32 * 4, 0.0]))
+    torch.testing.assert_close(far, torch.tensor([12 / 32 * 4, 0.0]))
+    hazy = tau[:1] + 0.005
+    assert visible_span(hazy, torch.zeros(1), torch.full((1,), 4.0))[0] < 9 / 32 * 4 - 0.1
+    g = unit_grid(resolution=32, mode="clip")
+    g.samples, g.threshold = 32, 0.01
+    g.grid[10:12] = 80.0  # the slab x ∈ [−0.75, −0.5]: optical depth 10 per bin of 1/8
+    g.grid += 0.04  # haze: 0.005 per bin, under the threshold
+    rays = axis_rays([0.5, 0.5], [0.5, 0.5])
+    assert g.carve(rays, warmup=1) is rays  # the warm-up: the whole ray
+    g.steps.fill_(1)
+    clipped = g.carve(rays, warmup=1)
+    # the slab's bins are 10 and 11 of 32 of [0, 4] (x = t − 2), the span bins 9–11, as above
+    torch.testing.assert_close(clipped.near, torch.full((2,), 9 / 8))
+    torch.testing.assert_close(clipped.far, torch.full((2,), 12 / 8))
+    for n in (1, 2, 8, 256):
+        expected = 9 / 8 + torch.linspace(0, 3 / 8, n + 1).expand(2, n + 1)
+        torch.testing.assert_close(g.posts(clipped, n), expected)
+
+
 @pytest.mark.parametrize("n", [3, 4, 8, 32, 128])
 def test_collapse_guard_on_spread_density(n):
     """A spread density (optical depth 0.2 … 8 over the whole ray, evenly): the N − 2 inner
@@ -192,6 +226,7 @@ def test_bad_settings():
         {"grid_decay": 1.5},
         {"grid_samples": 2000},
         {"grid_floor": 0.0},
+        {"grid_threshold": -0.1},
     )
     for kw in bad:
         with pytest.raises(ConfigValueError):

@@ -9,7 +9,14 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..fileio import write_json
-from ..reproduce.compare import Settings, compare, evaluate, scene_name, time_frames
+from ..reproduce.compare import (
+    Settings,
+    compare,
+    evaluate,
+    parse_also,
+    scene_name,
+    time_frames,
+)
 from . import add_set_argument
 
 
@@ -32,6 +39,14 @@ def register(sub) -> None:
         help="preset name or YAML (default: blender/cpu, llff/cpu; builtin: blender/builtin_cpu)",
     )
     p.add_argument("--sections", type=int, nargs="+", default=[8, 16, 32], help="AutoInt N")
+    p.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="SAMPLER@N",
+        help="also train AutoInt at N sections with SAMPLER (uniform, paper, grid, "
+        "hierarchical), e.g. --also grid@8 (repeatable)",
+    )
     p.add_argument("--no-nerf", action="store_true", help="skip the NeRF baseline")
     p.add_argument("--every", type=int, default=8, help="render every k-th test view")
     p.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds")
@@ -66,7 +81,7 @@ def run(args) -> int:
     s = Settings(
         args.minutes, args.clock, args.config, tuple(args.sections), not args.no_nerf,
         args.every, args.rounds, args.parallel, args.threads, args.lpips, args.overrides,
-        args.eval_only,
+        args.eval_only, tuple(parse_also(a) for a in args.also),
     )  # fmt: skip
     for scene in args.scenes:
         name = scene_name(scene)

@@ -74,10 +74,12 @@ class FieldConfig:
     grid_every: int = 1  # grid sampler: a grid pass every this many steps
     grid_decay: float = 0.98  # grid sampler: γ, each pass G ← γ·G, then max with what it found
     grid_samples: int = 64  # grid sampler: M lookups per ray that place the posts
-    # grid sampler: quantile (posts at the quantiles of the grid's weights) or span (a section
-    # before and after the grid's visible span, N − 2 equal sections across it)
-    grid_posts: Literal["quantile", "span"] = "span"
-    grid_warmup: int = 100  # grid sampler, span posts: steps before the grid may skip empty rays
+    # grid sampler: clip (each ray's interval narrowed to the grid's visible span, N equal
+    # sections across it), span (a section before and after that span, N − 2 equal sections
+    # across it) or quantile (posts at the quantiles of the grid's weights)
+    grid_posts: Literal["clip", "span", "quantile"] = "clip"
+    grid_threshold: float = 0.01  # grid sampler, clip posts: grid bins of optical depth < this
+    grid_warmup: int = 100  # grid sampler, clip/span posts: steps before the grid may carve rays
     grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
     grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
     sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
@@ -138,6 +140,8 @@ class FieldConfig:
             raise ConfigValueError("grid_every", "must be ≥ 1")
         if not 0.0 <= self.grid_decay <= 1.0:
             raise ConfigValueError("grid_decay", "must be in [0, 1]")
+        if not 0.0 <= self.grid_threshold < 1.0:
+            raise ConfigValueError("grid_threshold", "must be in [0, 1)")
         if not 0.0 < self.grid_floor <= 1.0:
             raise ConfigValueError("grid_floor", "must be in (0, 1]")
 
@@ -271,6 +275,7 @@ class RadianceField(nn.Module):
                 cfg.grid_floor,
                 cfg.min_section_width,
                 cfg.grid_posts,
+                cfg.grid_threshold,
             )
             if self._grid
             else None

@@ -87,12 +87,20 @@ class DensityGrid(nn.Module):
     floor: ε of the pdf; min_width: each section ≥ this fraction of (far − near)/N."""
 
     def __init__(
-        self, resolution: int, decay: float, samples: int, floor: float, min_width, mode="quantile"
+        self,
+        resolution: int,
+        decay: float,
+        samples: int,
+        floor: float,
+        min_width,
+        mode="quantile",
+        threshold: float = 0.0,
     ):
         super().__init__()
         self.resolution, self.decay, self.samples = resolution, decay, samples
         self.floor, self.min_width = floor, min_width
         self.mode = mode
+        self.threshold = threshold
         self.register_buffer("grid", torch.zeros(resolution, resolution, resolution))
         self.register_buffer("bounds", torch.tensor([[-1.0] * 3, [1.0] * 3]))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))  # bounds set yet
@@ -150,11 +158,17 @@ class DensityGrid(nn.Module):
 
     def carve(self, rays, warmup: int):
         """``rays`` with the grid's empty rays emptied (far = near: the background at no cost,
-        `render.aabb.render_hits`): in span mode, once ``warmup`` updates are in, a ray whose
-        grid opacity is < 1 %. Otherwise ``rays`` itself."""
-        if self.mode != "span" or int(self.steps) < warmup:
+        `render.aabb.render_hits`) once ``warmup`` updates are in: in span mode a ray whose
+        grid opacity is < 1 %; in clip mode every ray's interval narrowed to its visible span
+        (`visible_span`), empty where the grid sees nothing. Otherwise ``rays`` itself."""
+        if self.mode not in ("span", "clip") or int(self.steps) < warmup:
             return rays
         with torch.no_grad():
+            if self.mode == "clip":
+                tau = self._bin_depths(rays)[1]
+                tau = torch.where(tau < self.threshold, 0.0, tau)  # haze: free, unseen
+                near, far = visible_span(tau, rays.near, rays.far)
+                return dataclasses.replace(rays, near=near, far=far)
             empty = self.opacity(rays) < 0.01
         if not bool(empty.any()):
             return rays
@@ -182,12 +196,42 @@ class DensityGrid(nn.Module):
         """Posts [n_rays, N+1] at the quantiles of the grid's floored bin weights along
         ``rays`` (see the module); no autograd (a stop-gradient input of the render)."""
         with torch.no_grad():
+            if self.mode == "clip":  # the interval is the span already (`carve`)
+                return uniform_posts(rays.near, rays.far, n_sections)
             t, tau = self._bin_depths(rays)
             if self.mode == "span" and n_sections >= 3:
                 return span_posts(tau, rays.near, rays.far, n_sections, self.min_width)
             pdf = coarse_pdf(tau, self.floor)
             levels = quantile_levels(len(t), n_sections, generator, jitter, t.dtype, t.device)
             return posts_at_quantiles(pdf, rays.near, rays.far, levels, self.min_width)
+
+
+def visible_span(tau: Tensor, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
+    """The grid's visible span of each ray: from the bin where its weights reach 0.5 % of their
+    sum to the bin where they reach 99.5 %, one bin wider each side; far = near (empty) where
+    the grid's opacity is < 1 %.
+
+    tau: Tensor  # [n_rays, M] the grid's optical depth of M equal bins of [near, far]
+    Returns near, far [n_rays].
+    """
+    lo, hi, total = _span_fractions(tau)
+    length = far - near
+    start, end = near + lo * length, near + hi * length
+    return start, torch.where(total[:, 0] < 0.01, start, end)
+
+
+def _span_fractions(tau: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Start and end of the visible span as fractions of [near, far] [n_rays], and the sum of
+    the grid's weights [n_rays, 1] (its opacity)."""
+    m = tau.shape[-1]
+    w, _ = weights_from_optical_depth(tau)
+    total = w.sum(-1, keepdim=True)
+    cdf = torch.cumsum(w, -1) / total.clamp_min(1e-30)
+    levels = torch.tensor([0.005, 0.995], dtype=cdf.dtype, device=cdf.device).expand(len(w), 2)
+    j = torch.searchsorted(cdf.contiguous(), levels.contiguous()).clamp_max(m - 1)
+    lo = (j[:, 0] - 1).clamp_min(0).to(tau.dtype) / m
+    hi = (j[:, 1] + 2).clamp_max(m).to(tau.dtype) / m
+    return lo, hi, total
 
 
 def span_posts(tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_width: float) -> Tensor:
@@ -198,14 +242,7 @@ def span_posts(tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_widt
 
     tau: Tensor  # [n_rays, M] the grid's optical depth of M equal bins of [near, far]
     """
-    m = tau.shape[-1]
-    w, _ = weights_from_optical_depth(tau)
-    total = w.sum(-1, keepdim=True)
-    cdf = torch.cumsum(w, -1) / total.clamp_min(1e-30)
-    levels = torch.tensor([0.005, 0.995], dtype=cdf.dtype, device=cdf.device).expand(len(w), 2)
-    j = torch.searchsorted(cdf.contiguous(), levels.contiguous()).clamp_max(m - 1)
-    lo = (j[:, 0] - 1).clamp_min(0).to(tau.dtype) / m  # fractions of [near, far]
-    hi = (j[:, 1] + 2).clamp_max(m).to(tau.dtype) / m
+    lo, hi, total = _span_fractions(tau)
     inner = torch.linspace(0, 1, n_sections - 1, dtype=tau.dtype, device=tau.device)
     q = lo[:, None] + (hi - lo)[:, None] * inner  # [n_rays, N−1] the span's posts
     uniform = torch.arange(1, n_sections, dtype=tau.dtype, device=tau.device) / n_sections

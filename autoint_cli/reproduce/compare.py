@@ -35,6 +35,7 @@ from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
 from ..render.registry import model_spec
 from .plan import BUILTIN, autoint
+from .samplers import SAMPLERS
 
 # (method, target kind, bound): N=8 ≥ 15× faster per frame than NeRF, N=32 ≥ 4×, within 2 dB.
 TARGETS = (("autoint8", "speed", 15.0), ("autoint32", "speed", 4.0), ("autoint32", "psnr", -2.0))
@@ -57,6 +58,7 @@ class Settings:
     lpips: str = "alex"
     overrides: list[str] = field(default_factory=list)
     eval_only: bool = False
+    also: tuple[tuple[str, int], ...] = ()  # (sampler, N): extra AutoInt methods (`also_method`)
 
 
 def scene_format(scene: str) -> str:
@@ -71,10 +73,29 @@ def scene_format(scene: str) -> str:
     return fmt
 
 
-def methods(sections, nerf: bool) -> dict[str, tuple[str, ...]]:
-    """Method name → ``--set`` items: AutoInt at each N (with its sampler), then NeRF."""
+def methods(sections, nerf: bool, also=()) -> dict[str, tuple[str, ...]]:
+    """Method name → ``--set`` items: AutoInt at each N (with the preset's sampler), AutoInt
+    with each ``also`` (sampler, N), then NeRF."""
     out = dict(autoint(n) for n in sections)
+    out.update(also_method(sampler, n) for sampler, n in also)
     return {**out, **(model_spec("nerf").methods() if nerf else {})}
+
+
+def also_method(sampler: str, n: int) -> tuple[str, tuple[str, ...]]:
+    """(name, ``--set`` items) of AutoInt at ``n`` sections with ``sampler`` (a key of
+    `reproduce.samplers.SAMPLERS`), e.g. ``autoint8_grid``."""
+    return f"autoint{n}_{sampler}", ("model=autoint", f"field.n_sections={n}", *SAMPLERS[sampler])
+
+
+def parse_also(text: str) -> tuple[str, int]:
+    """``SAMPLER@N`` (``--also``) → (sampler, N); a `UserError` naming the value otherwise."""
+    sampler, _, n = text.partition("@")
+    if sampler not in SAMPLERS or not n.isdigit() or int(n) < 1:
+        raise UserError(
+            f"--also {text}: expected SAMPLER@N with SAMPLER one of {', '.join(SAMPLERS)} and "
+            "N ≥ 1, e.g. grid@8"
+        )
+    return sampler, int(n)
 
 
 def overrides(scene: str, s: Settings, extra) -> list[str]:
@@ -222,7 +243,7 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     fmt = scene_format(scene)
     config = s.config or CPU_PRESETS[BUILTIN if scene == BUILTIN else fmt]
     out.mkdir(parents=True, exist_ok=True)
-    todo = methods(s.sections, s.nerf)
+    todo = methods(s.sections, s.nerf, s.also)
     if not s.eval_only:
         jobs = []
         for name, extra in todo.items():
@@ -236,6 +257,9 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     worker = {m: _autoint("compare", "--worker", str(out / m), *flags) for m in todo}
     _run_all([Job(m, c, out / f"{m}.eval.log", s.threads) for m, c in worker.items()], s.parallel)
     rows = {m: read_json(out / m / "compare_row.json") for m in todo}
+    for sampler, n in s.also:  # the table tells the extra AutoInt rows apart by their posts
+        row = rows[also_method(sampler, n)[0]]
+        row["method"] = f"{row['method']} ({sampler} posts)"
     print(f"timing one frame per method, {s.rounds} interleaved rounds", flush=True)
     load = os.getloadavg()[0]
     cmd = _autoint("compare", "--timing", *(str(out / m) for m in todo))
