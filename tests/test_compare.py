@@ -62,7 +62,8 @@ def test_also_adds_autoint_with_another_sampler(capsys):
     for bad in ("grid", "grid@0", "grid@x", "bogus@8"):
         assert main(["compare", "builtin", "--also", bad]) == 2
         err = capsys.readouterr().err.strip()
-        assert err.startswith(f"autoint: error: --also {bad}: expected SAMPLER@N") and "\n" not in err
+        assert err.startswith(f"autoint: error: --also {bad}: expected SAMPLER@N")
+        assert "\n" not in err
 
 
 def test_the_format_picks_the_preset(written):
@@ -107,5 +108,6 @@ def test_command_end_to_end_on_the_builtin_scene(tmp_path, capsys):
     assert "| AutoInt (uniform posts) | 8 |" in out
     assert "0.05 cpu min of training per method" in out
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"autoint8", "autoint8_uniform", "nerf"} and results["nerf"]["ms_per_frame"] > 0
+    assert set(results) == {"autoint8", "autoint8_uniform", "nerf"}
+    assert results["nerf"]["ms_per_frame"] > 0
     assert (tmp_path / "table.md").read_text().startswith("Comparison: builtin (blender, 48x48")

@@ -79,6 +79,9 @@ class FieldConfig:
     # across it) or quantile (posts at the quantiles of the grid's weights)
     grid_posts: Literal["clip", "span", "quantile"] = "clip"
     grid_threshold: float = 0.01  # grid sampler, clip posts: grid bins of optical depth < this
+    # grid sampler, clip/span posts: share of each batch's rays trained over their whole
+    # interval (uniform posts in clip mode), so surfaces the grid has not seen are still found
+    grid_explore: float = 0.0
     grid_warmup: int = 100  # grid sampler, clip/span posts: steps before the grid may carve rays
     grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
     grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
@@ -140,6 +143,8 @@ class FieldConfig:
             raise ConfigValueError("grid_every", "must be ≥ 1")
         if not 0.0 <= self.grid_decay <= 1.0:
             raise ConfigValueError("grid_decay", "must be in [0, 1]")
+        if not 0.0 <= self.grid_explore <= 1.0:
+            raise ConfigValueError("grid_explore", "must be in [0, 1]")
         if not 0.0 <= self.grid_threshold < 1.0:
             raise ConfigValueError("grid_threshold", "must be in [0, 1)")
         if not 0.0 < self.grid_floor <= 1.0:
@@ -350,7 +355,8 @@ class RadianceField(nn.Module):
             n_sections = int(torch.randint(lo, hi + 1, (1,), generator=generator, device=dev))
         if self._grid:
             self._grid_pass(rays)
-            rays = self.density_grid.carve(rays, self.cfg.grid_warmup)
+            explore = math.ceil(self.cfg.grid_explore * len(rays))
+            rays = self.density_grid.carve(rays, self.cfg.grid_warmup, explore)
         out = render_hits(self.render_grad, rays, background, generator, n_sections=n_sections)
         return train_output(out, ("rgb", "rgb_integral") if self.cfg.integral_loss else ("rgb",))
 

@@ -156,23 +156,25 @@ class DensityGrid(nn.Module):
         )
         return out.reshape(shape).to(x.dtype)
 
-    def carve(self, rays, warmup: int):
+    def carve(self, rays, warmup: int, explore: int = 0):
         """``rays`` with the grid's empty rays emptied (far = near: the background at no cost,
         `render.aabb.render_hits`) once ``warmup`` updates are in: in span mode a ray whose
         grid opacity is < 1 %; in clip mode every ray's interval narrowed to its visible span
-        (`visible_span`), empty where the grid sees nothing. Otherwise ``rays`` itself."""
-        if self.mode not in ("span", "clip") or int(self.steps) < warmup:
+        (`visible_span`), empty where the grid sees nothing. The first ``explore`` rays keep
+        their interval (training: they find what the grid has not seen yet). Otherwise
+        ``rays`` itself."""
+        if self.mode not in ("span", "clip") or int(self.steps) < warmup or explore >= len(rays):
             return rays
         with torch.no_grad():
             if self.mode == "clip":
                 tau = self._bin_depths(rays)[1]
                 tau = torch.where(tau < self.threshold, 0.0, tau)  # haze: free, unseen
                 near, far = visible_span(tau, rays.near, rays.far)
-                return dataclasses.replace(rays, near=near, far=far)
-            empty = self.opacity(rays) < 0.01
-        if not bool(empty.any()):
-            return rays
-        return dataclasses.replace(rays, far=torch.where(empty, rays.near, rays.far))
+            else:
+                near, far = rays.near, torch.where(self.opacity(rays) < 0.01, rays.near, rays.far)
+            keep = torch.arange(len(rays), device=near.device) < explore
+            near, far = torch.where(keep, rays.near, near), torch.where(keep, rays.far, far)
+        return dataclasses.replace(rays, near=near, far=far)
 
     def _bin_depths(self, rays) -> tuple[Tensor, Tensor]:
         """The M equal bins of [near, far] [n_rays, M+1] and the grid's optical depth of each
