@@ -148,6 +148,11 @@ def test_clip_narrows_the_interval_to_the_visible_span():
     for n in (1, 2, 8, 256):
         expected = 9 / 8 + torch.linspace(0, 3 / 8, n + 1).expand(2, n + 1)
         torch.testing.assert_close(g.posts(clipped, n), expected)
+    # explore = 1: the first ray keeps its whole interval (uniform posts), the second is clipped
+    explored = g.carve(rays, warmup=1, explore=1)
+    torch.testing.assert_close(explored.near, torch.tensor([0.0, 9 / 8]))
+    torch.testing.assert_close(explored.far, torch.tensor([4.0, 12 / 8]))
+    torch.testing.assert_close(g.posts(explored, 4)[0], torch.linspace(0, 4, 5))
 
 
 @pytest.mark.parametrize("n", [3, 4, 8, 32, 128])

@@ -81,7 +81,8 @@ class FieldConfig:
     grid_threshold: float = 0.01  # grid sampler, clip posts: grid bins of optical depth < this
     # grid sampler, clip/span posts: share of each batch's rays trained over their whole
     # interval (uniform posts in clip mode), so surfaces the grid has not seen are still found
-    grid_explore: float = 0.0
+    # (lego without the box, one seed: 17.20 dB without, 17.79 with)
+    grid_explore: float = 0.0625
     grid_warmup: int = 100  # grid sampler, clip/span posts: steps before the grid may carve rays
     grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
     grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
