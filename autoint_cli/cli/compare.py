@@ -45,7 +45,7 @@ def register(sub) -> None:
         default=[],
         metavar="SAMPLER@N",
         help="also train AutoInt at N sections with SAMPLER (uniform, paper, grid, "
-        "hierarchical), e.g. --also grid@8 (repeatable)",
+        "hierarchical), e.g. --also grid@8 (repeatable; default: none)",
     )
     p.add_argument("--no-nerf", action="store_true", help="skip the NeRF baseline")
     p.add_argument("--every", type=int, default=8, help="render every k-th test view")
