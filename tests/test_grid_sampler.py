@@ -138,20 +138,22 @@ def test_clip_narrows_the_interval_to_the_visible_span():
     g.samples, g.threshold = 32, 0.01
     g.grid[10:12] = 80.0  # the slab x ∈ [−0.75, −0.5]: optical depth 10 per bin of 1/8
     g.grid += 0.04  # haze: 0.005 per bin, under the threshold
-    rays = axis_rays([0.5, 0.5], [0.5, 0.5])
+    rays = axis_rays([0.5, 0.5, 0.5], [0.5, 0.5, 0.5])
+    rays.far[2] = rays.near[2]  # a box miss: left as it is, no lookups
     assert g.carve(rays, warmup=1) is rays  # the warm-up: the whole ray
     g.steps.fill_(1)
     clipped = g.carve(rays, warmup=1)
     # the slab's bins are 10 and 11 of 32 of [0, 4] (x = t − 2), the span bins 9–11, as above
-    torch.testing.assert_close(clipped.near, torch.full((2,), 9 / 8))
-    torch.testing.assert_close(clipped.far, torch.full((2,), 12 / 8))
+    torch.testing.assert_close(clipped.near, torch.tensor([9 / 8, 9 / 8, 0.0]))
+    torch.testing.assert_close(clipped.far, torch.tensor([12 / 8, 12 / 8, 0.0]))
+    clipped = clipped[torch.arange(2)]
     for n in (1, 2, 8, 256):
         expected = 9 / 8 + torch.linspace(0, 3 / 8, n + 1).expand(2, n + 1)
         torch.testing.assert_close(g.posts(clipped, n), expected)
     # explore = 1: the first ray keeps its whole interval (uniform posts), the second is clipped
     explored = g.carve(rays, warmup=1, explore=1)
-    torch.testing.assert_close(explored.near, torch.tensor([0.0, 9 / 8]))
-    torch.testing.assert_close(explored.far, torch.tensor([4.0, 12 / 8]))
+    torch.testing.assert_close(explored.near, torch.tensor([0.0, 9 / 8, 0.0]))
+    torch.testing.assert_close(explored.far, torch.tensor([4.0, 12 / 8, 0.0]))
     torch.testing.assert_close(g.posts(explored, 4)[0], torch.linspace(0, 4, 5))
 
 

@@ -161,19 +161,24 @@ class DensityGrid(nn.Module):
         `render.aabb.render_hits`) once ``warmup`` updates are in: in span mode a ray whose
         grid opacity is < 1 %; in clip mode every ray's interval narrowed to its visible span
         (`visible_span`), empty where the grid sees nothing. The first ``explore`` rays keep
-        their interval (training: they find what the grid has not seen yet). Otherwise
-        ``rays`` itself."""
+        their interval (training: they find what the grid has not seen yet), as do rays whose
+        interval is empty already (box misses: no lookups for them). Otherwise ``rays``
+        itself."""
         if self.mode not in ("span", "clip") or int(self.steps) < warmup or explore >= len(rays):
             return rays
         with torch.no_grad():
+            ray_index = torch.arange(len(rays), device=rays.near.device)
+            todo = ((rays.far > rays.near) & (ray_index >= explore)).nonzero().squeeze(-1)
+            sub = rays[todo]
             if self.mode == "clip":
-                tau = self._bin_depths(rays)[1]
+                tau = self._bin_depths(sub)[1]
                 tau = torch.where(tau < self.threshold, 0.0, tau)  # haze: free, unseen
-                near, far = visible_span(tau, rays.near, rays.far)
+                sub_near, sub_far = visible_span(tau, sub.near, sub.far)
             else:
-                near, far = rays.near, torch.where(self.opacity(rays) < 0.01, rays.near, rays.far)
-            keep = torch.arange(len(rays), device=near.device) < explore
-            near, far = torch.where(keep, rays.near, near), torch.where(keep, rays.far, far)
+                sub_near = sub.near
+                sub_far = torch.where(self.opacity(sub) < 0.01, sub.near, sub.far)
+            near = rays.near.index_put((todo,), sub_near)
+            far = rays.far.index_put((todo,), sub_far)
         return dataclasses.replace(rays, near=near, far=far)
 
     def _bin_depths(self, rays) -> tuple[Tensor, Tensor]:
@@ -195,8 +200,9 @@ class DensityGrid(nn.Module):
         generator: torch.Generator | None = None,
         jitter: bool = False,
     ) -> Tensor:
-        """Posts [n_rays, N+1] at the quantiles of the grid's floored bin weights along
-        ``rays`` (see the module); no autograd (a stop-gradient input of the render)."""
+        """Posts [n_rays, N+1] along ``rays`` (see the module): clip mode N equal sections of
+        the interval (`carve` narrowed it), span mode `span_posts`, quantile mode the quantiles
+        of the grid's floored bin weights; no autograd (a stop-gradient input of the render)."""
         with torch.no_grad():
             if self.mode == "clip":  # the interval is the span already (`carve`)
                 return uniform_posts(rays.near, rays.far, n_sections)
