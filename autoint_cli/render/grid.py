@@ -14,9 +14,9 @@ Vocabulary (per ray, all tensors batched over rays):
   uniform posts of a subset of the batch's rays. By the fundamental theorem of calculus each of
   the P bins gets its exact mean density, relu(ΔΦσ_j)/δ_j — a thin surface inside a bin is not
   missed the way a point sample can miss it. Each mean goes to the cell of its bin's midpoint.
-- **update** after the optimiser step: every cell the pass reached takes max(γ·G, the largest
-  density the pass found in it) (γ: ``field.grid_decay``: a running maximum that forgets what
-  the field no longer has); the other cells keep their value.
+- **update** after the optimiser step: every cell decays, G ← γ·G (γ: ``field.grid_decay``),
+  and each cell the pass reached takes the maximum of that and the largest density the pass
+  found in it: a running maximum that forgets what the field no longer has.
 - **bin weights** along a ray: the grid's density (trilinear) at the midpoints of M equal bins
   of [near, far], τ_j = σ_j·δ_j, w_j = T_j (1 − e^(−τ_j)), T_j = exp(−Σ_{k<j} τ_k).
 - **fine posts**: the quantiles of the floored pdf (1 − ε)·w/Σw + ε/M (ε: ``field.grid_floor``)
