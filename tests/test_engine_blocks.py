@@ -89,6 +89,26 @@ def test_sum_product_concat():
     check(body)
 
 
+def test_masked_linear():
+    """A mask holds weights at zero: outputs lose the masked inputs in Φ and every partial, the
+    masked weights get no gradient, and the unmasked layer is untouched."""
+    torch.manual_seed(0)
+    mask = torch.tensor([[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    body = Sequential(Linear(3, 2, mask=mask), Activation("tanh"), Linear(2, 2))
+    check(body)
+    layer = Linear(3, 2, mask=mask).double()
+    x = torch.randn(5, 3, dtype=torch.float64)
+    moved = x.clone()
+    moved[:, 1:] += 1.0
+    jet = Jet.from_input(x, (0, 1))
+    assert torch.equal(layer.primal(x)[:, 0], layer.primal(moved)[:, 0])  # row 0 reads x_0 only
+    assert layer(jet).data[..., 0].abs().sum() > 0 and layer.weight[0, 1:].abs().max() == 0
+    layer.primal(x).sum().backward()
+    assert layer.weight.grad[0, 1:].abs().max() == 0 and layer.weight.grad[1].abs().min() > 0
+    with pytest.raises(ValueError, match=r"mask must be \[2, 3\]"):
+        Linear(3, 2, mask=torch.ones(3, 2))
+
+
 def test_conditioning_inputs_have_no_tangent_streams():
     # Φ(t; o, d) with x = o + t d: ∂Φ/∂t = ∇Φ(x)·d; o and d carry no derivative streams.
     t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])

@@ -84,7 +84,7 @@ def test_orientation_once_per_ray_matches_the_network():
     for net in field.nets:
         with torch.inference_mode():
             torch.testing.assert_close(
-                net.phi_orientation_once(x), jet_path(net, x), rtol=1e-12, atol=1e-12
+                net.phi_inference(x), jet_path(net, x), rtol=1e-12, atol=1e-12
             )
 
 

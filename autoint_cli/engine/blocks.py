@@ -45,6 +45,10 @@ class Linear(Block):
     ``init``: ``kaiming`` (normal, fan-in, ReLU gain: the official AutoInt Swish init),
     ``siren`` / ``siren_first`` (SIREN uniform bounds for a following `Sine` of frequency w0),
     ``torch`` (nn.Linear's default).
+
+    ``mask`` [out, in] of 0/1: the weights where it is 0 are held at zero (the layer computes
+    with ``weight · mask``, so they get no gradient either): outputs that must not depend on
+    some inputs.
     """
 
     def __init__(
@@ -54,13 +58,22 @@ class Linear(Block):
         bias: bool = True,
         init: str = "kaiming",
         w0: float = 30.0,
+        mask: Tensor | None = None,
     ):
         super().__init__()
         self.in_features, self.out_features = in_features, out_features
         self.compiled_kernels = False
         self.weight = nn.Parameter(torch.empty(out_features, in_features))
         self.bias = nn.Parameter(torch.empty(out_features)) if bias else None
+        if mask is not None and mask.shape != (out_features, in_features):
+            raise ValueError(f"mask must be [{out_features}, {in_features}]")
+        self.register_buffer("mask", None if mask is None else mask.float(), persistent=False)
         self.reset_parameters(init, w0)
+
+    @property
+    def effective_weight(self) -> Tensor:
+        """The weight the layer computes with: ``weight · mask`` (``weight`` without a mask)."""
+        return self.weight if self.mask is None else self.weight * self.mask
 
     def reset_parameters(self, init: str = "kaiming", w0: float = 30.0) -> None:
         n = self.in_features
@@ -78,22 +91,24 @@ class Linear(Block):
                 raise ValueError(f"unknown init {init!r}; use kaiming, siren, siren_first or torch")
             if self.bias is not None:
                 self.bias.uniform_(-1 / math.sqrt(n), 1 / math.sqrt(n))
+            if self.mask is not None:
+                self.weight.mul_(self.mask)
 
     def forward(self, jet: Jet) -> Jet:
         if jet.features != self.in_features:
             raise ValueError(f"Linear expects {self.in_features} features, got {jet.features}")
         if jet.masks == (0,):
-            out = nn.functional.linear(jet.primal, self.weight, self.bias)
+            out = nn.functional.linear(jet.primal, self.effective_weight, self.bias)
             return Jet(out.unsqueeze(0), (0,))
-        return Jet(jet_linear(jet.data, self.weight, self.bias), jet.masks)
+        return Jet(jet_linear(jet.data, self.effective_weight, self.bias), jet.masks)
 
     def primal(self, x: Tensor) -> Tensor:
-        return nn.functional.linear(x, self.weight, self.bias)
+        return nn.functional.linear(x, self.effective_weight, self.bias)
 
     def primal_then(self, fn: ElementwiseFunction, x: Tensor) -> Tensor:
         """``fn(self.primal(x))``, fused into the matmul where the backend can (see
         `ops.linear_activation`)."""
-        return linear_activation(x, self.weight, self.bias, fn)
+        return linear_activation(x, self.effective_weight, self.bias, fn)
 
     def after_activation(self, fn: ElementwiseFunction, jet: Jet) -> Jet:
         """``self(Activation(fn)(jet))`` in one op that keeps only ``jet`` for the backward."""
@@ -102,7 +117,8 @@ class Linear(Block):
         if jet.features != self.in_features:
             raise ValueError(f"Linear expects {self.in_features} features, got {jet.features}")
         masks = tuple(m for m, _ in faa_di_bruno_terms(jet.masks))
-        out = jet_act_linear(fn, jet.data, jet.masks, self.weight, self.bias, self.compiled_kernels)
+        w = self.effective_weight
+        out = jet_act_linear(fn, jet.data, jet.masks, w, self.bias, self.compiled_kernels)
         return Jet(out, masks)
 
     def extra_repr(self) -> str:

@@ -3,7 +3,8 @@
 Input of the integral networks, per point: ``[t, o (3), d (3), ω (6)]`` (13 features), where
 ``x = o + t·d`` is encoded with a normalised positional encoding (10 bands → 63 features) and the
 ray-orientation code ω with 4 bands (→ 54), 117 features in all as in the paper. Only ``t`` is
-integrated; o, d and ω are conditioning inputs with no derivative streams.
+integrated; o, d and ω are conditioning inputs with no derivative streams. The networks' layouts
+are in `render.field_networks`.
 """
 
 from __future__ import annotations
@@ -18,27 +19,21 @@ from torch import Tensor, nn
 
 from ..budget import mlp_params, require_float32, require_model_fits
 from ..config import ConfigValueError
-from ..engine import (
-    Concat,
-    IntegralNetwork,
-    PositionalEncoding,
-    Product,
-    Select,
-    Sequential,
-    Sum,
-    mlp,
-)
-from ..engine.ops import linear_activation
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
+from .field_networks import (
+    IN_FEATURES,
+    ColourViewNetwork,
+    FieldNetwork,
+    phi_inference,
+)
 from .grid import BOUNDS_RAYS, DensityGrid, grid_densities
 from .hierarchical import field_phi_sigma, hierarchical_posts
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
 from .sampling import SamplingNetwork, stratified_samples, uniform_posts
 from .spec import ModelSpec, Sections
 
-IN_FEATURES = 13  # t, o, d, ω
 STOP_GROUP = 8  # sections evaluated together between early-termination checks
 #: the activations of the integral networks (`engine.ACTIVATIONS`; a test checks they agree)
 ActivationName = Literal["swish", "sine", "softplus", "tanh", "sigmoid", "relu"]
@@ -53,6 +48,9 @@ class FieldConfig:
     activation: ActivationName = "swish"  # activation of the integral networks
     position_bands: int = 10  # normalised PE bands on x = o + t·d
     orientation_bands: int = 4  # PE bands on the 6-D ray-orientation code (0: no view input)
+    # all: every output sees ω (the paper); colour: σ from the position alone, ω enters the
+    # colour only (NeRF's layout; with shared_trunk a colour head on the trunk's features)
+    view_input: Literal["all", "colour"] = "all"
     shared_trunk: bool = False  # one network with 4 outputs instead of separate σ and colour
     use_sampler: bool = True  # learn the section boundaries (else uniform posts)
     sampler_width: int = 256  # hidden width of the sampling network
@@ -107,6 +105,8 @@ class FieldConfig:
                 raise ConfigValueError(key, "must be ≥ 0")
         if not 0.0 <= self.min_section_width < 1.0:
             raise ConfigValueError("min_section_width", "must be in [0, 1)")
+        if self.view_input == "colour" and self.shared_trunk and self.layers < 2:
+            raise ConfigValueError("layers", "must be ≥ 2 (view_input: colour, shared trunk)")
         self._require_fits()
         if self.sampler_lr_scale <= 0:
             raise ConfigValueError("sampler_lr_scale", "must be > 0")
@@ -192,63 +192,14 @@ def render_options(cfg: FieldConfig, render, n_sections: int | None, sampler: bo
     )
 
 
-def _orientation_features(cfg: FieldConfig) -> int:
-    """Width of the encoded 6-D ray-orientation code (0 without view input)."""
-    return 6 * (1 + 2 * cfg.orientation_bands) if cfg.orientation_bands > 0 else 0
-
-
-class FieldNetwork(IntegralNetwork):
-    """One integral network of the field: ``[t, o, d, ω]`` [*, 13] → ``out_features``.
-
-    Layout: ``body = Sequential(inputs, trunk)`` where ``inputs`` is the position branch
-    ``Sequential(x = o + t·d, PositionalEncoding)``, concatenated with the orientation branch
-    ``Sequential(Select ω, PositionalEncoding)`` when ``orientation_bands`` > 0, and ``trunk`` the
-    MLP. The properties name these parts (the state-dict keys stay ``body.blocks.…``)."""
-
-    def __init__(self, cfg: FieldConfig, out_features: int):
-        t, o, d = Select([0]), Select([1, 2, 3]), Select([4, 5, 6])
-        inputs = Sequential(Sum(o, Product(t, d)), PositionalEncoding(3, cfg.position_bands))
-        features = 3 * (1 + 2 * cfg.position_bands)
-        if cfg.orientation_bands > 0:
-            orient = Sequential(
-                Select(list(range(7, 13))), PositionalEncoding(6, cfg.orientation_bands)
-            )
-            inputs = Concat(inputs, orient)
-            features += _orientation_features(cfg)
-        trunk = mlp(features, out_features, cfg.width, cfg.layers, cfg.activation)
-        super().__init__(Sequential(inputs, trunk), IN_FEATURES)
-        self.has_orientation = cfg.orientation_bands > 0
-
-    @property
-    def trunk(self) -> Sequential:
-        """The MLP after the encodings (first block: the first Linear layer)."""
-        return self.body.blocks[1]
-
-    @property
-    def position(self) -> Sequential:
-        """``Sequential(point, encoding)``: x = o + t·d, then its positional encoding."""
-        inputs = self.body.blocks[0]
-        return inputs.branches[0] if self.has_orientation else inputs
-
-    @property
-    def orientation(self) -> Sequential | None:
-        """The encoded ray-orientation code ω (None without view input)."""
-        return self.body.blocks[0].branches[1] if self.has_orientation else None
-
-    def phi_orientation_once(self, x: Tensor) -> Tensor:
-        """Φ at ``x`` [n_rays, P, 13] (inference only, with view input), the first layer split
-        in two: the orientation code's share, ``W_ω·enc(ω) + b``, once per ray instead of at
-        every post (ω is the same at every post of a ray), and the position's share from the
-        encoding's cheaper blocked layout (`PositionalEncoding.primal_blocked`). Equal to
-        ``self(x)`` up to float rounding (the first layer's sums run in another order)."""
-        point, encoding = self.position.blocks
-        first, act = self.trunk.blocks[0], self.trunk.blocks[1]
-        k = encoding.out_features  # the encoded position comes first in the first layer's input
-        w_position = encoding.to_blocked(first.weight[:, :k])
-        h = linear_activation(encoding.primal_blocked(point.primal(x)), w_position, None, None)
-        omega = self.orientation.primal(x[:, 0])
-        h += nn.functional.linear(omega, first.weight[:, k:], first.bias).unsqueeze(1)
-        return self.trunk.primal(act.primal(h), start=2)
+def _networks(cfg: FieldConfig) -> list[nn.Module]:
+    """The integral networks: [σ, r, g, b] from one network, or [σ] and [r, g, b] apart."""
+    shape = (cfg.width, cfg.layers, cfg.activation, cfg.position_bands)
+    bands = cfg.orientation_bands
+    colour_only = cfg.view_input == "colour" and bands > 0
+    if cfg.shared_trunk:
+        return [ColourViewNetwork(*shape, bands) if colour_only else FieldNetwork(4, *shape, bands)]
+    return [FieldNetwork(1, *shape, 0 if colour_only else bands), FieldNetwork(3, *shape, bands)]
 
 
 class RadianceField(nn.Module):
@@ -258,10 +209,7 @@ class RadianceField(nn.Module):
         super().__init__()
         cfg.validate()
         self.cfg = cfg
-        if cfg.shared_trunk:
-            self.nets = nn.ModuleList([FieldNetwork(cfg, 4)])
-        else:
-            self.nets = nn.ModuleList([FieldNetwork(cfg, 1), FieldNetwork(cfg, 3)])
+        self.nets = nn.ModuleList(_networks(cfg))
         self.sampler = (
             SamplingNetwork(
                 cfg.n_sections,
@@ -415,15 +363,15 @@ class RadianceField(nn.Module):
         """Matmul FLOPs per ray of `render` with ``options``: every integral network at the
         N+1 posts, plus the sampling network once when it places the posts. In float32
         inference the orientation columns of the first layer run once per ray and group of
-        posts, not once per post (`FieldNetwork.phi_orientation_once`)."""
+        posts, not once per post (`FieldNetwork.phi_inference`)."""
         options = _field_options(options)
         n = options.n_sections or self.cfg.n_sections
         per_post = sum(linear_flops(net) for net in self.nets)
         total = (n + 1) * per_post
         if options.dtype is None and self.cfg.orientation_bands > 0:
             group = max(1, min(options.stop_group, n)) if options.early_stop > 0 else n
-            orient = 2 * _orientation_features(self.cfg) * self.cfg.width
-            total -= len(self.nets) * orient * ((n + 1) - -(-n // group))
+            orient = sum(getattr(net, "orientation_flops", 0) for net in self.nets)
+            total -= orient * ((n + 1) - -(-n // group))
         uses = self._uses_sampler(options.n_sections, options.use_sampler)
         if uses and self._grid:  # grid lookups only: no matmul
             return float(total)
@@ -549,9 +497,7 @@ class RadianceField(nn.Module):
             x = self._inputs(rays, t)
             if dtype is not None:
                 return torch.cat([evaluate(net, x, dtype) for net in self.nets], -1)
-            if self.cfg.orientation_bands == 0:
-                return self._evaluate(x, grad=False)
-            outs = [net.phi_orientation_once(x) for net in self.nets]
+            outs = [phi_inference(net, x) for net in self.nets]
             return torch.cat(outs, -1) if len(outs) > 1 else outs[0]
 
     def _integral(self, rays: Rays, background, options: FieldRenderOptions):

@@ -34,6 +34,7 @@ import torch
 from torch import Tensor
 
 from .compositing import safe_divide, weights_from_optical_depth
+from .field_networks import density_inference
 from .sampling import posts_from_fractions, uniform_posts
 
 
@@ -137,14 +138,14 @@ def hierarchical_posts(
 
 def field_phi_sigma(field, rays) -> Callable[[Tensor], Tensor]:
     """Φσ of ``field`` (a `RadianceField`) along ``rays``, by the inference primal path: the
-    density network only (the shared trunk's first output), no jets, `torch.inference_mode`."""
+    density network only (the shared trunk's first output; with a colour head, the trunk and σ
+    head only), no jets, `torch.inference_mode`."""
     net = field.nets[0]  # σ first in both layouts (separate nets: [σ], [r, g, b])
 
     def phi_sigma(t: Tensor) -> Tensor:
         with torch.inference_mode():
             x = field._inputs(rays, t)  # [n_rays, P, 13]
-            out = net.phi_orientation_once(x) if net.has_orientation else net(x)
-            return out[..., 0]
+            return density_inference(net, x)
 
     return phi_sigma
 
