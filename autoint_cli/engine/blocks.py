@@ -306,13 +306,15 @@ class Sequential(Block):
                 i += 1
         return jet
 
-    def primal(self, x: Tensor, start: int = 0) -> Tensor:
-        """``x`` through the blocks from index ``start`` on (a caller that evaluated the first
-        blocks itself continues here)."""
+    def primal(self, x: Tensor, start: int = 0, stop: int | None = None) -> Tensor:
+        """``x`` through the blocks ``start`` to ``stop`` (exclusive; None: the last): a caller
+        that evaluated the first blocks itself continues here, one that wants the features
+        before the last blocks stops there."""
         blocks, i = self.blocks, start
-        while i < len(blocks):
+        end = len(blocks) if stop is None else range(len(blocks))[stop] if stop < 0 else stop
+        while i < end:
             block = blocks[i]
-            following = blocks[i + 1] if i + 1 < len(blocks) else None
+            following = blocks[i + 1] if i + 1 < end else None
             if isinstance(block, Linear) and isinstance(following, Activation):
                 x = block.primal_then(following.fn, x)  # one pass over the output, not two
                 i += 2

@@ -122,13 +122,14 @@ class FieldNetwork(IntegralNetwork):
 class ColourViewNetwork(IntegralNetwork):
     """NeRF's layout in one network: ``[t, o, d, ω]`` [*, 13] → ``[σ, r, g, b]``.
 
-    ``body = Sequential(Sum(Sequential(position, trunk, to_heads), Sequential(orientation,
-    view)), heads)``: the trunk (``layers − 1`` Linear layers, each followed by the activation)
-    maps the encoded position to ``width`` features h; ``to_heads`` maps h to ``[σ, z]`` (z:
-    width/2 − 1 features), ``view`` adds enc(ω)'s share to z only (its σ row is masked to zero;
-    no bias); ``heads = Concat(Select σ, Sequential(Select z, activation, Linear → 3))``. σ never
-    sees ω. (Summing the two shares instead of one Linear over ``[h, enc(ω)]`` keeps the matmuls
-    at sizes the CPU runs fast, and ω's share carries no derivative stream in training.)"""
+    ``body = Sequential(Sum(location, Sequential(orientation, view)), heads)``. ``location =
+    Sequential(position, trunk…, to_heads)``: the trunk (``layers − 1`` Linear layers, each
+    followed by the activation) maps the encoded position to ``width`` features h, ``to_heads``
+    maps h to ``[σ, z]`` (z: width/2 − 1 features); ``view`` adds enc(ω)'s share to z only (its
+    σ row is masked to zero; no bias); ``heads = Concat(Select σ, Sequential(Select z,
+    activation, Linear → 3))``. σ never sees ω. (Summing the two shares instead of one Linear
+    over ``[h, enc(ω)]`` keeps the matmuls at sizes the CPU runs fast, ω's share carries no
+    derivative stream in training, and the trunk's last activation fuses with ``to_heads``.)"""
 
     def __init__(self, width: int, layers: int, activation: str, position_bands: int,
                  orientation_bands: int):  # fmt: skip
@@ -137,7 +138,6 @@ class ColourViewNetwork(IntegralNetwork):
         position = _position(position_bands)
         act = {"w0": 30.0} if activation == "sine" else {}
         hidden = mlp(position.blocks[1].out_features, width, width, layers - 1, activation)
-        trunk = Sequential(*hidden.blocks, Activation(activation, **act))
         omega = orientation_features(orientation_bands)
         init = "siren" if activation == "sine" else "kaiming"
         out = max(2, width // 2)  # σ and the colour head's features
@@ -147,8 +147,8 @@ class ColourViewNetwork(IntegralNetwork):
         view = Linear(omega, out, bias=False, init=init, mask=mask)
         colour = Sequential(Select(list(range(1, out))), Activation(activation, **act),
                             Linear(out - 1, 3, init=init))  # fmt: skip
-        shares = Sum(Sequential(position, trunk, to_heads),
-                     Sequential(_orientation(orientation_bands), view))  # fmt: skip
+        location = Sequential(position, *hidden.blocks, Activation(activation, **act), to_heads)
+        shares = Sum(location, Sequential(_orientation(orientation_bands), view))
         super().__init__(Sequential(shares, Concat(Select([0]), colour)), IN_FEATURES)
         self.has_orientation = True
 
@@ -161,14 +161,9 @@ class ColourViewNetwork(IntegralNetwork):
         return self._location.blocks[0]
 
     @property
-    def trunk(self) -> Sequential:
-        """Encoded position → the ``width`` features h (activation included)."""
-        return self._location.blocks[1]
-
-    @property
     def to_heads(self) -> Linear:
         """h → ``[σ, z]``."""
-        return self._location.blocks[2]
+        return self._location.blocks[-1]
 
     @property
     def orientation(self) -> Sequential:
@@ -190,9 +185,11 @@ class ColourViewNetwork(IntegralNetwork):
         return 2 * self.view.in_features * self.view.out_features
 
     def _features(self, x: Tensor) -> Tensor:
-        first, act = self.trunk.blocks[0], self.trunk.blocks[1]
+        """h [n_rays, P, width]: the trunk's output, its first layer from the blocked encoding."""
+        location = self._location
+        first, act = location.blocks[1], location.blocks[2]
         h = _encoded_position_layer(self.position, first, x) + first.bias
-        return self.trunk.primal(act.primal(h), start=2)
+        return location.primal(act.primal(h), start=3, stop=-1)
 
     def phi_inference(self, x: Tensor) -> Tensor:
         """Φ at ``x`` [n_rays, P, 13] (inference only): ω's share once per ray. Equal to
