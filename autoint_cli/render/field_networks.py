@@ -136,18 +136,18 @@ class ColourViewNetwork(IntegralNetwork):
         if layers < 2 or orientation_bands < 1:
             raise ValueError("ColourViewNetwork needs layers ≥ 2 and orientation_bands ≥ 1")
         position = _position(position_bands)
-        act = {"w0": 30.0} if activation == "sine" else {}
-        hidden = mlp(position.blocks[1].out_features, width, width, layers - 1, activation)
-        omega = orientation_features(orientation_bands)
-        init = "siren" if activation == "sine" else "kaiming"
         out = max(2, width // 2)  # σ and the colour head's features
+        # the trunk and to_heads: an MLP of `layers` Linear layers from the encoded position
+        trunk = mlp(position.blocks[1].out_features, out, width, layers, activation)
+        location = Sequential(position, *trunk.blocks)
+        omega = orientation_features(orientation_bands)
+        act = {"w0": 30.0} if activation == "sine" else {}
+        init = "siren" if activation == "sine" else "kaiming"
         mask = torch.ones(out, omega)
         mask[0] = 0  # σ reads h only
-        to_heads = Linear(width, out, init=init)
         view = Linear(omega, out, bias=False, init=init, mask=mask)
         colour = Sequential(Select(list(range(1, out))), Activation(activation, **act),
                             Linear(out - 1, 3, init=init))  # fmt: skip
-        location = Sequential(position, *hidden.blocks, Activation(activation, **act), to_heads)
         shares = Sum(location, Sequential(_orientation(orientation_bands), view))
         super().__init__(Sequential(shares, Concat(Select([0]), colour)), IN_FEATURES)
         self.has_orientation = True
