@@ -311,7 +311,7 @@ class Sequential(Block):
         that evaluated the first blocks itself continues here, one that wants the features
         before the last blocks stops there."""
         blocks, i = self.blocks, start
-        end = len(blocks) if stop is None else range(len(blocks))[stop] if stop < 0 else stop
+        end = len(range(len(blocks))[:stop])  # slice rules: None is the end, −1 the last
         while i < end:
             block = blocks[i]
             following = blocks[i + 1] if i + 1 < end else None
