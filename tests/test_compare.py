@@ -59,6 +59,10 @@ def test_also_adds_autoint_with_another_sampler(capsys):
     assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf"]
     assert got["autoint8_grid"] == ("model=autoint", "field.n_sections=8", "field.sampler=grid")
     assert compare.parse_also("uniform@16") == ("uniform", 16)
+    assert compare.parse_also("grid-colour@8") == ("grid-colour", 8)
+    assert compare.also_label("AutoInt", "grid") == "AutoInt (grid posts)"
+    want = "AutoInt (grid posts, view input to the colour only)"
+    assert compare.also_label("AutoInt", "grid-colour") == want
     for bad in ("grid", "grid@0", "grid@x", "bogus@8"):
         assert main(["compare", "builtin", "--also", bad]) == 2
         err = capsys.readouterr().err.strip()

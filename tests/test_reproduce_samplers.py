@@ -57,6 +57,13 @@ def test_dry_run_commands(capsys, tmp_path):
         assert "train.clock=cpu" in c and "train.threads=1" in c
         assert f"--data {tmp_path / 'nerf_synthetic/lego'}" in c
     assert not (tmp_path / "x").exists()
+    # the grid with the view input in the colour only, beside uniform posts of the paper's layout
+    argv[argv.index("paper")] = "grid-colour"
+    assert main(argv) == 0
+    uniform, grid = capsys.readouterr().out.strip().splitlines()
+    assert "field.view_input" not in uniform
+    assert "field.sampler=grid" in grid and "field.view_input=colour" in grid
+    assert "N8_grid-colour_s3" in grid
 
 
 def test_bad_arguments(capsys, tmp_path):

@@ -87,6 +87,12 @@ def also_method(sampler: str, n: int) -> tuple[str, tuple[str, ...]]:
     return f"autoint{n}_{sampler}", ("model=autoint", f"field.n_sections={n}", *SAMPLERS[sampler])
 
 
+def also_label(method: str, sampler: str) -> str:
+    """The table's name of an ``--also`` row: the method and its posts."""
+    posts = "grid posts, view input to the colour only" if sampler == "grid-colour" else None
+    return f"{method} ({posts or sampler + ' posts'})"
+
+
 def parse_also(text: str) -> tuple[str, int]:
     """``SAMPLER@N`` (``--also``) → (sampler, N); a `UserError` naming the value otherwise."""
     sampler, _, n = text.partition("@")
@@ -259,7 +265,7 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     rows = {m: read_json(out / m / "compare_row.json") for m in todo}
     for sampler, n in s.also:  # the table tells the extra AutoInt rows apart by their posts
         row = rows[also_method(sampler, n)[0]]
-        row["method"] = f"{row['method']} ({sampler} posts)"
+        row["method"] = also_label(row["method"], sampler)
     print(f"timing one frame per method, {s.rounds} interleaved rounds", flush=True)
     load = os.getloadavg()[0]
     cmd = _autoint("compare", "--timing", *(str(out / m) for m in todo))

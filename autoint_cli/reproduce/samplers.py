@@ -26,11 +26,13 @@ from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all
 
-#: sampler → ``--set`` items
+#: sampler → ``--set`` items; ``grid-colour``: the grid with the view input in the colour only
+#: (`field.view_input`), so one study sets it beside uniform posts of the paper's layout
 SAMPLERS = {
     "uniform": ["field.use_sampler=false"],
     "paper": ["field.sampler=paper"],
     "grid": ["field.sampler=grid"],
+    "grid-colour": ["field.sampler=grid", "field.view_input=colour"],
     "hierarchical": ["field.sampler=hierarchical"],
 }
 #: setting → (preset, scene folder under the data root, ``--set`` items)
