@@ -27,7 +27,7 @@ from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all
 
 #: sampler → ``--set`` items; ``grid-colour``: the grid with the view input in the colour only
-#: (`field.view_input`), so one study sets it beside uniform posts of the paper's layout
+#: (`field.view_input`), so one study trains it beside uniform posts of the paper's layout
 SAMPLERS = {
     "uniform": ["field.use_sampler=false"],
     "paper": ["field.sampler=paper"],
