@@ -35,7 +35,7 @@ from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
 from ..render.registry import model_spec
 from .plan import BUILTIN, autoint
-from .samplers import SAMPLERS
+from .samplers import POSTS_LABELS, SAMPLERS
 
 # (method, target kind, bound): N=8 ≥ 15× faster per frame than NeRF, N=32 ≥ 4×, within 2 dB.
 TARGETS = (("autoint8", "speed", 15.0), ("autoint32", "speed", 4.0), ("autoint32", "psnr", -2.0))
@@ -89,8 +89,7 @@ def also_method(sampler: str, n: int) -> tuple[str, tuple[str, ...]]:
 
 def also_label(method: str, sampler: str) -> str:
     """The table's name of an ``--also`` row: the method and its posts."""
-    posts = "grid posts, view input to the colour only" if sampler == "grid-colour" else None
-    return f"{method} ({posts or sampler + ' posts'})"
+    return f"{method} ({POSTS_LABELS.get(sampler, sampler + ' posts')})"
 
 
 def parse_also(text: str) -> tuple[str, int]:

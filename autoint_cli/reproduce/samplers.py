@@ -35,6 +35,8 @@ SAMPLERS = {
     "grid-colour": ["field.sampler=grid", "field.view_input=colour"],
     "hierarchical": ["field.sampler=hierarchical"],
 }
+#: sampler → what its posts are called in tables where it is not plain "<sampler> posts"
+POSTS_LABELS = {"grid-colour": "grid posts, view input to the colour only"}
 #: setting → (preset, scene folder under the data root, ``--set`` items)
 SCENES = {
     "lego": ("blender/cpu", "nerf_synthetic/lego", []),
