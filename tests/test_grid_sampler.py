@@ -157,6 +157,27 @@ def test_clip_narrows_the_interval_to_the_visible_span():
     torch.testing.assert_close(g.posts(explored, 4)[0], torch.linspace(0, 4, 5))
 
 
+def test_span_end_sets_where_the_visible_span_ends():
+    """A slab of optical depth 0.5 per bin in bins 10–15 of 32: bin 10 + k holds
+    e^(−k/2)(1 − e^(−1/2)) of the weight, so the cumulative share after it is
+    (1 − e^(−(k+1)/2)) / (1 − e^(−3)). It reaches 99.5 % at k = 5 and 90 % at k = 3: the span
+    ends one bin after bin 15 by default and after bin 13 with ``end`` = 0.9; a grid with
+    ``span_end`` = 0.9 clips the interval there."""
+    tau = torch.zeros(1, 32)
+    tau[0, 10:16] = 0.5
+    near, far = torch.zeros(1), torch.full((1,), 4.0)
+    torch.testing.assert_close(visible_span(tau, near, far)[1], torch.tensor([17 / 32 * 4]))
+    torch.testing.assert_close(visible_span(tau, near, far, 0.9)[1], torch.tensor([15 / 32 * 4]))
+    torch.testing.assert_close(visible_span(tau, near, far, 0.9)[0], torch.tensor([9 / 32 * 4]))
+    g = unit_grid(resolution=32, mode="clip")
+    g.samples, g.threshold, g.span_end = 32, 0.01, 0.9
+    g.grid[10:16] = 4.0  # x ∈ [−0.75, 0]: optical depth 0.5 per bin of 1/8
+    g.steps.fill_(1)
+    clipped = g.carve(axis_rays([0.5], [0.5]), warmup=1)
+    torch.testing.assert_close(clipped.far, torch.tensor([15 / 8]))
+    torch.testing.assert_close(clipped.near, torch.tensor([9 / 8]))
+
+
 @pytest.mark.parametrize("n", [3, 4, 8, 32, 128])
 def test_collapse_guard_on_spread_density(n):
     """A spread density (optical depth 0.2 … 8 over the whole ray, evenly): the N − 2 inner
@@ -234,6 +255,8 @@ def test_bad_settings():
         {"grid_samples": 2000},
         {"grid_floor": 0.0},
         {"grid_threshold": -0.1},
+        {"grid_span_end": 0.4},
+        {"grid_span_end": 1.1},
     )
     for kw in bad:
         with pytest.raises(ConfigValueError):

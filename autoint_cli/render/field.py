@@ -77,6 +77,9 @@ class FieldConfig:
     # across it) or quantile (posts at the quantiles of the grid's weights)
     grid_posts: Literal["clip", "span", "quantile"] = "clip"
     grid_threshold: float = 0.01  # grid sampler, clip posts: grid bins of optical depth < this
+    # grid sampler, clip/span posts: the visible span ends where the grid's weights along the
+    # ray reach this share of their sum (lower: the sections end closer behind the surface)
+    grid_span_end: float = 0.995
     # grid sampler, clip/span posts: share of each batch's rays trained over their whole
     # interval (uniform posts in clip mode), so surfaces the grid has not seen are still found
     # (lego without the box, one seed: 17.20 dB without, 17.79 with)
@@ -150,6 +153,8 @@ class FieldConfig:
             raise ConfigValueError("grid_threshold", "must be in [0, 1)")
         if not 0.0 < self.grid_floor <= 1.0:
             raise ConfigValueError("grid_floor", "must be in (0, 1]")
+        if not 0.5 <= self.grid_span_end <= 1.0:
+            raise ConfigValueError("grid_span_end", "must be in [0.5, 1]")
 
     def _require_fits(self) -> None:
         """The four integral networks (σ and colour, or one shared trunk) and the sampling
@@ -230,6 +235,7 @@ class RadianceField(nn.Module):
                 cfg.min_section_width,
                 cfg.grid_posts,
                 cfg.grid_threshold,
+                cfg.grid_span_end,
             )
             if self._grid
             else None

@@ -84,7 +84,9 @@ class DensityGrid(nn.Module):
     applied by `apply_update` at the step's end, so every piece of a step reads the same grid).
 
     resolution: R, cells per axis; decay: γ of the update; samples: M, lookups per ray;
-    floor: ε of the pdf; min_width: each section ≥ this fraction of (far − near)/N."""
+    floor: ε of the pdf; min_width: each section ≥ this fraction of (far − near)/N;
+    threshold: clip mode drops bins of smaller optical depth; span_end: the share of a ray's
+    grid weight where its visible span ends (`visible_span`)."""
 
     def __init__(
         self,
@@ -95,12 +97,13 @@ class DensityGrid(nn.Module):
         min_width,
         mode="quantile",
         threshold: float = 0.0,
+        span_end: float = 0.995,
     ):
         super().__init__()
         self.resolution, self.decay, self.samples = resolution, decay, samples
         self.floor, self.min_width = floor, min_width
         self.mode = mode
-        self.threshold = threshold
+        self.threshold, self.span_end = threshold, span_end
         self.register_buffer("grid", torch.zeros(resolution, resolution, resolution))
         self.register_buffer("bounds", torch.tensor([[-1.0] * 3, [1.0] * 3]))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))  # bounds set yet
@@ -173,7 +176,7 @@ class DensityGrid(nn.Module):
             if self.mode == "clip":
                 tau = self._bin_depths(sub)[1]
                 tau = torch.where(tau < self.threshold, 0.0, tau)  # haze: free, unseen
-                sub_near, sub_far = visible_span(tau, sub.near, sub.far)
+                sub_near, sub_far = visible_span(tau, sub.near, sub.far, self.span_end)
             else:
                 sub_near = sub.near
                 sub_far = torch.where(self.opacity(sub) < 0.01, sub.near, sub.far)
@@ -208,49 +211,54 @@ class DensityGrid(nn.Module):
                 return uniform_posts(rays.near, rays.far, n_sections)
             t, tau = self._bin_depths(rays)
             if self.mode == "span" and n_sections >= 3:
-                return span_posts(tau, rays.near, rays.far, n_sections, self.min_width)
+                end = self.span_end
+                return span_posts(tau, rays.near, rays.far, n_sections, self.min_width, end)
             pdf = coarse_pdf(tau, self.floor)
             levels = quantile_levels(len(t), n_sections, generator, jitter, t.dtype, t.device)
             return posts_at_quantiles(pdf, rays.near, rays.far, levels, self.min_width)
 
 
-def visible_span(tau: Tensor, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
+def visible_span(
+    tau: Tensor, near: Tensor, far: Tensor, end: float = 0.995
+) -> tuple[Tensor, Tensor]:
     """The grid's visible span of each ray: from the bin where its weights reach 0.5 % of their
-    sum to the bin where they reach 99.5 %, one bin wider each side; far = near (empty) where
-    the grid's opacity is < 1 %.
+    sum to the bin where they reach ``end`` (99.5 %), one bin wider each side; far = near
+    (empty) where the grid's opacity is < 1 %.
 
     tau: Tensor  # [n_rays, M] the grid's optical depth of M equal bins of [near, far]
     Returns near, far [n_rays].
     """
-    lo, hi, total = _span_fractions(tau)
+    lo, hi, total = _span_fractions(tau, end)
     length = far - near
     start, end = near + lo * length, near + hi * length
     return start, torch.where(total[:, 0] < 0.01, start, end)
 
 
-def _span_fractions(tau: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def _span_fractions(tau: Tensor, end: float) -> tuple[Tensor, Tensor, Tensor]:
     """Start and end of the visible span as fractions of [near, far] [n_rays], and the sum of
     the grid's weights [n_rays, 1] (its opacity)."""
     m = tau.shape[-1]
     w, _ = weights_from_optical_depth(tau)
     total = w.sum(-1, keepdim=True)
     cdf = torch.cumsum(w, -1) / total.clamp_min(1e-30)
-    levels = torch.tensor([0.005, 0.995], dtype=cdf.dtype, device=cdf.device).expand(len(w), 2)
+    levels = torch.tensor([0.005, end], dtype=cdf.dtype, device=cdf.device).expand(len(w), 2)
     j = torch.searchsorted(cdf.contiguous(), levels.contiguous()).clamp_max(m - 1)
     lo = (j[:, 0] - 1).clamp_min(0).to(tau.dtype) / m
     hi = (j[:, 1] + 2).clamp_max(m).to(tau.dtype) / m
     return lo, hi, total
 
 
-def span_posts(tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_width: float) -> Tensor:
+def span_posts(
+    tau: Tensor, near: Tensor, far: Tensor, n_sections: int, min_width: float, end: float = 0.995
+) -> Tensor:
     """Posts [n_rays, N+1]: one section before the grid's visible span, N − 2 equal sections
     across it, one after it. The span runs from the bin where the grid's weights reach 0.5 %
-    of their sum to the bin where they reach 99.5 %, one bin wider each side; a ray whose grid
-    opacity is < 1 % gets uniform posts.
+    of their sum to the bin where they reach ``end`` (99.5 %), one bin wider each side; a ray
+    whose grid opacity is < 1 % gets uniform posts.
 
     tau: Tensor  # [n_rays, M] the grid's optical depth of M equal bins of [near, far]
     """
-    lo, hi, total = _span_fractions(tau)
+    lo, hi, total = _span_fractions(tau, end)
     inner = torch.linspace(0, 1, n_sections - 1, dtype=tau.dtype, device=tau.device)
     q = lo[:, None] + (hi - lo)[:, None] * inner  # [n_rays, N−1] the span's posts
     uniform = torch.arange(1, n_sections, dtype=tau.dtype, device=tau.device) / n_sections
