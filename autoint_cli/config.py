@@ -46,6 +46,7 @@ from typing import Any, Literal, TypeVar
 import yaml
 
 from .errors import UserError
+from .fileio import read_user_text
 
 T = TypeVar("T")
 
@@ -332,17 +333,7 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 
 def _read_yaml(path) -> dict:
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except FileNotFoundError:
-        raise UserError(f"{path}: config file not found") from None
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a folder, not a config file") from None
-    except UnicodeDecodeError as e:
-        raise UserError(f"{path}: not UTF-8 text (byte {e.start}); save it as UTF-8") from None
-    except OSError as e:
-        raise UserError(f"{path}: cannot read config ({e.strerror})") from None
+    text = read_user_text(path, "config file")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except RecursionError:  # PyYAML composes nested collections recursively

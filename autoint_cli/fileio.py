@@ -59,20 +59,34 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     write_atomic(path, text)
 
 
+def read_user_text(path: str | os.PathLike, what: str = "file") -> str:
+    """The UTF-8 text of the file at ``path``; a missing file, a folder, other bytes than UTF-8
+    and read errors each raise a one-line `UserError` naming ``path`` and ``what`` it should
+    be (e.g. ``"config file"``)."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UserError(f"{path}: {what} not found") from None
+    except IsADirectoryError:
+        raise UserError(f"{path}: is a folder, not a {what}") from None
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: not UTF-8 text (byte {e.start}); save it as UTF-8") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot read {what} ({e.strerror})") from None
+
+
 def read_json(path: str | os.PathLike) -> dict:
     """Parse a JSON file holding an object, turning every failure into a one-line
     ``UserError``."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: file not found")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(read_user_text(path, "JSON file"))
     except json.JSONDecodeError as e:
         raise UserError(
             f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})"
         ) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"{path}: cannot read ({e})") from None
+    except RecursionError:
+        raise UserError(f"{path}: not valid JSON (nested too deeply)") from None
     if not isinstance(data, dict):
         raise UserError(f"{path}: expected a JSON object at the top level")
     return data

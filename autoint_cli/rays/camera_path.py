@@ -31,6 +31,7 @@ import numpy as np
 
 from ..data.scene import Intrinsics
 from ..errors import UserError
+from ..fileio import read_user_text
 
 
 @dataclass(frozen=True)
@@ -103,18 +104,11 @@ def camera_path_json(poses: np.ndarray, fov: float, height: int, width: int, fps
 def read_camera_path(path: str | Path) -> CameraPath:
     """The `CameraPath` of the nerfstudio camera-path JSON at ``path``; raises `UserError`."""
     path = Path(path)
+    text = read_user_text(path, "camera-path file")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: camera-path file not found") from None
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a folder, not a camera-path file") from None
-    except UnicodeDecodeError as e:
-        raise UserError(f"{path}: not UTF-8 text (byte {e.start}): not JSON") from None
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise UserError(f"{path}: not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
-    except OSError as e:
-        raise UserError(f"{path}: cannot read ({e.strerror})") from None
     except RecursionError:
         raise UserError(f"{path}: not a camera-path JSON (nested too deeply)") from None
 
