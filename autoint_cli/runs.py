@@ -126,7 +126,7 @@ class Run:
     @property
     def source(self) -> SceneRaySource:
         if self._source is None:
-            self._source = scene_source(self.cfg)
+            self._source = scene_source(self.cfg, training=False)
         return self._source
 
     def options(self, sections: int | None = None, sampler: bool = True) -> RenderOptions:

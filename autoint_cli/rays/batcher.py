@@ -70,12 +70,16 @@ class RayBatcher:
         return self
 
     @classmethod
-    def from_scene(cls, scene: SceneData, split: str = "train", box=None, **kwargs) -> RayBatcher:
-        """Batcher over one split of a loaded scene, in NDC when the scene is."""
+    def from_scene(
+        cls, scene: SceneData, split: str = "train", box=None, images=None, **kwargs
+    ) -> RayBatcher:
+        """Batcher over one split of a loaded scene, in NDC when the scene is; ``images``
+        [n_split, H, W, C] replaces the split's images (e.g. with alpha as a 4th channel)."""
         idx = scene.splits[split]
         near = scene.near if np.isscalar(scene.near) else np.asarray(scene.near)[idx]
         far = scene.far if np.isscalar(scene.far) else np.asarray(scene.far)[idx]
-        images = scene.images if len(idx) == len(scene) else scene.images[idx]
+        if images is None:
+            images = scene.images if len(idx) == len(scene) else scene.images[idx]
         intrinsics = [scene.intrinsics[i] for i in idx]
         return cls(images, scene.poses[idx], intrinsics, near, far, scene_ndc(scene), box, **kwargs)
 

@@ -20,9 +20,17 @@ class SceneRaySource:
     Training rays are built on the source's device (`to`; the CPU until moved), from images
     kept there; whole-view rays are built on the CPU, one view per call (callers move them,
     outside any timing, and drop them before asking for the next).
+
+    With ``alpha`` [n_views, H, W] (the scene's straight alpha, `data.blender`'s
+    ``keep_alpha``) every training pixel is composited over a random colour, drawn per ray
+    from the caller's generator, instead of the scene's background: a pixel c over
+    background b₀ with alpha a becomes c + (u − b₀)(1 − a) over u. Whole views keep the
+    scene's background (what evaluation compares against).
     """
 
-    def __init__(self, scene: SceneData, box: np.ndarray | None = None):
+    def __init__(
+        self, scene: SceneData, box: np.ndarray | None = None, alpha: np.ndarray | None = None
+    ):
         if scene.background == "none" or scene.images.shape[-1] != 3:
             raise UserError(
                 f"{scene.source}: training needs RGB images composited on a "
@@ -33,8 +41,16 @@ class SceneRaySource:
         self.scene = scene
         self.box = None if box is None else torch.as_tensor(np.asarray(box), dtype=torch.float32)
         self.background = torch.ones(3) if scene.background == "white" else None
+        self.random_background = alpha is not None
         self.ndc = scene_ndc(scene)
-        self.batcher = RayBatcher.from_scene(scene, "train", self.box)
+        images = None
+        if alpha is not None:  # the alpha travels as a 4th channel of the training images
+            if np.shape(alpha) != scene.images.shape[:3]:
+                raise ValueError(f"alpha {np.shape(alpha)} does not match the images")
+            idx = scene.splits["train"]
+            a = np.asarray(alpha, scene.images.dtype)[idx, ..., None]
+            images = np.concatenate([scene.images[idx, ..., :3], a], -1)
+        self.batcher = RayBatcher.from_scene(scene, "train", self.box, images=images)
 
     def to(self, device: torch.device) -> SceneRaySource:
         """Build training rays on ``device`` (images, box and background kept there); returns
@@ -46,10 +62,19 @@ class SceneRaySource:
     def num_views(self, split: str) -> int:
         return int(len(self.scene.splits.get(split, ())))
 
-    def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
-        """``n`` random training rays drawn with ``generator`` and their colours [n, 3]."""
-        rays, rgb = self.batcher.sample(n, generator)
-        return rays, rgb[:, :3].float()
+    def sample(
+        self, n: int, generator: torch.Generator
+    ) -> tuple[Rays, torch.Tensor, torch.Tensor | None]:
+        """``n`` random training rays drawn with ``generator``, their colours [n, 3] and the
+        background those are composited on: the scene's ([3], or None for black), or with
+        alpha a random colour per ray [n, 3]."""
+        rays, pixels = self.batcher.sample(n, generator)
+        rgb = pixels[:, :3].float()
+        if not self.random_background:
+            return rays, rgb, self.background
+        u = torch.rand(n, 3, generator=generator, device=generator.device).to(rgb.device)
+        base = 0.0 if self.background is None else self.background
+        return rays, rgb + (u - base) * (1 - pixels[:, 3:].float()), u
 
     def pose_rays(self, c2w: np.ndarray, view: int = 0) -> Rays:
         """All rays (row-major) of a camera pose with the intrinsics and near/far of ``view``."""

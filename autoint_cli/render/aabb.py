@@ -20,11 +20,11 @@ def render_hits(
 ) -> dict[str, Tensor]:
     """``render(rays[hit], background, *args, **kwargs)`` for the rays with ``far > near`` only.
 
-    ``background``: a colour [3], a scalar or None (black). Per-ray outputs (tensors whose
-    first axis is the hit count) are scattered back to all rays: misses get 0, and for ``rgb*``
-    keys the background colour (what an empty ray renders). Scalars pass through, except
-    ``evals_per_ray_actual`` (the model's mean over its rays), rescaled to the mean over all
-    rays with misses counting 0. Differentiable (training uses it too).
+    ``background``: a colour [3] or one per ray [n_rays, 3], a scalar or None (black). Per-ray
+    outputs (tensors whose first axis is the hit count) are scattered back to all rays: misses
+    get 0, and for ``rgb*`` keys the background colour (what an empty ray renders). Scalars
+    pass through, except ``evals_per_ray_actual`` (the model's mean over its rays), rescaled to
+    the mean over all rays with misses counting 0. Differentiable (training uses it too).
     """
     # The one device→host wait of a call: the hit count sizes what follows (no static-shape
     # alternative renders fewer rays). len(idx) is then known without a second wait.
@@ -32,7 +32,8 @@ def render_hits(
     n, n_hit = len(rays), len(idx)
     if n_hit == n:
         return render(rays, background, *args, **kwargs)
-    out = render(rays[idx], background, *args, **kwargs)
+    per_ray = torch.is_tensor(background) and background.dim() == 2
+    out = render(rays[idx], background[idx] if per_ray else background, *args, **kwargs)
     full: dict[str, Tensor] = {}
     for key, value in out.items():
         if key == "evals_per_ray_actual":

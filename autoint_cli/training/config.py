@@ -100,6 +100,9 @@ class TrainConfig:
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training time; 0: off
     # wall: elapsed time; cpu: this process's CPU time
     clock: Literal["wall", "cpu"] = "wall"  # what max_minutes counts
+    # Blender scenes (alpha masks): each training pixel over a random colour instead of
+    # data.background, so density that background would hide is trained away (tests: as set)
+    random_background: bool = False
 
     def validate(self) -> None:
         for key in ("steps", "rays_per_step", "chunk", "log_every", "ckpt_every"):

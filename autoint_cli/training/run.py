@@ -354,12 +354,13 @@ def scene_box(cfg: RunConfig, scene) -> np.ndarray | None:
             raise UserError(
                 f"data.aabb: estimate: {scene.source} is not a Blender scene (no alpha masks)"
             )
-        return estimate_box(scene, scene.extra.pop("alpha"))
+        return estimate_box(scene, scene.extra["alpha"])
     return np.asarray(aabb, np.float32)
 
 
-def scene_source(cfg: RunConfig) -> SceneRaySource:
-    """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``)."""
+def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
+    """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``; for
+    ``training`` with ``train.random_background``, random backgrounds behind its pixels)."""
     d = cfg.data
     path, fmt = d.path, d.format
     if (builtin := builtin_format(path, fmt)) is not None:
@@ -367,7 +368,15 @@ def scene_source(cfg: RunConfig) -> SceneRaySource:
     folder = Path(path)
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
-    alpha = {"keep_alpha": True} if d.aabb == "estimate" and fmt == "blender" else {}
+    random_bg = training and cfg.train.random_background
+    if random_bg and fmt != "blender":
+        raise UserError(
+            f"train.random_background: {path} is not a Blender scene (no alpha masks); "
+            "set it to false"
+        )
+    alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
-    return SceneRaySource(scene, scene_box(cfg, scene))
+    box = scene_box(cfg, scene)
+    masks = scene.extra.pop("alpha", None)  # only the training images keep them
+    return SceneRaySource(scene, box, masks if random_bg else None)

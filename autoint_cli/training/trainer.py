@@ -43,8 +43,11 @@ class RaySource(Protocol):
 
     background: torch.Tensor | None  # [3] colour behind the scene, None for black
 
-    def sample(self, n: int, generator: torch.Generator) -> tuple[Rays, torch.Tensor]:
-        """``n`` random training rays and their colours [n, 3]."""
+    def sample(
+        self, n: int, generator: torch.Generator
+    ) -> tuple[Rays, torch.Tensor, torch.Tensor | None]:
+        """``n`` random training rays, their colours [n, 3] and the background they were
+        composited on ([3], [n, 3] or None: black)."""
 
     def view(self, split: str, index: int) -> tuple[Rays, torch.Tensor]:
         """All rays of one view (row-major) and its image [H, W, 3]."""
@@ -166,8 +169,7 @@ class Trainer:
         every rank draws the same rays and renders its `distributed.batch_pieces` of them)."""
         tc = self.cfg.train
         t0 = time.perf_counter()
-        rays, target = self.source.sample(tc.rays_per_step, self.generator)  # on self.device
-        bg = self.source.background
+        rays, target, bg = self.source.sample(tc.rays_per_step, self.generator)  # on self.device
         self.opt.zero_grad(set_to_none=True)
         # Each rank's loss is scaled by the world size: DDP averages gradients over ranks, so
         # the step's gradient is that of the mean loss over the whole global batch.
@@ -178,7 +180,8 @@ class Trainer:
             jitter = make_generator(self.device, distributed.piece_seed(tc.seed, self.step, a))
             with distributed.no_sync(self.ddp, sync=i == len(self.pieces) - 1):
                 with precision_context(self.device, tc.precision):
-                    out = self.ddp(rays[a:b], bg, jitter)  # forward = render_train
+                    piece_bg = bg[a:b] if bg is not None and bg.dim() == 2 else bg
+                    out = self.ddp(rays[a:b], piece_bg, jitter)  # forward = render_train
                 tgt = target[a:b]
                 mses = [(c.float() - tgt).pow(2).mean() for c in out.colors.values()]
                 loss = sum([*mses, *out.losses.values()])  # extra terms come weighted
