@@ -230,8 +230,8 @@ def visible_span(
     """
     lo, hi, total = _span_fractions(tau, end)
     length = far - near
-    start, end = near + lo * length, near + hi * length
-    return start, torch.where(total[:, 0] < 0.01, start, end)
+    start, stop = near + lo * length, near + hi * length
+    return start, torch.where(total[:, 0] < 0.01, start, stop)
 
 
 def _span_fractions(tau: Tensor, end: float) -> tuple[Tensor, Tensor, Tensor]:

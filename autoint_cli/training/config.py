@@ -100,8 +100,8 @@ class TrainConfig:
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training time; 0: off
     # wall: elapsed time; cpu: this process's CPU time
     clock: Literal["wall", "cpu"] = "wall"  # what max_minutes counts
-    # Blender scenes (alpha masks): each training pixel over a random colour instead of
-    # data.background, so density that background would hide is trained away (tests: as set)
+    # Blender scenes (alpha masks): each training pixel over a random colour per ray instead
+    # of data.background, so density that background hides is trained away (eval keeps it)
     random_background: bool = False
 
     def validate(self) -> None:
