@@ -12,7 +12,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
-from .compositing import add_background
+from .compositing import add_background, background_rows
 
 
 def render_hits(
@@ -32,8 +32,7 @@ def render_hits(
     n, n_hit = len(rays), len(idx)
     if n_hit == n:
         return render(rays, background, *args, **kwargs)
-    per_ray = torch.is_tensor(background) and background.dim() == 2
-    out = render(rays[idx], background[idx] if per_ray else background, *args, **kwargs)
+    out = render(rays[idx], background_rows(background, idx), *args, **kwargs)
     full: dict[str, Tensor] = {}
     for key, value in out.items():
         if key == "evals_per_ray_actual":

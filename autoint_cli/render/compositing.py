@@ -71,6 +71,14 @@ def add_background(color: Tensor, transmittance: Tensor, background) -> Tensor:
     return color + transmittance.unsqueeze(-1) * bg
 
 
+def background_rows(background, index):
+    """The background of the rays ``index`` selects (an index tensor or a slice): a per-ray
+    background [n_rays, 3] is indexed, a shared one ([3], a scalar or None) is returned as is."""
+    if torch.is_tensor(background) and background.dim() == 2:
+        return background[index]
+    return background
+
+
 def safe_divide(num: Tensor, den: Tensor, eps: float = 1e-10) -> Tensor:
     """num / den with den clamped away from zero (den ≥ 0 here: section lengths)."""
     return num / den.clamp_min(eps)

@@ -20,6 +20,7 @@ from ..engine.ops import set_compiled_kernels
 from ..errors import UserError
 from ..evaluation.metrics.quality import psnr_from_mse
 from ..rays import Rays
+from ..render.compositing import background_rows
 from ..render.model import render_rays
 from ..render.registry import model_spec
 from ..stamps import stamps
@@ -180,7 +181,7 @@ class Trainer:
             jitter = make_generator(self.device, distributed.piece_seed(tc.seed, self.step, a))
             with distributed.no_sync(self.ddp, sync=i == len(self.pieces) - 1):
                 with precision_context(self.device, tc.precision):
-                    piece_bg = bg[a:b] if bg is not None and bg.dim() == 2 else bg
+                    piece_bg = background_rows(bg, slice(a, b))
                     out = self.ddp(rays[a:b], piece_bg, jitter)  # forward = render_train
                 tgt = target[a:b]
                 mses = [(c.float() - tgt).pow(2).mean() for c in out.colors.values()]
