@@ -369,14 +369,14 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
     random_bg = training and cfg.train.random_background
-    if random_bg and fmt != "blender":
-        raise UserError(
-            f"train.random_background: {path} is not a Blender scene (no alpha masks); "
-            "set it to false"
-        )
     alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
     box = scene_box(cfg, scene)
     masks = scene.extra.pop("alpha", None)  # only the training images keep them
+    if random_bg and masks is None:  # after loading: a missing folder gets the loader's error
+        raise UserError(
+            f"train.random_background: {scene.source} is not a Blender scene (no alpha masks); "
+            "set it to false"
+        )
     return SceneRaySource(scene, box, masks if random_bg else None)
