@@ -25,6 +25,7 @@ from autoint_cli.engine import IntegralNetwork, Jet
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, RadianceField
 from autoint_cli.render.model import RenderOptions, linear_flops
+from autoint_cli.render.samplers.uniform import UniformConfig
 
 
 def jet_path(self, x):  # the integral mode before the inference path: stream 0 of the jets
@@ -46,7 +47,7 @@ def main() -> None:
     clock = time.thread_time if args.threads == 1 else time.perf_counter
     print("load average {:.2f} {:.2f} {:.2f}, {} threads".format(*os.getloadavg(), args.threads))
     cfg = FieldConfig(n_sections=args.sections, width=args.width, layers=6, shared_trunk=True,
-                      use_sampler=False)  # fmt: skip
+                      sampler=UniformConfig())  # fmt: skip
     field = RadianceField(cfg).eval()
     n, w = args.rays, args.width
     d = torch.nn.functional.normalize(torch.randn(n, 3) * 0.1 + torch.tensor([0, 0, 1.0]), dim=-1)

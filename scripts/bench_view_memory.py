@@ -23,7 +23,7 @@ from pathlib import Path
 
 TINY = [
     "field.n_sections=4", "field.samples_per_section=2", "field.width=16", "field.layers=2",
-    "field.position_bands=3", "field.orientation_bands=1", "field.use_sampler=false",
+    "field.position_bands=3", "field.orientation_bands=1", "field.sampler.kind=uniform",
     "train.rays_per_step=256", "train.chunk=256", "train.steps=3", "train.val_every=0",
     "train.ckpt_every=3", "train.log_every=1", "render.chunk=65536", "train.clock=cpu",
 ]  # fmt: skip

@@ -91,9 +91,9 @@ TINY=(
   --set train.val_every=0 --set train.log_every=1 --set train.threads=1
   --set train.rays_per_step=128 --set train.chunk=32 --set device=cpu
   --set data.builtin_size=10 --set data.builtin_views=4
-  --set field.width=16 --set field.layers=2 --set field.sampler_width=16
+  --set field.width=16 --set field.layers=2 --set field.sampler.width=16
   --set nerf.width=16 --set nerf.layers=2 --set nerf.skip=0
-  --set nerf.coarse_samples=6 --set nerf.fine_samples=6
+  --set nerf.samples=6 --set nerf.sampler.fine=6
 )
 SCENE=(--scenes builtin --parts table2 --methods nerf,autoint8)
 

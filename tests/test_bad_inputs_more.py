@@ -250,26 +250,26 @@ BOUND_CASES = [  # (--set item, names in the line)
     *[(f"data.{k}={BIG}", [f"data.{k}", "needs about", "this machine has"])
       for k in ("builtin_size", "builtin_views")],
     *[(f"field.{k}={BIG}", [f"field.{k}", "needs about", "for the weights"])
-      for k in ("width", "layers", "position_bands", "orientation_bands", "sampler_width",
-                "sampler_layers")],
+      for k in ("width", "layers", "position_bands", "orientation_bands", "sampler.width",
+                "sampler.layers")],
     ("field.width=1000000000000000000000000000000", ["field.width", "needs about"]),
     (f"train.rays_per_step={BIG}", ["train.rays_per_step", "needs about"]),
     (f"train.threads={BIG}", ["train.threads", "per CPU core"]),
     ("train.seed=-1", ["train.seed", "2**63-1"]),
     (f"train.seed={2**64}", ["train.seed", "2**63-1"]),
     ("train.lr=1e39", ["train.lr", "float32"]),
-    ("field.sampler_lr_scale=1e300", ["field.sampler_lr_scale", "float32"]),
+    ("field.sampler.lr_scale=1e300", ["field.sampler.lr_scale", "float32"]),
     ("render.fps=1000000000000", ["render.fps", "≤"]),
-    ("field.sampler=quantile", None),  # placeholder, replaced below
+    ("field.sampler.kind=quantile", None),  # placeholder, replaced below
 ]  # fmt: skip
 BOUND_CASES[-1] = (
     "field.train_sections_max=2",
     ["field.train_sections_max"],
-    ["field.sampler=quantile", "field.train_sections_min=4"],
+    ["field.sampler.kind=quantile", "field.train_sections_min=4"],
 )
 BOUND_CASES = [c if len(c) == 3 else (*c, []) for c in BOUND_CASES]
 NERF = [f"nerf.{k}" for k in ("width", "layers", "position_bands", "direction_bands",
-                              "coarse_samples", "fine_samples")]  # fmt: skip
+                              "samples")]  # fmt: skip
 
 
 @pytest.mark.parametrize("item,names,extra", BOUND_CASES, ids=[c[0] for c in BOUND_CASES])

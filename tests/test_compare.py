@@ -57,7 +57,11 @@ def test_also_adds_autoint_with_another_sampler(capsys):
     """``--also grid@8``: AutoInt N=8 with the grid sampler beside the preset's N=8, before NeRF."""
     got = compare.methods([8, 16], True, (compare.parse_also("grid@8"),))
     assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf"]
-    assert got["autoint8_grid"] == ("model=autoint", "field.n_sections=8", "field.sampler=grid")
+    assert got["autoint8_grid"] == (
+        "model=autoint",
+        "field.n_sections=8",
+        "field.sampler.kind=grid",
+    )
     assert compare.parse_also("uniform@16") == ("uniform", 16)
     assert compare.parse_also("grid-colour@8") == ("grid-colour", 8)
     assert compare.also_label("AutoInt", "grid") == "AutoInt (grid posts)"

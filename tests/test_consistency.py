@@ -9,8 +9,9 @@ from autoint_cli.engine import IntegralNetwork, Linear, Product, Select, Sequent
 from autoint_cli.evaluation.consistency import consistency
 from autoint_cli.render.compositing import composite, weights_from_optical_depth
 from autoint_cli.render.field import IN_FEATURES, FieldConfig, RadianceField, Rays
+from autoint_cli.render.samplers.uniform import UniformConfig
 
-SMALL = dict(width=16, layers=2, position_bands=2, orientation_bands=0, use_sampler=False)
+SMALL = dict(width=16, layers=2, position_bands=2, orientation_bands=0, sampler=UniformConfig())
 
 
 def rays_with_sign(n=40, seed=0):
@@ -91,9 +92,7 @@ def test_negative_penalty_is_the_weighted_mean_negative_depth():
 
 def test_integral_loss_output_is_the_integral_render():
     torch.manual_seed(0)
-    f = RadianceField(
-        FieldConfig(n_sections=6, integral_loss=True, **{**SMALL, "use_sampler": True})
-    )
+    f = RadianceField(FieldConfig(n_sections=6, integral_loss=True, **SMALL))
     rays = rays_with_sign(10)
     out = f.render_train(rays, 1.0, torch.Generator().manual_seed(0))
     torch.testing.assert_close(out.colors["rgb_integral"], f.render_integral(rays, 1.0)["rgb"])
@@ -116,8 +115,8 @@ def test_trainer_adds_the_loss_terms(written, tmp_path):
         "field.layers=2",
         "field.position_bands=2",
         "field.orientation_bands=0",
-        "field.sampler_width=16",
-        "field.sampler_layers=2",
+        "field.sampler.width=16",
+        "field.sampler.layers=2",
         "train.rays_per_step=32",
     ]
     logs = {}

@@ -24,10 +24,10 @@ from autoint_cli.training.trainer import Trainer
 
 TINY = [
     "field.n_sections=4", "field.samples_per_section=2", "field.width=16", "field.layers=3",
-    "field.position_bands=3", "field.orientation_bands=1", "field.sampler_width=16",
-    "field.sampler_layers=2", "train.rays_per_step=64", "train.chunk=32", "train.lr=5e-3",
+    "field.position_bands=3", "field.orientation_bands=1", "field.sampler.width=16",
+    "field.sampler.layers=2", "train.rays_per_step=64", "train.chunk=32", "train.lr=5e-3",
     "train.val_every=0", "render.chunk=512", "nerf.width=16", "nerf.layers=3",
-    "nerf.coarse_samples=8", "nerf.fine_samples=8", "nerf.position_bands=3",
+    "nerf.samples=8", "nerf.sampler.fine=8", "nerf.position_bands=3",
     "nerf.direction_bands=1", "nerf.skip=0", "train.steps=4",
 ]  # fmt: skip
 BOX = "data.aabb=[[-1,-1,-1],[1,1,1]]"

@@ -21,9 +21,9 @@ from .device_guard import DEVICE, MixedDevices, OnDevice, on_second_device
 
 TINY = [
     "field.n_sections=4", "field.samples_per_section=2", "field.width=16", "field.layers=3",
-    "field.position_bands=3", "field.orientation_bands=1", "field.sampler_width=16",
-    "field.sampler_layers=2", "nerf.width=16", "nerf.layers=3", "nerf.skip=0",
-    "nerf.coarse_samples=8", "nerf.fine_samples=8", "nerf.position_bands=3",
+    "field.position_bands=3", "field.orientation_bands=1", "field.sampler.width=16",
+    "field.sampler.layers=2", "nerf.width=16", "nerf.layers=3", "nerf.skip=0",
+    "nerf.samples=8", "nerf.sampler.fine=8", "nerf.position_bands=3",
     "nerf.direction_bands=1", "train.rays_per_step=64", "train.chunk=32", "train.steps=4",
     "train.val_every=2", "train.ckpt_every=2", "train.log_every=2", "render.chunk=512",
 ]  # fmt: skip

@@ -40,16 +40,21 @@ CPU = torch.device("cpu")
 TINY = [
     "data.path=builtin", "data.builtin_size=10", "data.builtin_views=4", "data.val_views=3",
     "field.n_sections=4", "field.samples_per_section=2", "field.width=16", "field.layers=3",
-    "field.position_bands=3", "field.orientation_bands=0", "field.sampler_width=16",
-    "field.sampler_layers=2", "nerf.width=16", "nerf.layers=3", "nerf.coarse_samples=6",
-    "nerf.fine_samples=6", "nerf.position_bands=3", "nerf.direction_bands=1", "nerf.skip=0",
+    "field.position_bands=3", "field.orientation_bands=0", "field.sampler.width=16",
+    "field.sampler.layers=2", "nerf.width=16", "nerf.layers=3", "nerf.samples=6",
+    "nerf.sampler.fine=6", "nerf.position_bands=3", "nerf.direction_bands=1", "nerf.skip=0",
     "nerf.raw_noise_std=1.0", "train.rays_per_step=128", "train.chunk=32", "train.lr=3e-3",
     "train.threads=1", "train.log_every=1", "render.chunk=4096", "device=cpu",
 ]  # fmt: skip
 STEPS = {"autoint": 3, "nerf": 3, "grid": 3}
 # "grid": AutoInt with the grid sampler: each rank's pieces feed the grid; the ranks' updates
 # are maximised over the ranks, so the grid too must equal one process's
-GRID = ["model=autoint", "field.sampler=grid", "field.grid_resolution=6", "field.grid_warmup=1"]
+GRID = [
+    "model=autoint",
+    "field.sampler.kind=grid",
+    "field.sampler.resolution=6",
+    "field.sampler.warmup=1",
+]
 # 128 rays in pieces of 32: each of 2 ranks renders 2 pieces, so the step gradient is a sum of
 # 4 pieces that 1 and 2 processes must add in the same order (`distributed.PieceSum`) to agree
 # bit for bit; DDP's per-rank sums differed by ~3e-7 here.

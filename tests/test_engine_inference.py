@@ -8,10 +8,12 @@ import torch
 
 from autoint_cli.engine import IntegralNetwork, Jet, evaluate, mlp
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField, Rays
+from autoint_cli.render.samplers.network import PaperConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 
 
 def field_net(activation="swish"):
-    cfg = FieldConfig(width=32, layers=4, activation=activation, use_sampler=False)
+    cfg = FieldConfig(width=32, layers=4, activation=activation, sampler=UniformConfig())
     return RadianceField(cfg).nets[0]
 
 
@@ -40,7 +42,9 @@ def test_primal_autograd_matches_jet_path():
 
 def test_integral_render_inference_matches_autograd_path():
     torch.manual_seed(1)
-    field = RadianceField(FieldConfig(n_sections=6, width=32, layers=4, sampler_width=16))
+    field = RadianceField(
+        FieldConfig(n_sections=6, width=32, layers=4, sampler=PaperConfig(width=16))
+    )
     n = 40
     d = torch.nn.functional.normalize(torch.randn(n, 3) + torch.tensor([0, 0, 3.0]), dim=-1)
     rays = Rays(torch.randn(n, 3) * 0.1, d, torch.full((n,), 2.0), torch.full((n,), 6.0),
@@ -76,7 +80,7 @@ def test_orientation_once_per_ray_matches_the_network():
     """The fp32 inference path computes the orientation code's share of the first layer once
     per ray; Φ must equal the plain network at every post (different rays, different ω)."""
     torch.manual_seed(3)
-    field = RadianceField(FieldConfig(width=32, layers=4, use_sampler=False)).double()
+    field = RadianceField(FieldConfig(width=32, layers=4, sampler=UniformConfig())).double()
     n, posts = 12, 9
     cond = torch.randn(n, 1, 12, dtype=torch.float64).expand(n, posts, 12)
     t = torch.rand(n, posts, 1, dtype=torch.float64) * 4 + 2
@@ -91,7 +95,7 @@ def test_orientation_once_per_ray_matches_the_network():
 def test_flops_per_ray_counts_the_orientation_share_once_per_ray_and_group():
     from autoint_cli.render.model import linear_flops
 
-    cfg = FieldConfig(n_sections=8, width=32, layers=4, use_sampler=False)
+    cfg = FieldConfig(n_sections=8, width=32, layers=4, sampler=UniformConfig())
     field = RadianceField(cfg)
     nominal = 9 * sum(linear_flops(net) for net in field.nets)
     orient = 2 * 6 * (1 + 2 * cfg.orientation_bands) * cfg.width  # FLOPs of ω's columns

@@ -15,8 +15,9 @@ from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField
-from autoint_cli.render.grid import (
+from autoint_cli.render.samplers.grid import (
     DensityGrid,
+    GridConfig,
     grid_densities,
     segment_bounds,
     span_posts,
@@ -24,18 +25,18 @@ from autoint_cli.render.grid import (
 )
 from autoint_cli.training.checkpoint import load_latest
 
-from .test_hierarchical_sampler import box_phi, make_rays
+from .test_hierarchical_sampler import box_phi, depth, make_rays
 from .test_training import TINY
 
 
 def test_bin_densities_of_a_box_density():
     """σ = 3 on [1.5, 2.5] of [0, 4], P = 4 bins of width 1: means (0, 1.5, 1.5, 0)."""
     near, far = torch.zeros(1), torch.full((1,), 4.0)
-    t_mid, density = grid_densities(box_phi(1.5, 2.5, 3.0), near, far, 4)
+    t_mid, density = grid_densities(depth(box_phi(1.5, 2.5, 3.0)), near, far, 4)
     torch.testing.assert_close(t_mid, torch.tensor([[0.5, 1.5, 2.5, 3.5]]))
     torch.testing.assert_close(density, torch.tensor([[0.0, 1.5, 1.5, 0.0]]))
     # a thin surface inside one bin is not missed (a midpoint sample would read 0 there)
-    _, thin = grid_densities(box_phi(1.1, 1.2, 50.0), near, far, 4)
+    _, thin = grid_densities(depth(box_phi(1.1, 1.2, 50.0)), near, far, 4)
     torch.testing.assert_close(thin, torch.tensor([[0.0, 5.0, 0.0, 0.0]]))
 
 
@@ -204,8 +205,8 @@ SMALL = dict(width=16, layers=3, position_bands=3, orientation_bands=1)
 
 def grid_field(**kw):
     torch.manual_seed(0)
-    cfg = dict(n_sections=8, sampler="grid", grid_resolution=8, grid_fraction=0.5, **SMALL)
-    return RadianceField(FieldConfig(**{**cfg, **kw}))
+    sampler = GridConfig(**{"resolution": 8, "fraction": 0.5, **kw})
+    return RadianceField(FieldConfig(n_sections=8, sampler=sampler, **SMALL))
 
 
 def test_the_grid_pass_leaves_the_step_gradient_untouched():
@@ -214,26 +215,26 @@ def test_the_grid_pass_leaves_the_step_gradient_untouched():
     rays = make_rays(16)
     grads = []
     for every in (1, 2):
-        f = grid_field(grid_every=every)
+        f = grid_field(every=every)
         f.prepare_training(lambda n: rays)
-        f.density_grid.steps.fill_(1)  # step 1: a pass when every = 1, none when every = 2
+        f.sampler.density.steps.fill_(1)  # step 1: a pass when every = 1, none when every = 2
         out = f.render_train(rays, 1.0, torch.Generator().manual_seed(0))
-        assert (f.density_grid.pending is not None) == (every == 1)
+        assert (f.sampler.density.pending is not None) == (every == 1)
         out.rgb.sum().backward()
         grads.append([p.grad.clone() for p in f.parameters() if p.grad is not None])
         assert not out.extras["posts"].requires_grad
-        assert not any(b.requires_grad for b in f.density_grid.buffers())
+        assert not any(b.requires_grad for b in f.sampler.density.buffers())
     assert len(grads[0]) == len(grads[1]) > 0
     assert all(torch.equal(a, b) for a, b in zip(*grads, strict=True))
 
 
 def test_empty_rays_are_skipped_after_the_warm_up():
-    f = grid_field(grid_warmup=3)
+    f = grid_field(warmup=3)
     rays = make_rays(12)
     f.prepare_training(lambda n: rays)
     before = f.render_integral(rays, 1.0)
     assert before["evals_per_ray_actual"].item() == pytest.approx(9 * 2)  # no grid yet
-    f.density_grid.steps.fill_(3)  # warm-up over, the grid still empty: every ray skipped
+    f.sampler.density.steps.fill_(3)  # warm-up over, the grid still empty: every ray skipped
     out = f.render_integral(rays, torch.tensor([0.2, 0.4, 0.6]))
     assert out["evals_per_ray_actual"].item() == 0.0
     torch.testing.assert_close(out["rgb"], torch.tensor([[0.2, 0.4, 0.6]]).expand(12, 3))
@@ -247,20 +248,20 @@ def test_bad_settings():
     from autoint_cli.config import ConfigValueError
 
     bad = (
-        {"grid_resolution": 1},
-        {"grid_fraction": 0.0},
-        {"grid_bins": 0},
-        {"grid_every": 0},
-        {"grid_decay": 1.5},
-        {"grid_samples": 2000},
-        {"grid_floor": 0.0},
-        {"grid_threshold": -0.1},
-        {"grid_span_end": 0.4},
-        {"grid_span_end": 1.1},
+        {"resolution": 1},
+        {"fraction": 0.0},
+        {"bins": 0},
+        {"every": 0},
+        {"decay": 1.5},
+        {"samples": 2000},
+        {"floor": 0.0},
+        {"threshold": -0.1},
+        {"span_end": 0.4},
+        {"span_end": 1.1},
     )
     for kw in bad:
         with pytest.raises(ConfigValueError):
-            FieldConfig(sampler="grid", **kw).validate()
+            GridConfig(**kw).validate()
 
 
 def test_train_resume_and_eval_end_to_end(written, tmp_path):
@@ -268,9 +269,9 @@ def test_train_resume_and_eval_end_to_end(written, tmp_path):
     sets = [
         f"data.path={written['root'] / 'blender'}",
         *TINY,
-        "field.sampler=grid",
-        "field.grid_resolution=6",
-        "field.grid_warmup=2",
+        "field.sampler.kind=grid",
+        "field.sampler.resolution=6",
+        "field.sampler.warmup=2",
         "train.lr_decay_steps=100",  # the schedule must not depend on train.steps
         "train.steps=4",
     ]
@@ -280,10 +281,10 @@ def test_train_resume_and_eval_end_to_end(written, tmp_path):
     assert main(["train", "--run-dir", str(twice), *flags, "--set", "train.steps=2"]) == 0
     assert main(["train", "--run-dir", str(twice), *flags]) == 0
     a, b = (load_latest(r, map_location="cpu")[1]["model"] for r in (once, twice))
-    assert a.keys() == b.keys() and "density_grid.grid" in a
+    assert a.keys() == b.keys() and "sampler.density.grid" in a
     assert all(torch.equal(a[k], b[k]) for k in a)
-    assert int(a["density_grid.steps"]) == 4 and bool(a["density_grid.fitted"])
-    assert a["density_grid.grid"].max() > 0  # the passes reached the grid
+    assert int(a["sampler.density.steps"]) == 4 and bool(a["sampler.density.fitted"])
+    assert a["sampler.density.grid"].max() > 0  # the passes reached the grid
     out = tmp_path / "eval"
     assert main(["eval", str(once), "--lpips", "none", "--out", str(out)]) == 0
     views, scenes, _ = read_metrics_json(out / "metrics.json")

@@ -13,13 +13,14 @@ from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField
-from autoint_cli.render.hierarchical import (
+from autoint_cli.render.model import linear_flops
+from autoint_cli.render.samplers.hierarchical import (
+    HierarchicalConfig,
     coarse_pdf,
     guard_share,
     hierarchical_posts,
     optical_depth,
 )
-from autoint_cli.render.model import linear_flops
 
 from .test_training import TINY
 
@@ -28,6 +29,11 @@ def box_phi(a, b, s):
     """Φσ(t) = ∫_0^t σ of the box density σ = s on [a, b] (per ray: a, b, s [n_rays])."""
     a, b, s = (torch.as_tensor(v, dtype=torch.float32).reshape(-1, 1) for v in (a, b, s))
     return lambda t: s * (t.clamp(a, b) - a)
+
+
+def depth(phi):
+    """The optical depth of the intervals between distances t from Φσ = ``phi`` (relu)."""
+    return lambda t: optical_depth(phi(t), t)
 
 
 def test_bin_weights_and_posts_of_a_box_density():
@@ -41,7 +47,7 @@ def test_bin_weights_and_posts_of_a_box_density():
     pdf = 0.9 * w / w.sum() + 0.1 / 4
     torch.testing.assert_close(coarse_pdf(tau, 0.1), pdf)
     # N = 2: the median lies in bin 1 (CDF 0.025 at its left edge, 0.025 + p_1 > ½ at its right)
-    posts = hierarchical_posts(box_phi(1.5, 2.5, 2.0), near, far, 2, 4, 0.1, 0.0)
+    posts = hierarchical_posts(depth(box_phi(1.5, 2.5, 2.0)), near, far, 2, 4, 0.1, 0.0)
     median = 1.0 + (0.5 - 0.025) / pdf[0, 1].item()
     torch.testing.assert_close(posts, torch.tensor([[0.0, median, 4.0]]))
 
@@ -73,7 +79,9 @@ def test_posts_monotone_span_min_width_for_every_n(jitter):
     near, far, phi = random_boxes(20, 0)
     g = torch.Generator().manual_seed(1)
     for n in range(1, 257):
-        posts = hierarchical_posts(phi, near, far, n, 16, 0.1, 0.05, generator=g, jitter=jitter)
+        posts = hierarchical_posts(
+            depth(phi), near, far, n, 16, 0.1, 0.05, generator=g, jitter=jitter
+        )
         assert posts.shape == (20, n + 1)
         assert torch.equal(posts[:, 0], near) and torch.equal(posts[:, -1], far)
         widths = posts.diff(dim=-1)
@@ -82,10 +90,10 @@ def test_posts_monotone_span_min_width_for_every_n(jitter):
 
 def test_jitter_moves_the_posts_and_render_posts_are_deterministic():
     near, far, phi = random_boxes(8, 2)
-    a = hierarchical_posts(phi, near, far, 8, 16, 0.1, 0.05)
-    assert torch.equal(a, hierarchical_posts(phi, near, far, 8, 16, 0.1, 0.05))
+    a = hierarchical_posts(depth(phi), near, far, 8, 16, 0.1, 0.05)
+    assert torch.equal(a, hierarchical_posts(depth(phi), near, far, 8, 16, 0.1, 0.05))
     g = torch.Generator().manual_seed(0)
-    b = hierarchical_posts(phi, near, far, 8, 16, 0.1, 0.05, generator=g, jitter=True)
+    b = hierarchical_posts(depth(phi), near, far, 8, 16, 0.1, 0.05, generator=g, jitter=True)
     assert not torch.allclose(a, b)
 
 
@@ -103,13 +111,13 @@ def test_collapse_guard(n, floor):
     for phi in (spread, delta):
         for jitter in (False, True):
             posts = hierarchical_posts(
-                phi, near, far, n, 16, floor, 0.05, generator=g, jitter=jitter
+                depth(phi), near, far, n, 16, floor, 0.05, generator=g, jitter=jitter
             )
             share = (posts.diff(dim=-1) / (far - near)[:, None]).max()
             assert share <= guard_share(n, floor, 0.05, jitter) + 1e-6
     # the delta's coarse bin holds mass ≥ 1 − floor: about that share of the N + 1 posts lie
     # within that bin's width (0.25) plus the minimum width's shift (0.05 · 4) of the delta
-    posts = hierarchical_posts(delta, near, far, n, 16, floor, 0.05)
+    posts = hierarchical_posts(depth(delta), near, far, n, 16, floor, 0.05)
     near_delta = ((posts - centre[:, None]).abs() < 0.25 + 0.2).sum(-1)
     assert (near_delta >= int((1 - floor) * n) - 1).all()
 
@@ -117,9 +125,10 @@ def test_collapse_guard(n, floor):
 SMALL = dict(width=16, layers=3, position_bands=3, orientation_bands=1)
 
 
-def make_field(**kw):
+def make_field(coarse=16, **kw):
     torch.manual_seed(0)
-    return RadianceField(FieldConfig(n_sections=8, sampler="hierarchical", **SMALL, **kw))
+    sampler = HierarchicalConfig(coarse=coarse)
+    return RadianceField(FieldConfig(n_sections=8, sampler=sampler, **SMALL, **kw))
 
 
 def make_rays(n=12):
@@ -134,8 +143,8 @@ def make_rays(n=12):
 @pytest.mark.parametrize("shared_trunk", [False, True])
 def test_stop_gradient_and_training_gradients(shared_trunk):
     f, rays = make_field(shared_trunk=shared_trunk), make_rays()
-    assert f.sampler is None  # no sampling network, no parameters of its own
-    posts = f.posts(rays, generator=torch.Generator().manual_seed(0), jitter=True)
+    assert not list(f.sampler.parameters())  # no sampling network, no parameters of its own
+    posts = f.samples(rays, generator=torch.Generator().manual_seed(0), train=True).t
     assert not posts.requires_grad and posts.grad_fn is None
     assert all(p.grad is None for p in f.parameters())
     # the training render still trains every integral network (through the grad samples)
@@ -148,7 +157,7 @@ def test_stop_gradient_and_training_gradients(shared_trunk):
 
 
 def test_render_counts_the_coarse_pass():
-    f, rays = make_field(coarse_sections=12), make_rays()
+    f, rays = make_field(coarse=12), make_rays()
     for n in (4, 8, 20):  # any N
         out = f.render_integral(rays, 1.0, FieldRenderOptions(n_sections=n))
         assert out["posts"].shape == (12, n + 1)
@@ -164,9 +173,9 @@ def test_render_counts_the_coarse_pass():
 def test_bad_settings():
     from autoint_cli.config import ConfigValueError
 
-    for kw in ({"coarse_sections": 0}, {"hierarchical_floor": 0.0}, {"hierarchical_floor": 1.5}):
+    for kw in ({"coarse": 0}, {"floor": 0.0}, {"floor": 1.5}):
         with pytest.raises(ConfigValueError):
-            FieldConfig(sampler="hierarchical", **kw).validate()
+            HierarchicalConfig(**kw).validate()
 
 
 def test_train_and_eval_end_to_end(written, tmp_path):
@@ -174,8 +183,8 @@ def test_train_and_eval_end_to_end(written, tmp_path):
     sets = [
         f"data.path={written['root'] / 'blender'}",
         *TINY,
-        "field.sampler=hierarchical",
-        "field.coarse_sections=6",
+        "field.sampler.kind=hierarchical",
+        "field.sampler.coarse=6",
         "train.steps=4",
     ]
     assert main(["train", "--run-dir", str(run), *[x for s in sets for x in ("--set", s)]]) == 0

@@ -19,6 +19,9 @@ from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceFi
 from autoint_cli.render.model import Model, RenderOutput, TrainOutput
 from autoint_cli.render.nerf import Nerf, NerfConfig
 from autoint_cli.render.registry import ModelSpec, registered
+from autoint_cli.render.samplers.coarse_fine import CoarseFineConfig
+from autoint_cli.render.samplers.network import PaperConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 from autoint_cli.runs import open_run
 
 from .test_training import TINY
@@ -120,12 +123,12 @@ def rays(n=16):
 
 def test_the_sampler_is_turned_off_by_the_options_not_by_editing_the_model():
     torch.manual_seed(0)
-    cfg = FieldConfig(n_sections=4, width=16, layers=2, sampler_width=16, sampler_layers=2)
+    cfg = FieldConfig(n_sections=4, width=16, layers=2, sampler=PaperConfig(width=16, layers=2))
     field = RadianceField(cfg).eval()
     with torch.no_grad():  # a sampler that moves the posts (a fresh one keeps them uniform)
         for p in field.sampler.parameters():
             p.add_(torch.randn_like(p))
-    plain = RadianceField(FieldConfig(**{**cfg.__dict__, "use_sampler": False})).eval()
+    plain = RadianceField(FieldConfig(**{**cfg.__dict__, "sampler": UniformConfig()})).eval()
     plain.load_state_dict(field.state_dict(), strict=False)  # the same nets, no sampler
     with torch.no_grad():
         on = field.render(rays(), 1.0)
@@ -138,7 +141,7 @@ def test_the_sampler_is_turned_off_by_the_options_not_by_editing_the_model():
 
 
 def test_models_refuse_options_they_cannot_honour_and_forward_is_the_training_render():
-    model = Nerf(NerfConfig(width=8, layers=2, skip=0, coarse_samples=4, fine_samples=4))
+    model = Nerf(NerfConfig(width=8, layers=2, skip=0, samples=4, sampler=CoarseFineConfig(fine=4)))
     with pytest.raises(ValueError, match="n_sections"):
         model.render(rays(), 1.0, FieldRenderOptions(n_sections=8))
     with pytest.raises(ValueError, match="early_stop"):

@@ -4,6 +4,8 @@ configs) for `model: autoint` and NeRF's (Mildenhall et al., the official config
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 import pytest
 
 from autoint_cli.config import load_config
@@ -15,11 +17,11 @@ LLFF = ("llff/paper", "llff/fern")
 # AutoInt: 10 Linear layers of width 256 with Swish, N = 32 sections of 4 samples, the
 # sampling network, Adam at 5e-4; 4096 rays per step on Blender (4 views × 1024), 1024 on LLFF.
 AUTOINT = {"width": 256, "layers": 10, "activation": "swish", "n_sections": 32,
-           "samples_per_section": 4, "use_sampler": True}  # fmt: skip
+           "samples_per_section": 4, "sampler.kind": "paper"}  # fmt: skip
 # NeRF: 8 × 256 ReLU trunk with the input joining after layer 4 (skips=[4]), L = 10 / 4
 # encoding bands, 64 coarse + 128 fine samples; raw σ noise 1.0 on LLFF, none on Blender.
 NERF = {"width": 256, "layers": 8, "skip": 4, "position_bands": 10, "direction_bands": 4,
-        "coarse_samples": 64, "fine_samples": 128}  # fmt: skip
+        "samples": 64, "sampler.kind": "coarse-fine", "sampler.fine": 128}  # fmt: skip
 
 
 def resolved(preset: str, *overrides: str) -> RunConfig:
@@ -29,7 +31,7 @@ def resolved(preset: str, *overrides: str) -> RunConfig:
 @pytest.mark.parametrize("preset", BLENDER + LLFF)
 def test_autoint_paper_settings(preset):
     cfg = resolved(preset)
-    assert {k: getattr(cfg.field, k) for k in AUTOINT} == AUTOINT
+    assert {k: attrgetter(k)(cfg.field) for k in AUTOINT} == AUTOINT
     assert cfg.train.lr == 5e-4
     assert cfg.train.rays_per_step == (4096 if preset in BLENDER else 1024)
 
@@ -37,7 +39,7 @@ def test_autoint_paper_settings(preset):
 @pytest.mark.parametrize("preset", BLENDER + LLFF)
 def test_nerf_paper_settings(preset):
     cfg = resolved(preset, "model=nerf")
-    assert {k: getattr(cfg.nerf, k) for k in NERF} == NERF
+    assert {k: attrgetter(k)(cfg.nerf) for k in NERF} == NERF
     assert cfg.nerf.raw_noise_std == (0.0 if preset in BLENDER else 1.0)
     assert cfg.train.lr == 5e-4
 

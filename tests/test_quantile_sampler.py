@@ -5,7 +5,14 @@ import pytest
 import torch
 
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField, Rays
-from autoint_cli.render.sampling import SamplingNetwork, quantile_posts, uniform_posts
+from autoint_cli.render.samplers.network import (
+    PaperConfig,
+    QuantileConfig,
+    QuantileNetwork,
+    SamplingNetwork,
+    quantile_posts,
+)
+from autoint_cli.render.sampling import uniform_posts
 
 
 def random_density(n_rays, bins, seed, sharpness=5.0):
@@ -70,20 +77,21 @@ def test_quantile_gradient_against_finite_differences():
 
 
 def test_network_serves_any_n_and_starts_uniform():
-    net = SamplingNetwork(16, width=16, layers=2, bins=32)
+    net = QuantileNetwork(QuantileConfig(width=16, layers=2, bins=32), 16)
     o, d = torch.randn(4, 3), torch.randn(4, 3)
     near, far = torch.full((4,), 2.0), torch.full((4,), 6.0)
     assert net.serves(5) and net.serves(None)
     for n in (4, 16, 64):
         torch.testing.assert_close(net(o, d, near, far, n), uniform_posts(near, far, n))
     assert net(o, d, near, far).shape == (4, 17)
-    assert not SamplingNetwork(16, width=16, layers=2).serves(8)
+    assert not SamplingNetwork(PaperConfig(width=16, layers=2), 16).serves(8)
 
 
 def test_field_renders_any_n_with_the_quantile_sampler():
-    cfg = dict(width=16, layers=2, position_bands=2, orientation_bands=0, sampler_width=16)
+    cfg = dict(width=16, layers=2, position_bands=2, orientation_bands=0)
     torch.manual_seed(0)
-    f = RadianceField(FieldConfig(n_sections=8, sampler="quantile", sampler_bins=16, **cfg))
+    sampler = QuantileConfig(width=16, bins=16)
+    f = RadianceField(FieldConfig(n_sections=8, sampler=sampler, **cfg))
     with torch.no_grad():  # a non-uniform density, so the sampler's posts are not uniform
         f.sampler.mlp[-1].bias.copy_(torch.linspace(-2, 2, 16))
     rays = Rays(
@@ -106,8 +114,7 @@ def test_sections_drawn_per_training_step():
         width=16,
         layers=2,
         position_bands=2,
-        sampler_width=16,
-        sampler="quantile",
+        sampler=QuantileConfig(width=16),
         train_sections_min=2,
         train_sections_max=5,
     )
@@ -130,14 +137,14 @@ def test_drawn_sections_need_the_quantile_sampler():
     with pytest.raises(ConfigValueError):
         FieldConfig(train_sections_min=2, train_sections_max=4).validate()
     with pytest.raises(ConfigValueError):
-        FieldConfig(sampler="quantile", train_sections_min=5, train_sections_max=4).validate()
+        FieldConfig(sampler=QuantileConfig(), train_sections_min=5, train_sections_max=4).validate()
     from autoint_cli.config import load_config
     from autoint_cli.errors import UserError
     from autoint_cli.training.config import RunConfig
 
-    # the sampler's choices are the field's Literal type, checked by the loader
-    with pytest.raises(UserError, match="key 'field.sampler': expected one of 'paper', 'quantile'"):
-        load_config(RunConfig, None, ["field.sampler=cdf"])
+    # the sampler's kinds are the registered ones, checked by the loader
+    with pytest.raises(UserError, match="key 'field.sampler.kind': must be one of uniform, paper"):
+        load_config(RunConfig, None, ["field.sampler.kind=cdf"])
 
 
 def test_checkpoint_saved_before_the_sampler_keys_still_fits():
@@ -148,10 +155,11 @@ def test_checkpoint_saved_before_the_sampler_keys_still_fits():
     from autoint_cli.training.config import RunConfig
 
     old = to_dict(RunConfig())
-    for key in ("sampler", "sampler_bins", "negative_penalty", "integral_loss"):
+    for key in ("negative_penalty", "integral_loss"):
         del old["field"][key]
+    del old["field"]["sampler"]["lr_scale"]
     check_fits("old.pt", {"config": old}, to_dict(RunConfig()))
     new = RunConfig()
-    new.field.sampler = "quantile"
+    new.field.sampler = QuantileConfig()
     with pytest.raises(UserError, match="field.sampler"):
         check_fits("old.pt", {"config": old}, to_dict(new))

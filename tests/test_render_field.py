@@ -11,9 +11,11 @@ from autoint_cli.render.field import (
     RadianceField,
     Rays,
 )
+from autoint_cli.render.samplers.network import PaperConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 
 SMALL = dict(
-    width=32, layers=3, position_bands=4, orientation_bands=2, sampler_width=32, sampler_layers=2
+    width=32, layers=3, position_bands=4, orientation_bands=2, sampler=PaperConfig(width=32, layers=2)
 )
 
 
@@ -58,7 +60,7 @@ def test_evaluations_per_ray():
     f = field(n_sections=8)
     out = f.render_integral(make_rays(4), 1.0)
     assert out["evals_per_ray"].item() == 2 * 9 + 1  # two integral nets at 9 posts + sampler
-    shared = field(n_sections=8, shared_trunk=True, use_sampler=False)
+    shared = field(n_sections=8, shared_trunk=True, sampler=UniformConfig())
     assert shared.render_integral(make_rays(4), 1.0)["evals_per_ray"].item() == 9
 
 
@@ -73,7 +75,7 @@ def linear_density(f, slope):
 
 
 def test_opaque_sections_are_finite():
-    f = linear_density(field(n_sections=16, use_sampler=False), 4e4)  # τ = 1e4 per section
+    f = linear_density(field(n_sections=16, sampler=UniformConfig()), 4e4)  # τ = 1e4 per section
     rays = make_rays(16)
     out = f.render_integral(rays, 1.0)
     assert torch.isfinite(out["rgb"]).all()
@@ -96,7 +98,7 @@ def test_near_at_or_beyond_far_renders_background():
 
 
 def test_near_zero_width_sections_and_n64():
-    f = field(n_sections=64, use_sampler=False)
+    f = field(n_sections=64, sampler=UniformConfig())
     rays = make_rays(8, near=2.0, far=6.0)
     out = f.render_integral(rays, 1.0)
     assert torch.isfinite(out["rgb"]).all() and out["posts"].shape == (8, 65)
@@ -107,7 +109,7 @@ def test_near_zero_width_sections_and_n64():
 
 
 def test_negative_density_increments_are_clamped_and_counted():
-    f = linear_density(field(n_sections=8, use_sampler=False), -1.0)
+    f = linear_density(field(n_sections=8, sampler=UniformConfig()), -1.0)
     out = f.render_integral(make_rays(8), 1.0)
     assert out["negative_sections"].item() == 8 * 8
     assert (out["acc"] == 0).all() and torch.isfinite(out["rgb"]).all()
@@ -116,7 +118,7 @@ def test_negative_density_increments_are_clamped_and_counted():
 def test_float32_cancellation_against_float64():
     """Narrow sections on long rays: float32 ΔΦ loses digits; float64 evaluation is the
     reference, and float32 stays within a small colour error."""
-    f = field(n_sections=64, use_sampler=False, density_activation="softplus")
+    f = field(n_sections=64, sampler=UniformConfig(), density_activation="softplus")
     rays = make_rays(32, near=0.5, far=40.0)
     with torch.no_grad():
         ref = f.render_integral(rays, 1.0, FieldRenderOptions(dtype=torch.float64))

@@ -11,7 +11,9 @@ from autoint_cli.errors import UserError
 from autoint_cli.evaluation.views import render_split
 from autoint_cli.rays import Rays
 from autoint_cli.rays.container import NdcCamera
-from autoint_cli.render.nerf import Nerf, NerfConfig, coarse_samples, sample_pdf
+from autoint_cli.render.nerf import Nerf, NerfConfig
+from autoint_cli.render.samplers.coarse_fine import CoarseFineConfig, sample_pdf
+from autoint_cli.render.samplers.uniform import jittered_linspace as coarse_samples
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
 from autoint_cli.training.trainer import Trainer, build_model
@@ -24,8 +26,8 @@ TINY = [
     "nerf.skip=1",
     "nerf.position_bands=4",
     "nerf.direction_bands=-1",
-    "nerf.coarse_samples=16",
-    "nerf.fine_samples=16",
+    "nerf.samples=16",
+    "nerf.sampler.fine=16",
     "train.rays_per_step=128",
     "train.chunk=64",
     "train.lr=5e-3",
@@ -141,7 +143,7 @@ def nerf_raw2outputs(raw, z_vals, rays_d):
 def test_one_render_matches_a_hand_written_nerf():
     torch.manual_seed(3)
     cfg = NerfConfig(width=32, layers=5, skip=2, position_bands=4, direction_bands=2,
-                     coarse_samples=16, fine_samples=24)  # fmt: skip
+                     samples=16, sampler=CoarseFineConfig(fine=24))  # fmt: skip
     model = Nerf(cfg).double()
     for p in model.parameters():  # larger weights than the default init: a non-trivial σ
         p.data.mul_(2.0)
@@ -225,7 +227,7 @@ def test_render_outputs_and_evaluation_counts():
     assert out.evals_per_ray == 256  # coarse net on 64, fine net on 64 + 128
     assert out.evals_per_ray_actual.item() == 256
     assert ((out.depth >= 2) | (out.acc < 1e-6)).all() and (out.depth <= 4).all()
-    coarse_only = Nerf(NerfConfig(**{**SMALL, "fine_samples": 0}))
+    coarse_only = Nerf(NerfConfig(**SMALL, sampler=CoarseFineConfig(fine=0)))
     assert coarse_only.render(make_rays(3)).evals_per_ray == 64
 
 

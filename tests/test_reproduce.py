@@ -35,12 +35,12 @@ TINY = [
         "data.builtin_views=8",
         "field.width=16",
         "field.layers=2",
-        "field.sampler_width=16",
+        "field.sampler.width=16",
         "nerf.width=16",
         "nerf.layers=2",
         "nerf.skip=0",
-        "nerf.coarse_samples=8",
-        "nerf.fine_samples=8",
+        "nerf.samples=8",
+        "nerf.sampler.fine=8",
     )
 ]
 
@@ -89,10 +89,10 @@ def test_runs_are_shipped_configs_with_method_and_data_overrides(tmp_path):
     cfg = load_config(
         RunConfig, by["fern", "autoint8"].config, list(by["fern", "autoint8"].overrides)
     )
-    assert (cfg.model, cfg.field.n_sections, cfg.field.use_sampler) == ("autoint", 8, True)
+    assert (cfg.model, cfg.field.n_sections, cfg.field.sampler.kind) == ("autoint", 8, "paper")
     nosampler = by["lego", "autoint2-nosampler"]
     cfg = load_config(RunConfig, nosampler.config, list(nosampler.overrides))
-    assert (cfg.field.n_sections, cfg.field.use_sampler) == (2, False)
+    assert (cfg.field.n_sections, cfg.field.sampler.kind) == (2, "uniform")
     assert nosampler.parts == ("fig6",) and by["lego", "autoint8"].parts == ("table2", "fig6")
 
 

@@ -51,7 +51,7 @@ def test_dry_run_commands(capsys, tmp_path):
     assert main(argv) == 0
     cmds = capsys.readouterr().out.strip().splitlines()
     assert len(cmds) == 2
-    assert "field.use_sampler=false" in cmds[0] and "field.sampler=paper" in cmds[1]
+    assert "field.sampler.kind=uniform" in cmds[0] and "field.sampler.kind=paper" in cmds[1]
     for c in cmds:
         assert "data.aabb=null" in c and "train.seed=3" in c and "train.max_minutes=1.5" in c
         assert "train.clock=cpu" in c and "train.threads=1" in c
@@ -62,7 +62,7 @@ def test_dry_run_commands(capsys, tmp_path):
     assert main(argv) == 0
     uniform, grid = capsys.readouterr().out.strip().splitlines()
     assert "field.view_input" not in uniform
-    assert "field.sampler=grid" in grid and "field.view_input=colour" in grid
+    assert "field.sampler.kind=grid" in grid and "field.view_input=colour" in grid
     assert "N8_grid-colour_s3" in grid
 
 
@@ -81,7 +81,7 @@ def test_the_study_at_toy_size(tmp_path):
     out = tmp_path / "study"
     argv = ["reproduce", "samplers", "--settings", "builtin", "--sections", "4", "--seeds", "0",
             "--samplers", "uniform", "grid", "--minutes", "0.02", "--out", str(out),
-            "--set", "field.grid_resolution=8"]  # fmt: skip
+            "--set", "field.sampler.resolution=8"]  # fmt: skip
     assert main(argv) == 0
     rows = json.loads((out / "results.json").read_text())
     assert sorted(rows) == ["builtin/N4_grid_s0", "builtin/N4_uniform_s0"]

@@ -39,7 +39,7 @@ def test_plan_runs_the_most_expensive_first_and_dry_run_prints_commands(capsys, 
     argv = ["reproduce", "fig6", "--dry-run", "--steps", "7", "--sections", "4"]
     assert main([*argv, "--out", str(tmp_path / "x")]) == 0
     cmds = capsys.readouterr().out.strip().splitlines()
-    assert len(cmds) == 2 and "field.use_sampler=true" in cmds[0]
+    assert len(cmds) == 2 and "field.sampler.kind=paper" in cmds[0]
     assert all("train.steps=7" in c and "train.max_minutes=0" in c for c in cmds)
     assert all(f"--run-dir {tmp_path / 'x'}/N4_" in c for c in cmds)
     assert not (tmp_path / "x").exists()  # a dry run writes nothing

@@ -1,10 +1,12 @@
-"""field.sampler_lr_scale: the sampling network's own learning rate (an Adam parameter group)."""
+"""field.sampler.lr_scale: the sampling network's own learning rate (an Adam parameter group)."""
 
 import pytest
 import torch
 
 from autoint_cli.config import ConfigValueError
 from autoint_cli.render.field import FieldConfig, RadianceField
+from autoint_cli.render.samplers.network import PaperConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 from autoint_cli.training.run import scene_source
 from autoint_cli.training.trainer import Trainer
 
@@ -12,7 +14,7 @@ from .test_training import tiny_cfg
 
 
 def test_sampler_lr_scale_sets_the_sampler_step_size(written, tmp_path):
-    cfg = tiny_cfg(written["root"] / "blender", "field.sampler_lr_scale=10")
+    cfg = tiny_cfg(written["root"] / "blender", "field.sampler.lr_scale=10")
     trainer = Trainer(cfg, tmp_path, scene_source(cfg), torch.device("cpu"))
     lr = cfg.train.lr
     assert [g["lr"] for g in trainer.opt.param_groups] == [lr, 10 * lr]
@@ -31,11 +33,12 @@ def test_sampler_lr_scale_sets_the_sampler_step_size(written, tmp_path):
 
 
 def test_scale_one_keeps_a_single_group_and_bad_scales_are_rejected():
-    field = RadianceField(FieldConfig(n_sections=4, width=8, layers=2, sampler_width=8))
+    field = RadianceField(
+        FieldConfig(n_sections=4, width=8, layers=2, sampler=PaperConfig(width=8))
+    )
     groups = field.param_groups(1e-3)
     assert len(groups) == 1 and len(groups[0]["params"]) == len(list(field.parameters()))
-    uniform = RadianceField(FieldConfig(n_sections=4, width=8, layers=2, use_sampler=False,
-                                        sampler_lr_scale=5.0))  # fmt: skip
+    uniform = RadianceField(FieldConfig(n_sections=4, width=8, layers=2, sampler=UniformConfig()))
     assert len(uniform.param_groups(1e-3)) == 1
     with pytest.raises(ConfigValueError):
-        FieldConfig(sampler_lr_scale=0.0).validate()
+        PaperConfig(lr_scale=0.0).validate()

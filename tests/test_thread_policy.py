@@ -80,7 +80,7 @@ def test_a_users_settings_win(env, spins, threads):
 
 def test_train_threads_sets_the_count_under_the_policy(tmp_path):
     tiny = ["data.builtin_size=8", "data.builtin_views=2", "field.width=16", "field.layers=2"]
-    tiny += ["field.sampler_width=16", "train.steps=1", "train.rays_per_step=64", "device=cpu"]
+    tiny += ["field.sampler.width=16", "train.steps=1", "train.rays_per_step=64", "device=cpu"]
     threads = len(os.sched_getaffinity(0)) + 1  # not torch's default (the core count)
     tiny += [f"train.threads={threads}"]
     args = ["train", "builtin", "--run-dir", str(tmp_path / "run")]

@@ -9,8 +9,10 @@ from autoint_cli.errors import UserError
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField, Rays
 from autoint_cli.render.field_networks import ColourViewNetwork, FieldNetwork
 from autoint_cli.render.model import linear_flops
+from autoint_cli.render.samplers.grid import GridConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 
-SMALL = dict(width=16, layers=3, position_bands=3, orientation_bands=2, use_sampler=False)
+SMALL = dict(width=16, layers=3, position_bands=3, orientation_bands=2, sampler=UniformConfig())
 
 
 def field(**kw) -> RadianceField:
@@ -99,8 +101,8 @@ def test_flops_per_ray_counts_the_colour_heads_view_share_once_per_ray():
 def test_trains_and_renders():
     """Every weight of the colour-head layout gets a gradient from the grad-mode render; the
     integral render of a grid sampler's field works through the σ-only density pass."""
-    f = field(shared_trunk=True, view_input="colour", n_sections=4, use_sampler=True,
-              sampler="grid", grid_resolution=4, grid_warmup=0).float()  # fmt: skip
+    f = field(shared_trunk=True, view_input="colour", n_sections=4,
+              sampler=GridConfig(resolution=4, warmup=0)).float()  # fmt: skip
     g = torch.Generator().manual_seed(0)
     n = 32
     o = torch.randn(n, 3, generator=g) * 0.1 + torch.tensor([0.0, 0.0, 4.0])

@@ -42,7 +42,7 @@ def test_train_and_render_without_openimageio(written, tmp_path, no_openimageio,
     run = tmp_path / "run"
     sets = [f"data.path={written['root'] / 'blender'}", "train.steps=2", "train.val_every=0",
             "field.width=16", "field.layers=3", "field.n_sections=4", "train.rays_per_step=64",
-            "field.sampler_width=16", "field.sampler_layers=2"]  # fmt: skip
+            "field.sampler.width=16", "field.sampler.layers=2"]  # fmt: skip
     assert main(["train", "--run-dir", str(run), *[x for s in sets for x in ("--set", s)]]) == 0
     assert main(["render", str(run), "--split", "test", "--limit", "1"]) == 0
     assert "depth EXRs skipped (OpenImageIO is not installed)" in capsys.readouterr().err

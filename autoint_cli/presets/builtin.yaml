@@ -12,8 +12,10 @@ field:
   shared_trunk: true
   position_bands: 6
   orientation_bands: 0  # the built-in scene is Lambertian; few views overfit a view input
-  sampler_width: 64
-  sampler_layers: 3
+  sampler:  # the paper's sampling network, smaller
+    kind: paper
+    width: 64
+    layers: 3
 train:
   steps: 1500
   rays_per_step: 1024

@@ -9,15 +9,15 @@ are in `render.field_networks`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from dataclasses import field as _field
 from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
-from ..budget import mlp_params, require_float32, require_model_fits
+from ..budget import mlp_params, require_model_fits
 from ..config import ConfigValueError
 from ..rays import Rays
 from .aabb import render_hits
@@ -26,12 +26,15 @@ from .field_networks import (
     IN_FEATURES,
     ColourViewNetwork,
     FieldNetwork,
+    density_inference,
     phi_inference,
 )
-from .grid import BOUNDS_RAYS, DensityGrid, grid_densities
-from .hierarchical import field_phi_sigma, hierarchical_posts
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
-from .sampling import SamplingNetwork, stratified_samples, uniform_posts
+from .samplers import RaySamples, SamplerConfig, build_sampler, sampler_spec, uniform_samples
+from .samplers.base import AllMax, RaySampleFn, param_groups
+from .samplers.hierarchical import optical_depth
+from .samplers.network import PaperConfig
+from .sampling import stratified_samples
 from .spec import ModelSpec, Sections
 
 STOP_GROUP = 8  # sections evaluated together between early-termination checks
@@ -52,123 +55,55 @@ class FieldConfig:
     # colour only (NeRF's layout; with shared_trunk a colour head on the trunk's features)
     view_input: Literal["all", "colour"] = "all"
     shared_trunk: bool = False  # one network with 4 outputs instead of separate σ and colour
-    use_sampler: bool = True  # learn the section boundaries (else uniform posts)
-    sampler_width: int = 256  # hidden width of the sampling network
-    sampler_layers: int = 6  # Linear layers of the sampling network
-    min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
-    # Faster collapses the sampler: at 10, lego N=8 put 97% of the weight into one wide section
-    # and lost 3.2 dB (README "Figure 6 (CPU)").
-    sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: Literal["relu", "softplus"] = "relu"  # relu (the paper), per section
-    # paper: that N only; quantile: any N; hierarchical: no network, posts at the quantiles of
-    # Φσ's own coarse pass at any N (render/hierarchical.py); grid: no network, posts at the
-    # quantiles of a density grid fed by Φσ's exact bin integrals, any N (render/grid.py)
-    sampler: Literal["paper", "quantile", "hierarchical", "grid"] = "paper"
-    coarse_sections: int = 16  # hierarchical sampler: N_c coarse bins (N_c + 1 Φσ evaluations)
-    hierarchical_floor: float = 0.1  # hierarchical sampler: ε of the pdf's uniform floor
-    grid_resolution: int = 32  # grid sampler: R cells per axis of the training rays' box
-    grid_fraction: float = 0.0625  # grid sampler: share of each batch's rays in the grid pass
-    grid_bins: int = 64  # grid sampler: P bins of a grid-pass ray (P + 1 Φσ evaluations)
-    grid_every: int = 1  # grid sampler: a grid pass every this many steps
-    grid_decay: float = 0.98  # grid sampler: γ, each pass G ← γ·G, then max with what it found
-    grid_samples: int = 64  # grid sampler: M lookups per ray that place the posts
-    # grid sampler: clip (each ray's interval narrowed to the grid's visible span, N equal
-    # sections across it), span (a section before and after that span, N − 2 equal sections
-    # across it) or quantile (posts at the quantiles of the grid's weights)
-    grid_posts: Literal["clip", "span", "quantile"] = "clip"
-    grid_threshold: float = 0.01  # grid sampler, clip posts: grid bins of optical depth < this
-    # grid sampler, clip/span posts: the visible span ends where the grid's weights along the
-    # ray reach this share of their sum (lower: the sections end closer behind the surface)
-    grid_span_end: float = 0.995
-    # grid sampler, clip/span posts: share of each batch's rays trained over their whole
-    # interval (uniform posts in clip mode), so surfaces the grid has not seen are still found
-    # (lego without the box, one seed: 17.20 dB without, 17.79 with)
-    grid_explore: float = 0.0625
-    grid_warmup: int = 100  # grid sampler, clip/span posts: steps before the grid may carve rays
-    grid_jitter: bool = True  # grid sampler: stratified quantile levels in training (else i/N)
-    grid_floor: float = 0.1  # grid sampler: ε of the pdf's uniform floor (the collapse guard)
-    sampler_bins: int = 64  # quantile sampler: M density bins along [near, far]
-    # N drawn per training step from [min, max] (0: train at N); posts that serve every N only
-    # (uniform, quantile, hierarchical, grid): training at fewer sections buys steps
+    # N drawn per training step from [min, max] (0: train at N); a sampler that serves every N
+    # only (not the paper's): training at fewer sections buys steps
     train_sections_min: int = 0  # N drawn per step ≥ this (0: train at N)
     train_sections_max: int = 0  # N drawn per step ≤ this (0: train at N)
     negative_penalty: float = 0.0  # weight of mean relu(−∂Φσ/∂t·δ) over the training samples
     integral_loss: bool = False  # also render the batch from Φ at the posts (rgb_integral)
+    # where the posts go: sampler.kind picks a registered sampler, the other keys are its
+    # settings (default: the paper's sampling network)
+    sampler: PaperConfig = _field(default_factory=PaperConfig)
 
     def validate(self) -> None:
         if not 1 <= self.n_sections <= 256:
             raise ConfigValueError("n_sections", "must be in 1..256")
         if not 1 <= self.samples_per_section <= 64:
             raise ConfigValueError("samples_per_section", "must be in 1..64")
-        for key in ("width", "layers", "sampler_width", "sampler_layers"):
+        for key in ("width", "layers"):
             if getattr(self, key) < 1:
                 raise ConfigValueError(key, "must be ≥ 1")
         for key in ("position_bands", "orientation_bands"):
             if getattr(self, key) < 0:
                 raise ConfigValueError(key, "must be ≥ 0")
-        if not 0.0 <= self.min_section_width < 1.0:
-            raise ConfigValueError("min_section_width", "must be in [0, 1)")
         if self.view_input == "colour" and self.shared_trunk and self.layers < 2:
             raise ConfigValueError("layers", "must be ≥ 2 (view_input: colour, shared trunk)")
         self._require_fits()
-        if self.sampler_lr_scale <= 0:
-            raise ConfigValueError("sampler_lr_scale", "must be > 0")
-        require_float32("sampler_lr_scale", self.sampler_lr_scale * 1e-3)  # × lr, in float32
-        if not 1 <= self.sampler_bins <= 1024:
-            raise ConfigValueError("sampler_bins", "must be in 1..1024")
         lo, hi = self.train_sections_min, self.train_sections_max
         if (lo or hi) and not 1 <= lo <= hi <= 256:
             key = "train_sections_max" if 1 <= lo <= 256 else "train_sections_min"
             raise ConfigValueError(key, "must satisfy 1 ≤ min ≤ max ≤ 256")
-        if (lo or hi) and self.use_sampler and self.sampler == "paper":
-            raise ConfigValueError(
-                "train_sections_min",
-                "needs posts for every N (sampler: quantile, hierarchical, "
-                "grid, or use_sampler: false)",
-            )
         if self.negative_penalty < 0:
             raise ConfigValueError("negative_penalty", "must be ≥ 0")
-        # the hierarchical sampler's settings
-        if not 1 <= self.coarse_sections <= 1024:
-            raise ConfigValueError("coarse_sections", "must be in 1..1024")
-        if not 0.0 < self.hierarchical_floor <= 1.0:
-            raise ConfigValueError("hierarchical_floor", "must be in (0, 1]")
-        self._validate_grid()
-
-    def _validate_grid(self) -> None:
-        if not 2 <= self.grid_resolution <= 256:
-            raise ConfigValueError("grid_resolution", "must be in 2..256")
-        if not 0.0 < self.grid_fraction <= 1.0:
-            raise ConfigValueError("grid_fraction", "must be in (0, 1]")
-        for key in ("grid_bins", "grid_samples"):
-            if not 1 <= getattr(self, key) <= 1024:
-                raise ConfigValueError(key, "must be in 1..1024")
-        if self.grid_every < 1:
-            raise ConfigValueError("grid_every", "must be ≥ 1")
-        if not 0.0 <= self.grid_decay <= 1.0:
-            raise ConfigValueError("grid_decay", "must be in [0, 1]")
-        if not 0.0 <= self.grid_explore <= 1.0:
-            raise ConfigValueError("grid_explore", "must be in [0, 1]")
-        if not 0.0 <= self.grid_threshold < 1.0:
-            raise ConfigValueError("grid_threshold", "must be in [0, 1)")
-        if not 0.0 < self.grid_floor <= 1.0:
-            raise ConfigValueError("grid_floor", "must be in (0, 1]")
-        if not 0.5 <= self.grid_span_end <= 1.0:
-            raise ConfigValueError("grid_span_end", "must be in [0.5, 1]")
+        check_sampler(self, self.sampler)
 
     def _require_fits(self) -> None:
-        """The four integral networks (σ and colour, or one shared trunk) and the sampling
-        network must fit in memory, as must one encoded input."""
+        """The four integral networks (σ and colour, or one shared trunk) must fit in memory."""
         inputs = IN_FEATURES + 6 * self.position_bands + 12 * self.orientation_bands
         nets = 1 if self.shared_trunk else 2
         params = nets * mlp_params(inputs, self.width, self.layers, 4)
-        if self.use_sampler and self.sampler in ("paper", "quantile"):
-            params += mlp_params(inputs, self.sampler_width, self.sampler_layers, 64)
-        if self.use_sampler and self.sampler == "grid":
-            params += 2 * self.grid_resolution**3  # the grid and its pending update
-        sizes = {"width": 256, "layers": 10, "position_bands": 10, "orientation_bands": 4,
-                 "sampler_width": 256, "sampler_layers": 6}  # fmt: skip
+        sizes = {"width": 256, "layers": 10, "position_bands": 10, "orientation_bands": 4}
         require_model_fits(self, sizes, params)
+
+
+def check_sampler(cfg: FieldConfig, sampler: SamplerConfig) -> None:
+    """Settings of the field that its sampler must agree with (`ModelSpec.check`)."""
+    if (cfg.train_sections_min or cfg.train_sections_max) and not sampler_spec(sampler.kind).any_n:
+        raise ConfigValueError(
+            "train_sections_min",
+            f"needs posts for every N (sampler.kind {sampler.kind!r} serves its N only)",
+        )
 
 
 @dataclass(frozen=True)
@@ -208,75 +143,54 @@ def _networks(cfg: FieldConfig) -> list[nn.Module]:
 
 
 class RadianceField(nn.Module):
-    """σ and colour integral networks plus an optional sampling network."""
+    """σ and colour integral networks plus the sampler that places their posts (`samplers`;
+    default: the paper's sampling network).
+
+    Example::
+
+        field = RadianceField(FieldConfig(n_sections=8, sampler=GridConfig(resolution=16)))
+        field.render(rays, torch.ones(3)).rgb  # [n_rays, 3]
+    """
 
     def __init__(self, cfg: FieldConfig):
         super().__init__()
         cfg.validate()
+        cfg.sampler.validate()
         self.cfg = cfg
         self.nets = nn.ModuleList(_networks(cfg))
-        self.sampler = (
-            SamplingNetwork(
-                cfg.n_sections,
-                cfg.sampler_width,
-                cfg.sampler_layers,
-                min_width=cfg.min_section_width,
-                bins=cfg.sampler_bins if cfg.sampler == "quantile" else 0,
-            )
-            if cfg.use_sampler and cfg.sampler in ("paper", "quantile")  # the others: no network
-            else None
-        )
-        self.density_grid = (
-            DensityGrid(
-                cfg.grid_resolution,
-                cfg.grid_decay,
-                cfg.grid_samples,
-                cfg.grid_floor,
-                cfg.min_section_width,
-                cfg.grid_posts,
-                cfg.grid_threshold,
-                cfg.grid_span_end,
-            )
-            if self._grid
-            else None
-        )
+        self.sampler = build_sampler(cfg.sampler, cfg.n_sections)
 
     def param_groups(self, lr: float) -> list[dict]:
-        """Optimiser parameter groups: the sampler gets ``lr · sampler_lr_scale`` (its posts
-        learn from a weak, noisy signal); one group when the scale is 1 (older checkpoints)."""
-        scale = self.cfg.sampler_lr_scale
-        if self.sampler is None or scale == 1.0:
-            return [{"params": list(self.parameters()), "lr": lr}]
-        sampler = list(self.sampler.parameters())
-        ids = {id(p) for p in sampler}
-        rest = [p for p in self.parameters() if id(p) not in ids]
-        return [{"params": rest, "lr": lr}, {"params": sampler, "lr": lr * scale}]
+        """Optimiser parameter groups: the sampler's at ``lr · lr_scale`` (`param_groups`)."""
+        return param_groups(self, self.sampler, lr)
 
-    # -- posts -------------------------------------------------------------------------------
-    def posts(
+    # -- samples -----------------------------------------------------------------------------
+    def samples(
         self,
         rays: Rays,
         n_sections: int | None = None,
         use_sampler: bool = True,
         generator: torch.Generator | None = None,
-        jitter: bool = False,
-    ) -> Tensor:
-        """Section boundaries [n_rays, N+1]; ``n_sections`` overrides N: the sampler's posts where
-        it serves that N (the paper's sampler: its trained N only; the quantile and hierarchical
-        samplers: any N), else uniform posts; ``use_sampler=False`` takes uniform posts at every
-        N. ``generator``/``jitter``: the hierarchical sampler's stratified quantiles (training)."""
-        n = n_sections or self.cfg.n_sections
-        if use_sampler and self._grid:
-            return self.density_grid.posts(rays, n, generator, jitter and self.cfg.grid_jitter)
-        if use_sampler and self._hierarchical:
-            c = self.cfg
-            return hierarchical_posts(
-                field_phi_sigma(self, rays), rays.near, rays.far, n, c.coarse_sections,
-                c.hierarchical_floor, c.min_section_width, c.density_activation, generator, jitter,
-            )  # fmt: skip
-        if self._uses_sampler(n_sections, use_sampler):
-            return self.sampler(rays.origins, rays.directions, rays.near, rays.far, n_sections)
-        return uniform_posts(rays.near, rays.far, n)
+        train: bool = False,
+    ) -> RaySamples:
+        """Posts [n_rays, N+1] (``n_sections`` overrides N): the sampler's where it serves that
+        N (the paper's: its trained N only), else uniform; ``use_sampler=False`` takes uniform
+        posts at every N. ``generator``/``train``: a sampler's stratified training draws."""
+        if use_sampler and self.sampler.serves(n_sections):
+            return self.sampler.sample(rays, n_sections, self.probe, generator, train)
+        return uniform_samples(rays, n_sections or self.cfg.n_sections)
+
+    def posts(self, rays: Rays, n_sections: int | None = None, use_sampler: bool = True):
+        """The rendering posts [n_rays, N+1] (`samples` without training draws)."""
+        return self.samples(rays, n_sections, use_sampler).t
+
+    def probe(self, rays: Rays, t: Tensor) -> Tensor:
+        """The sampler's look at the field: τ [n_rays, P−1] of the intervals between the
+        distances ``t`` [n_rays, P], from Φσ by the inference primal path (the density network
+        only, no jets, `torch.inference_mode`), as the integral render takes it."""
+        with torch.no_grad():
+            phi = field_phi_sigma(self, rays)(t).to(t.dtype)
+            return optical_depth(phi, t, self.cfg.density_activation)
 
     @staticmethod
     def _inputs(rays: Rays, t: Tensor) -> Tensor:
@@ -308,41 +222,23 @@ class RadianceField(nn.Module):
         if hi:  # the quantile sampler's N drawn per call from [lo, hi]
             dev = generator.device if generator is not None else "cpu"
             n_sections = int(torch.randint(lo, hi + 1, (1,), generator=generator, device=dev))
-        if self._grid:
-            self._grid_pass(rays)
-            explore = math.ceil(self.cfg.grid_explore * len(rays))
-            rays = self.density_grid.carve(rays, self.cfg.grid_warmup, explore)
+        self.sampler.observe(rays, self.probe)  # e.g. the grid sampler's pass
+        rays = self.sampler.narrow(rays, train=True)
         out = render_hits(self.render_grad, rays, background, generator, n_sections=n_sections)
         return train_output(out, ("rgb", "rgb_integral") if self.cfg.integral_loss else ("rgb",))
 
     forward = render_train  # DDP calls forward
 
-    # -- the grid sampler's training hooks (see the trainer) ----------------------------------
-    def prepare_training(self, sample: Callable[[int], Rays]) -> None:
-        """A fresh run's start: the grid sampler takes its box from `BOUNDS_RAYS` training rays,
-        ``sample(n)`` (the same on every rank). Other samplers draw none."""
-        if self._grid:
-            self.density_grid.fit_bounds(sample(BOUNDS_RAYS))
+    # -- the sampler's training hooks (see the trainer) -------------------------------------
+    def prepare_training(self, sample: RaySampleFn) -> None:
+        """A fresh run's start: the sampler may draw ``sample(n)`` training rays (the grid: its
+        box; the same on every rank). The others draw none."""
+        self.sampler.prepare_training(sample)
 
-    def after_step(self, all_max: Callable[[Tensor], None] | None = None) -> None:
-        """The end of an optimiser step: the grid sampler applies this step's grid passes
-        (``all_max``: the in-place maximum over a data-parallel run's ranks)."""
-        if self._grid:
-            self.density_grid.apply_update(all_max)
-
-    def _grid_pass(self, rays: Rays) -> None:
-        """Record the exact bin densities of Φσ along the first ``grid_fraction`` of ``rays``
-        (those with a non-empty interval) every ``grid_every`` steps (`render.grid`)."""
-        grid, c = self.density_grid, self.cfg
-        if not bool(grid.fitted):  # a model trained outside the trainer: this batch's box
-            grid.fit_bounds(rays)
-        if int(grid.steps) % c.grid_every:
-            return
-        sub = rays[: max(1, math.ceil(c.grid_fraction * len(rays)))]
-        sub = sub[(sub.far > sub.near).nonzero().squeeze(-1)]
-        if len(sub):
-            phi_sigma = field_phi_sigma(self, sub)
-            grid.record(sub, *grid_densities(phi_sigma, sub.near, sub.far, c.grid_bins))
+    def after_step(self, all_max: AllMax | None = None) -> None:
+        """The end of an optimiser step: the sampler's update (the grid: this step's passes;
+        ``all_max``: the in-place maximum over a data-parallel run's ranks)."""
+        self.sampler.after_step(all_max)
 
     def render(
         self,
@@ -378,12 +274,10 @@ class RadianceField(nn.Module):
             group = max(1, min(options.stop_group, n)) if options.early_stop > 0 else n
             orient = sum(getattr(net, "orientation_flops", 0) for net in self.nets)
             total -= orient * ((n + 1) - -(-n // group))
-        uses = self._uses_sampler(options.n_sections, options.use_sampler)
-        if uses and self._grid:  # grid lookups only: no matmul
+        if not self._uses_sampler(options.n_sections, options.use_sampler):
             return float(total)
-        if uses and self._hierarchical:  # the coarse pass: the density network at N_c + 1 posts
-            return float(total + (self.cfg.coarse_sections + 1) * linear_flops(self.nets[0]))
-        return float(total + (linear_flops(self.sampler) if uses else 0))
+        # the sampler's own network, and its probe points (the density network each)
+        return float(total + self.sampler.flops_per_ray(n, linear_flops(self.nets[0])))
 
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
@@ -404,7 +298,7 @@ class RadianceField(nn.Module):
         a loss output); with ``negative_penalty`` > 0 ``loss_negative_penalty`` (0-dim, weighted).
         """
         k = samples_per_section or self.cfg.samples_per_section
-        posts = self.posts(rays, n_sections, generator=generator, jitter=jitter)
+        posts = self.samples(rays, n_sections, generator=generator, train=jitter).t
         t = stratified_samples(posts, k, generator, jitter)  # [n_rays, N, K]
         samples = self._evaluate(self._inputs(rays, t), grad=True)  # [n_rays, N, K, 4]
         mean = samples.mean(-2)  # [n_rays, N, 4]
@@ -458,36 +352,24 @@ class RadianceField(nn.Module):
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
         o = options
-        if self._grid and o.use_sampler:
-            rays = self.density_grid.carve(rays, self.cfg.grid_warmup)
+        if o.use_sampler:
+            rays = self.sampler.narrow(rays)  # e.g. the grid's empty rays: no network call
         out = render_hits(self._integral, rays, background, o)
-        out["evals_per_ray"] = torch.tensor(
-            (1 + (o.n_sections or self.cfg.n_sections)) * len(self.nets)
-            + self._sampler_evals(o.n_sections, o.use_sampler)
-        )
+        n = o.n_sections or self.cfg.n_sections
+        uses = self._uses_sampler(o.n_sections, o.use_sampler)
+        posts = self.sampler.points(n) if uses else n + 1
+        out["evals_per_ray"] = torch.tensor(posts * len(self.nets) + self._sampler_evals(n, uses))
         return out
 
     def _uses_sampler(self, n_sections: int | None, use_sampler: bool = True) -> bool:
-        """Whether the posts at ``n_sections`` (None: the trained N) come from the sampler."""
-        if use_sampler and (self._hierarchical or self._grid):
-            return True
-        return use_sampler and self.sampler is not None and self.sampler.serves(n_sections)
+        """Whether a sampler that follows the scene places the posts at ``n_sections``."""
+        return use_sampler and self.sampler.places and self.sampler.serves(n_sections)
 
-    @property
-    def _hierarchical(self) -> bool:
-        return self.cfg.use_sampler and self.cfg.sampler == "hierarchical"
-
-    @property
-    def _grid(self) -> bool:
-        return self.cfg.use_sampler and self.cfg.sampler == "grid"
-
-    def _sampler_evals(self, n_sections: int | None, use_sampler: bool = True) -> int:
+    def _sampler_evals(self, n: int, uses: bool) -> int:
         """Network evaluations per ray that place the posts: the sampling network once, the
         hierarchical sampler's coarse pass N_c + 1 (the density network), the grid sampler and
         uniform posts 0 (grid lookups are no network evaluation)."""
-        if self._grid or not self._uses_sampler(n_sections, use_sampler):
-            return 0
-        return self.cfg.coarse_sections + 1 if self._hierarchical else 1
+        return self.sampler.evals_per_ray(n) if uses else 0
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
@@ -517,7 +399,8 @@ class RadianceField(nn.Module):
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
-        evals = n * self._sampler_evals(n_sections, use_sampler)  # placing the posts
+        uses = self._uses_sampler(n_sections, use_sampler)
+        evals = n * self._sampler_evals(n_sections or self.cfg.n_sections, uses)  # the posts
         for s in range(0, n_sec, group):
             e = min(s + group, n_sec)
             sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]
@@ -554,6 +437,19 @@ class RadianceField(nn.Module):
         }
 
 
+def field_phi_sigma(field: RadianceField, rays: Rays) -> Callable[[Tensor], Tensor]:
+    """Φσ of ``field`` along ``rays``, t [n_rays, P] → [n_rays, P], by the inference primal
+    path: the density network only (the shared trunk's first output; with a colour head, the
+    trunk and σ head only), no jets, `torch.inference_mode`."""
+    net = field.nets[0]  # σ first in both layouts (separate nets: [σ], [r, g, b])
+
+    def phi_sigma(t: Tensor) -> Tensor:
+        with torch.inference_mode():
+            return density_inference(net, field._inputs(rays, t))  # [n_rays, P, 13] in
+
+    return phi_sigma
+
+
 def _field_options(options: RenderOptions) -> FieldRenderOptions:
     """``options`` as `FieldRenderOptions` (the base class: as trained); another model's
     settings are a ``ValueError`` naming them."""
@@ -572,9 +468,7 @@ AUTOINT = ModelSpec(
     RadianceField,
     section="field",  # the historical key of existing configs and run folders
     render_options=render_options,
-    sections=lambda f: Sections(
-        f.n_sections, f.use_sampler, f.sampler in ("quantile", "hierarchical", "grid")
-    ),
+    sections=lambda f: Sections(f.n_sections),
     summary=lambda f, n: f"AutoInt N={n or f.n_sections}",
     flop_width=lambda f: f.width,
     table_methods=lambda: {

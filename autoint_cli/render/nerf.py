@@ -1,12 +1,15 @@
 """The NeRF baseline (Mildenhall et al. 2020) in the same model protocol as `RadianceField`.
 
-As NeRF's ``render_rays``/``raw2outputs``: two positional-encoding ReLU MLPs (coarse and fine);
-coarse samples at ``linspace(near, far)`` (stratified inside the bins between their midpoints in
-training, exactly the linspace in evaluation), then inverse-CDF importance samples from the coarse
-weights (``sample_pdf``); quadrature α_i = 1 − exp(−relu(σ_i + ε_i)·δ_i·‖d‖), δ_i the distance to
-the next sample and 1e10 for the last one, ε_i ~ N(0, raw_noise_std²) in training only. The view
-input is the unit *world* direction (`Rays.viewdirs`: before the NDC warp on LLFF), as NeRF's
-``viewdirs``. Training returns the fine and the coarse colour; the loss is the sum of both MSEs.
+As NeRF's ``render_rays``/``raw2outputs``: positional-encoding ReLU MLPs at the points its
+sampler places (`render.samplers`; the default, ``coarse-fine``, is NeRF's own: coarse samples at
+``linspace(near, far)``, stratified in training, then inverse-CDF importance samples from the
+coarse network's weights). A sampler that probes the field (coarse-fine, hierarchical) gets the
+coarse network as its probe and the fine network renders; any other sampler's points are
+rendered by the one (coarse) network. Quadrature α_i = 1 − exp(−relu(σ_i + ε_i)·δ_i·‖d‖), δ_i
+the distance to the next sample and 1e10 for the last one, ε_i ~ N(0, raw_noise_std²) in
+training only. The view input is the unit *world* direction (`Rays.viewdirs`: before the NDC
+warp on LLFF), as NeRF's ``viewdirs``. With a probe, training returns the fine and the coarse
+colour; the loss is the sum of both MSEs.
 The positional encoding orders its features [x, sin(2^k x)…, cos(2^k x)…] where NeRF interleaves
 sin and cos per band: a fixed permutation of the first layer's inputs, nothing else.
 """
@@ -14,6 +17,7 @@ sin and cos per band: a fixed permutation of the first layer's inputs, nothing e
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as _field
 
 import torch
 from torch import Tensor, nn
@@ -32,7 +36,10 @@ from .model import (
     train_output,
     unsupported,
 )
-from .sampling import encode, stratified_samples, uniform_posts
+from .samplers import Sampler, build_sampler
+from .samplers.base import AllMax, RaySampleFn, param_groups
+from .samplers.coarse_fine import CoarseFineConfig
+from .sampling import encode
 from .spec import ModelSpec
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
@@ -46,9 +53,13 @@ class NerfConfig:
     skip: int = 4  # NeRF's skips=[skip]: PE(x) joins the output of trunk layer `skip` (0: none)
     position_bands: int = 10  # PE bands on x = o + t·d
     direction_bands: int = 4  # PE bands on the unit view direction (-1: no view input)
-    coarse_samples: int = 64  # stratified samples per ray (coarse network)
-    fine_samples: int = 128  # importance samples per ray added for the fine network (0: none)
+    # N + 1 points per ray the sampler places (coarse-fine: its coarse pass, to which it adds
+    # sampler.fine importance samples)
+    samples: int = 64
     raw_noise_std: float = 0.0  # training noise on raw σ (NeRF: 1.0 on LLFF, 0 on Blender)
+    # where the points go: sampler.kind picks a registered sampler, the other keys are its
+    # settings (default: NeRF's coarse + fine sampling)
+    sampler: CoarseFineConfig = _field(default_factory=CoarseFineConfig)
 
     def validate(self) -> None:
         if self.width < 1 or self.layers < 1:
@@ -57,21 +68,17 @@ class NerfConfig:
             raise ConfigValueError("skip", "must be 0 (none) or in 1..layers-2")
         if self.position_bands < 0 or self.direction_bands < -1:
             raise ConfigValueError("position_bands", "bands must be ≥ 0 (directions: ≥ -1)")
-        if self.coarse_samples < 2:
-            raise ConfigValueError("coarse_samples", "must be ≥ 2")
-        if self.fine_samples < 0:
-            raise ConfigValueError("fine_samples", "must be ≥ 0")
+        if self.samples < 2:
+            raise ConfigValueError("samples", "must be ≥ 2")
         if self.raw_noise_std < 0:
             raise ConfigValueError("raw_noise_std", "must be ≥ 0")
-        # two MLPs (coarse, fine) of the trunk's size; the sample counts scale each ray's cost
+        # two MLPs (coarse, fine) of the trunk's size; the sample count scales each ray's cost
         inputs = 3 + 6 * self.position_bands + 3 + 6 * max(self.direction_bands, 0)
         params = 2 * mlp_params(inputs, self.width, self.layers + 2, 4)
         sizes = {"width": 256, "layers": 8, "position_bands": 10, "direction_bands": 4}
         require_model_fits(self, sizes, params)
-        per_ray = (self.coarse_samples + self.fine_samples) * self.width * 4 * 2
-        require_fits("coarse_samples" if self.coarse_samples > self.fine_samples
-                     else "fine_samples", self.coarse_samples + self.fine_samples, per_ray,
-                     "one ray's activations")  # fmt: skip
+        per_ray = self.samples * self.width * 4 * 2
+        require_fits("samples", self.samples, per_ray, "one ray's activations")
 
 
 class NerfMLP(nn.Module):
@@ -115,84 +122,46 @@ class NerfMLP(nn.Module):
         return torch.cat([sigma, self.rgb(h)], -1)
 
 
-def sample_pdf(
-    bins: Tensor,
-    weights: Tensor,
-    n_samples: int,
-    deterministic: bool = False,
-    generator: torch.Generator | None = None,
-    eps: float = 1e-5,
-) -> Tensor:
-    """Inverse-CDF samples of the piecewise-constant density ``weights`` on ``bins`` (NeRF's
-    ``sample_pdf``).
-
-    bins: Tensor  # [n_rays, M+1] increasing bin edges
-    weights: Tensor  # [n_rays, M] ≥ 0 (``eps`` is added, so all-zero weights sample uniformly)
-    A sample that lands on a zero-width CDF step (denominator < 1e-5, NeRF's guard) takes the
-    lower bin edge.
-    Returns t: Tensor  # [n_rays, n_samples], sorted when ``deterministic`` (u = linspace(0, 1)),
-    else from u ~ U[0, 1). Not differentiable (NeRF detaches the fine samples).
-
-    Example::
-
-        >>> sample_pdf(torch.tensor([[0.0, 1, 3]]), torch.tensor([[1.0, 3]]), 1, True, eps=0)
-        tensor([[0.]])
-    """
-    weights = weights.detach() + eps
-    pdf = weights / weights.sum(-1, keepdim=True)
-    cdf = torch.cat([torch.zeros_like(pdf[..., :1]), torch.cumsum(pdf, -1)], -1)  # [n, M+1]
-    shape = (*cdf.shape[:-1], n_samples)
-    if deterministic:
-        u = torch.linspace(0.0, 1.0, n_samples, dtype=cdf.dtype, device=cdf.device).expand(shape)
-    else:
-        dev = generator.device if generator is not None else cdf.device
-        u = torch.rand(shape, generator=generator, dtype=cdf.dtype, device=dev).to(cdf.device)
-    u = u.contiguous()
-    idx = torch.searchsorted(cdf.contiguous(), u, right=True)
-    below = (idx - 1).clamp(0, cdf.shape[-1] - 1)
-    above = idx.clamp(0, cdf.shape[-1] - 1)
-    c0, c1 = cdf.gather(-1, below), cdf.gather(-1, above)
-    b0, b1 = bins.detach().gather(-1, below), bins.detach().gather(-1, above)
-    denom = c1 - c0
-    frac = (u - c0) / torch.where(denom < 1e-5, torch.ones_like(denom), denom)
-    return b0 + frac * (b1 - b0)
-
-
-def coarse_samples(
-    near: Tensor, far: Tensor, n: int, generator: torch.Generator | None, jitter: bool
-) -> Tensor:
-    """NeRF's coarse samples t [n_rays, n] from near, far [n_rays]: ``linspace(near, far, n)``;
-    with ``jitter`` one uniform sample in each bin between the midpoints of that linspace (the
-    first and last bins end at near and far), as NeRF's ``perturb``.
-
-    Example::
-
-        >>> coarse_samples(torch.tensor([2.0]), torch.tensor([6.0]), 3, None, False)
-        tensor([[2., 4., 6.]])
-    """
-    posts = uniform_posts(near, far, n - 1)  # the linspace, exact at near and far
-    if not jitter:
-        return posts
-    mids = 0.5 * (posts[:, 1:] + posts[:, :-1])
-    bins = torch.cat([posts[:, :1], mids, posts[:, -1:]], -1)  # [n_rays, n+1]
-    return stratified_samples(bins, 1, generator, True).squeeze(-1)
-
-
 class Nerf(nn.Module):
-    """The NeRF baseline: coarse and fine `NerfMLP` with hierarchical sampling."""
+    """The NeRF baseline: `NerfMLP` at the points of its sampler (default: NeRF's coarse/fine).
+
+    Example::
+
+        cfg = NerfConfig(width=32, layers=2, skip=0, samples=8, sampler=CoarseFineConfig(fine=8))
+        model = Nerf(cfg)
+        model.render(rays, torch.ones(3)).evals_per_ray  # 8 + (8 + 8) = 24
+    """
 
     def __init__(self, cfg: NerfConfig):
         super().__init__()
         cfg.validate()
+        cfg.sampler.validate()
         self.cfg = cfg
-        self.coarse = NerfMLP(cfg)
-        self.fine = NerfMLP(cfg) if cfg.fine_samples else None
+        self.coarse = NerfMLP(cfg)  # the probe where the sampler probes, else the renderer
+        built: Sampler = build_sampler(cfg.sampler, cfg.samples - 1)
+        self.fine = NerfMLP(cfg) if built.probes else None
+        self.sampler = built
 
     @property
     def nominal_evals(self) -> int:
-        """Network evaluations per ray: coarse samples, plus coarse + fine for the fine net."""
-        c, f = self.cfg.coarse_samples, self.cfg.fine_samples
-        return c + (c + f if f else 0)
+        """Network evaluations per ray: the points rendered, plus the sampler's (coarse-fine:
+        the coarse pass)."""
+        return self.sampler.points() + self.sampler.evals_per_ray()
+
+    def param_groups(self, lr: float) -> list[dict]:
+        return param_groups(self, self.sampler, lr)
+
+    def prepare_training(self, sample: RaySampleFn) -> None:
+        self.sampler.prepare_training(sample)
+
+    def after_step(self, all_max: AllMax | None = None) -> None:
+        self.sampler.after_step(all_max)
+
+    def probe(self, rays: Rays, t: Tensor) -> Tensor:
+        """τ [n_rays, P−1] of the intervals between the points ``t`` [n_rays, P], from the
+        coarse network's quadrature (no autograd, no noise)."""
+        with torch.no_grad():
+            return self._shade(self.coarse, rays, t, None, None, False)["tau"][:, :-1]
 
     def _shade(
         self, net: NerfMLP, rays: Rays, t: Tensor, background, generator, train: bool
@@ -217,24 +186,25 @@ class Nerf(nn.Module):
             dev = generator.device if generator is not None else t.device
             noise = torch.randn(t.shape, generator=generator, dtype=t.dtype, device=dev)
             sigma = sigma + self.cfg.raw_noise_std * noise.to(t.device)
-        w, t_end = weights_from_optical_depth(torch.relu(sigma) * delta)
+        tau = torch.relu(sigma) * delta
+        w, t_end = weights_from_optical_depth(tau)
         out = composite(w, torch.sigmoid(raw[..., 1:]), t_end, background, t)
-        out["weights"] = w
+        out["weights"], out["tau"] = w, tau
         return out
 
     def _render(self, rays: Rays, background, generator, train: bool) -> dict[str, Tensor]:
-        t_c = coarse_samples(rays.near, rays.far, self.cfg.coarse_samples, generator, train)
-        coarse = self._shade(self.coarse, rays, t_c, background, generator, train)
-        if self.fine is None:
-            return coarse
-        mids = 0.5 * (t_c[:, 1:] + t_c[:, :-1])
-        t_f = sample_pdf(
-            mids, coarse["weights"][:, 1:-1], self.cfg.fine_samples, not train, generator
-        )
-        t = torch.sort(torch.cat([t_c, t_f], -1), -1).values  # [n, Nc + Nf]
-        fine = self._shade(self.fine, rays, t, background, generator, train)
-        fine["rgb_coarse"] = coarse["rgb"]
-        return fine
+        coarse: dict[str, Tensor] = {}
+
+        def probe(r: Rays, t: Tensor) -> Tensor:  # the coarse network's render, kept
+            coarse.update(self._shade(self.coarse, r, t, background, generator, train))
+            return coarse["tau"][:, :-1]
+
+        samples = self.sampler.sample(rays, None, probe, generator, train)
+        net = self.fine if self.fine is not None else self.coarse
+        out = self._shade(net, rays, samples.t, background, generator, train)
+        if coarse:
+            out["rgb_coarse"] = coarse["rgb"]
+        return out
 
     # -- the model contract (render/model.py) ------------------------------------------------
     def render_train(
@@ -242,6 +212,8 @@ class Nerf(nn.Module):
     ) -> TrainOutput:
         """Training render: ``rgb`` (fine) and ``rgb_coarse`` [n_rays, 3] both enter the loss;
         ``acc``, ``depth`` [n_rays]; rays with an empty interval cost nothing."""
+        self.sampler.observe(rays, self.probe)  # e.g. the grid sampler's pass
+        rays = self.sampler.narrow(rays, train=True)
         out = render_hits(self._render, rays, background, generator, True)
         return train_output(out, ("rgb", "rgb_coarse") if self.fine is not None else ("rgb",))
 
@@ -274,7 +246,7 @@ class Nerf(nn.Module):
             out["evals_per_ray_actual"] = torch.tensor(float(self.nominal_evals))
             return out
 
-        out = render_hits(run, rays, background)
+        out = render_hits(run, self.sampler.narrow(rays), background)
         return RenderOutput(
             out["rgb"],
             out["depth"],
@@ -285,11 +257,11 @@ class Nerf(nn.Module):
         )
 
     def flops_per_ray(self, options: RenderOptions) -> float:
-        """Matmul FLOPs per ray of `render`: one MLP evaluation (coarse and fine have the same
-        shape) per nominal evaluation."""
-        nets = [self.coarse] + ([self.fine] if self.fine is not None else [])
-        per_eval = sum(linear_flops(m) for m in nets) / len(nets)
-        return per_eval * float(self.nominal_evals)
+        """Matmul FLOPs per ray of `render`: one MLP evaluation per point rendered, plus what
+        the sampler adds (its network; its probe points, one coarse-network evaluation each)."""
+        net = self.fine if self.fine is not None else self.coarse
+        points = linear_flops(net) * self.sampler.points()
+        return float(points + self.sampler.flops_per_ray(None, linear_flops(self.coarse)))
 
 
 NERF = ModelSpec(
@@ -297,6 +269,10 @@ NERF = ModelSpec(
     "NeRF",
     NerfConfig,
     Nerf,
-    summary=lambda c, n: f"NeRF {c.coarse_samples}+{c.fine_samples} samples",
+    summary=lambda c, n: (
+        f"NeRF {c.samples}+{c.sampler.fine} samples"
+        if c.sampler.kind == "coarse-fine"
+        else f"NeRF {c.samples} samples, {c.sampler.kind} sampler"
+    ),
     flop_width=lambda c: c.width,
 )

@@ -6,6 +6,7 @@ registry (which imports the built-in models).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 import torch
 
 from .model import RenderOptions
+from .samplers import SamplerConfig, sampler_spec
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,15 @@ class ModelSpec:
         return self.build(self.settings(run_cfg))
 
     def sweep(self, run_cfg) -> Sections | None:
-        return self.sections(self.settings(run_cfg))
+        """How ``run_cfg``'s model can be swept over N; with a ``sampler`` in its settings,
+        whether that sampler follows the scene and serves every N."""
+        settings = self.settings(run_cfg)
+        sweep = self.sections(settings)
+        sampler = getattr(settings, "sampler", None)
+        if sweep is None or not isinstance(sampler, SamplerConfig):
+            return sweep
+        spec = sampler_spec(sampler.kind)
+        return dataclasses.replace(sweep, sampler=spec.places, any_n=spec.places and spec.any_n)
 
     def n_sections(self, run_cfg) -> int | None:
         sweep = self.sweep(run_cfg)

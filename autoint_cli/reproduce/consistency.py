@@ -91,7 +91,7 @@ def remedies(args) -> tuple[dict, list[str]]:
         n = run.cfg.field.n_sections
         rows[name] = {
             **report,
-            "test_psnr": test_psnr(run, args.every, n, run.cfg.field.use_sampler),
+            "test_psnr": test_psnr(run, args.every, n, run.spec.has_sampler(run.cfg)),
         }
     lines = [
         f"Remedies, {args.scene}, N={n}, {args.minutes} CPU-minutes each (1 thread), "
@@ -121,7 +121,7 @@ def sampler(args) -> tuple[dict, list[str]]:
             f"field.train_sections_min={lo}",
             f"field.train_sections_max={hi}",
         ]
-        train(args, agnostic, ["field.sampler=quantile", *draw, *steps])
+        train(args, agnostic, ["field.sampler.kind=quantile", *draw, *steps])
     run = open_cpu_run(agnostic)
     rows = {
         n: {"quantile": test_psnr(run, args.every, n, True),

@@ -34,8 +34,8 @@ BUILTIN = [
     "field.layers=3",
     "field.position_bands=4",
     "field.orientation_bands=0",
-    "field.sampler_width=32",
-    "field.sampler_layers=3",
+    "field.sampler.width=32",
+    "field.sampler.layers=3",
     "train.rays_per_step=256",
     "train.chunk=256",
 ]
@@ -62,7 +62,7 @@ def train_command(args, n: int, sampler: bool) -> list[str]:
     items = [
         *data,
         f"field.n_sections={n}",
-        f"field.use_sampler={'true' if sampler else 'false'}",
+        f"field.sampler.kind={'paper' if sampler else 'uniform'}",
         *args.overrides,
         f"train.steps={args.steps}",
         "train.max_minutes=0",  # equal steps per run, not equal wall-clock
@@ -112,7 +112,7 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     if threads:
         torch.set_num_threads(threads)
     run = open_run(run_dir, torch.device("cpu"))
-    sampler = run.cfg.field.use_sampler
+    sampler = run.spec.has_sampler(run.cfg)
 
     def mean_psnr(with_sampler: bool) -> float:
         res = run.render("test", every=every, sampler=with_sampler, reuse=True)

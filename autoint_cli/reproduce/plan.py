@@ -51,7 +51,7 @@ def autoint(n: int, sampler: bool = True) -> tuple[str, tuple[str, ...]]:
     (Figure 6's settings)."""
     name = f"autoint{n}" + ("" if sampler else "-nosampler")
     sets = ("model=autoint", f"field.n_sections={n}")
-    return name, sets + (() if sampler else ("field.use_sampler=false",))
+    return name, sets + (() if sampler else ("field.sampler.kind=uniform",))
 
 
 def table_methods() -> dict[str, tuple[str, ...]]:

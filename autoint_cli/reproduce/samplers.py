@@ -29,11 +29,11 @@ from ..jobs import Job, run_all
 #: sampler → ``--set`` items; ``grid-colour``: the grid with the view input in the colour only
 #: (`field.view_input`), so one study trains it beside uniform posts of the paper's layout
 SAMPLERS = {
-    "uniform": ["field.use_sampler=false"],
-    "paper": ["field.sampler=paper"],
-    "grid": ["field.sampler=grid"],
-    "grid-colour": ["field.sampler=grid", "field.view_input=colour"],
-    "hierarchical": ["field.sampler=hierarchical"],
+    "uniform": ["field.sampler.kind=uniform"],
+    "paper": ["field.sampler.kind=paper"],
+    "grid": ["field.sampler.kind=grid"],
+    "grid-colour": ["field.sampler.kind=grid", "field.view_input=colour"],
+    "hierarchical": ["field.sampler.kind=hierarchical"],
 }
 #: sampler → what its posts are called in tables where it is not plain "<sampler> posts"
 POSTS_LABELS = {"grid-colour": "grid posts, view input to the colour only"}
@@ -107,7 +107,7 @@ def evaluate(run_dir: Path, every: int) -> dict:
     import torch
 
     from ..evaluation.metrics import psnr
-    from ..render.hierarchical import field_phi_sigma
+    from ..render.field import field_phi_sigma
     from ..runs import open_run
 
     torch.set_num_threads(1)
@@ -155,7 +155,7 @@ def _weights(phi_sigma, posts, activation: str):
     """Compositing weights [n, N] of the sections between ``posts`` from Φσ at them, with the
     optical depth the integral render takes (``activation``: the run's density activation)."""
     from ..render.compositing import weights_from_optical_depth
-    from ..render.hierarchical import optical_depth
+    from ..render.samplers.hierarchical import optical_depth
 
     return weights_from_optical_depth(optical_depth(phi_sigma, posts, activation))[0]
 

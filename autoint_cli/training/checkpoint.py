@@ -17,8 +17,11 @@ from pathlib import Path
 
 import torch
 
+from ..config import ConfigValueError
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_atomic
+from ..render.samplers import default_settings, sampler_names
+from .legacy import translate, translate_weights
 
 _NAME = re.compile(r"^step-(\d+)\.pt$")
 _GLOBAL = re.compile(r"GLOBAL (\S+)")  # the callable a refused pickle names
@@ -92,6 +95,16 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
         ) from None
     if not isinstance(state, dict) or "model" not in state or "step" not in state:
         raise UserError(f"{path}: not an autoint checkpoint (no model/step)")
+    return _translated(state)
+
+
+def _translated(state: dict) -> dict:
+    """An old checkpoint in the new spelling (`legacy`): its config and weight names."""
+    if isinstance(state.get("model"), dict):
+        state["model"] = translate_weights(state["model"])
+    if isinstance(state.get("config"), dict):
+        with contextlib.suppress(ConfigValueError):  # a mixed config: check_fits names it
+            state["config"] = translate(state["config"])
     return state
 
 
@@ -165,8 +178,17 @@ def check_fits(path, state: dict, config: dict) -> None:
     if saved.get("model") != config["model"]:
         keys = ("model",)  # another model altogether: its settings say nothing more
     else:
-        # a key added since the checkpoint was saved means its default (the behaviour it had then)
-        saved = {**flatten(to_dict(RunConfig(model=config["model"]))), **flatten(saved)}
+        # a key added since the checkpoint was saved means its default (the behaviour it had
+        # then); the sampler's defaults are those of the saved sampler's kind
+        defaults = flatten(to_dict(RunConfig(model=config["model"])))
+        section = model_spec(config["model"]).key
+        sampler = (saved.get(section) or {}).get("sampler") if section else None
+        if isinstance(sampler, dict) and sampler.get("kind") in sampler_names():
+            prefix = f"{section}.sampler."
+            defaults = {k: v for k, v in defaults.items() if not k.startswith(prefix)}
+            kind_defaults = to_dict(default_settings(sampler["kind"]))
+            defaults.update(flatten({section: {"sampler": kind_defaults}}))
+        saved = {**defaults, **flatten(saved)}
     diff = config_differences(saved, config, keys)
     if diff:
         raise UserError(f"{path}: saved with another model config: {describe(diff)}")

@@ -14,6 +14,8 @@ from ..config import ConfigValueError, describe_fields
 from ..data import format_names
 from ..render.field import STOP_GROUP
 from ..render.registry import ModelSpec, model_names, model_spec, model_specs
+from ..render.samplers import sampler_specs
+from .legacy import translate
 
 MAX_THREADS_PER_CORE = 4  # more CPU threads than this per core only adds overhead
 MAX_FPS = 240  # frame rates video encoders (libx264 in MP4) accept
@@ -159,13 +161,15 @@ DEFAULT_MODEL = "autoint"
 
 @dataclass
 class RunConfig:
-    """A run: the settings every run has, plus the chosen model's section.
+    """A run: the settings every run has, plus the chosen model's section (with its
+    ``sampler:`` subsection for a model that takes a sampler: `render.samplers`).
 
     ``RunConfig`` itself is the schema the loader starts from; it resolves to
     ``run_config_type(model)``, the subclass with the model's section (`ModelSpec.key`, typed by
-    `ModelSpec.config`) as its last field. Another registered model's section (a run folder
-    saved when every run carried all of them, or ``--set nerf.width=64`` on an AutoInt run) is
-    ignored. ``RunConfig(model=...)`` builds that subclass's defaults."""
+    `ModelSpec.config`) as its last field. Another registered model's
+    section (a run folder saved when every run carried all of them, or ``--set nerf.width=64``
+    on an AutoInt run) is ignored; old spellings are translated first (`legacy`).
+    ``RunConfig(model=...)`` builds that subclass's defaults."""
 
     name: str = "run"  # run folder name under runs/
     model: str = DEFAULT_MODEL  # the model (its settings: the section named after it, below)
@@ -187,6 +191,7 @@ class RunConfig:
         if not isinstance(name, str) or name not in model_names():
             raise ConfigValueError("model", f"must be one of {', '.join(model_names())}")
         spec = model_spec(name)
+        data = translate(data)
         others = {s.key for s in model_specs() if s.key and s.key != spec.key}
         return run_config_type(spec), {k: v for k, v in data.items() if k not in others}
 
@@ -225,7 +230,7 @@ def run_config_type(spec: ModelSpec) -> type:
 
 def describe_run_config() -> str:
     """The ``autoint train --help`` text: every field of a run of the default model, then the
-    section of each other registered model."""
+    section of each other registered model, then each registered sampler's settings."""
     default = model_spec(DEFAULT_MODEL)
     text = describe_fields(run_config_type(default))
     for spec in model_specs():
@@ -234,4 +239,9 @@ def describe_run_config() -> str:
                 (spec.key, spec.config, run_config_type(spec).__dataclass_fields__[spec.key])
             ]
             text += "\n" + describe_fields(dataclasses.make_dataclass("Section", section))
+    for sampler in sampler_specs():  # any model's <section>.sampler takes any of them
+        doc = f"{sampler.doc} (<model section>.sampler.kind: {sampler.kind})"
+        meta = _field(default_factory=sampler.config, metadata={"doc": doc})
+        section = dataclasses.make_dataclass("Section", [("sampler", sampler.config, meta)])
+        text += "\n" + describe_fields(section)
     return text

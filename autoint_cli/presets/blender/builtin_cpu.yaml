@@ -11,8 +11,10 @@ field:
   layers: 4
   position_bands: 6
   orientation_bands: 0
-  sampler_width: 64
-  sampler_layers: 3
+  sampler:
+    kind: paper
+    width: 64
+    layers: 3
 nerf:
   width: 64
   layers: 4

@@ -20,17 +20,20 @@ field:
   shared_trunk: true  # one 4-output network: half the cost of separate σ and colour nets
   position_bands: 10
   orientation_bands: 4
-  use_sampler: true
-  sampler_width: 64
-  sampler_layers: 3
+  sampler:  # the paper's sampling network, smaller
+    kind: paper
+    width: 64
+    layers: 3
 nerf:  # the NeRF baseline at the same width and depth (64 coarse + 128 fine samples)
   width: 128
   layers: 6
   skip: 3  # PE(x) joins the output of layer 3 of 6 (NeRF: skips=[4] of 8)
   position_bands: 10
   direction_bands: 4
-  coarse_samples: 64
-  fine_samples: 128
+  samples: 64  # coarse points
+  sampler:  # NeRF's own: coarse points, then fine importance samples
+    kind: coarse-fine
+    fine: 128
 train:
   steps: 1000000  # the time budget ends training
   max_minutes: 30

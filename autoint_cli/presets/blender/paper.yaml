@@ -15,7 +15,8 @@ field:
   layers: 10
   activation: swish
   shared_trunk: false
-  use_sampler: true
+  sampler:
+    kind: paper  # the paper's sampling network
 train:
   steps: 300000
   rays_per_step: 4096

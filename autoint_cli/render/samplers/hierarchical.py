@@ -1,41 +1,60 @@
 """Hierarchical posts: sections placed at the quantiles of the field's own density integral.
 
-``field.sampler: hierarchical``. No network of its own: the posts of a ray come from a cheap
+``sampler.kind: hierarchical``. No network of its own: the posts of a ray come from a cheap
 look at the field it renders.
 
 Vocabulary (per ray, all tensors batched over rays):
 
-- **coarse pass**: the primal density integral Φσ (no jets, no autograd) at the N_c + 1 uniform
-  posts of [near, far] (``field.coarse_sections`` = N_c).
+- **coarse pass**: the model's probe (AutoInt: the primal density integral Φσ, no jets, no
+  autograd) at the N_c + 1 uniform posts of [near, far] (``sampler.coarse`` = N_c).
 - **bin weights** w_j = T_j (1 − e^(−τ_j)) of the N_c coarse bins, τ_j their optical depth as the
   integral render computes it (relu: max(ΔΦσ_j, 0)), T_j = exp(−Σ_{k<j} τ_k).
 - **pdf** p_j = (1 − ε) w_j / Σw + ε / N_c, piecewise constant over the coarse bins (ε:
-  ``field.hierarchical_floor``; a ray with Σw = 0 gets the uniform pdf).
+  ``sampler.floor``; a ray with Σw = 0 gets the uniform pdf).
 - **quantile levels** u_0 = 0 < u_1 < … < u_N = 1: u_i = i/N when rendering, u_i = (i − ½ + ξ_i)/N
   with ξ_i ~ U[0, 1) in training (stratified jitter; still strictly increasing).
 - **fine posts**: the inverse CDF of the pdf at the u_i, then every section widened to at least
-  ``min_section_width`` · (far − near)/N (`posts_from_fractions`); near and far exactly.
+  ``sampler.min_width`` · (far − near)/N (`posts_from_fractions`); near and far exactly.
 
 Collapse guard: the pdf is ≥ ε per unit of normalised length, so a section holding pdf mass Δu
 spans at most Δu/ε of [near, far]. With Δu = 1/N (rendering) a section's share of the ray is at
 most ``guard_share(N, ε, min_width)`` = min_width/N + (1 − min_width)/(N·ε) — at ε = 0.1 ten
 uniform widths —, whatever the field has learned; with the training jitter Δu ≤ 2/N (twice that).
 
-Cost: N_c + 1 primal evaluations of the density network per ray (the shared-trunk network
-computes colour as well: it is one network), on top of the N + 1 evaluations of every integral
-network at the fine posts.
+Cost: N_c + 1 probe evaluations per ray (AutoInt: the density network's primal pass; the
+shared-trunk network computes colour as well: it is one network), on top of the model's
+evaluations at the fine posts.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-from .compositing import safe_divide, weights_from_optical_depth
-from .field_networks import density_inference
-from .sampling import posts_from_fractions, uniform_posts
+from ...config import ConfigValueError
+from ...rays import Rays
+from ..compositing import safe_divide, weights_from_optical_depth
+from ..sampling import posts_from_fractions, uniform_posts
+from .base import Probe, RaySamples, Sampler, SamplerConfig
+
+
+@dataclass
+class HierarchicalConfig(SamplerConfig):
+    kind: str = "hierarchical"
+    coarse: int = 16  # N_c coarse bins (N_c + 1 probe evaluations per ray)
+    floor: float = 0.1  # ε of the pdf's uniform floor (the collapse guard)
+    min_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
+
+    def validate(self) -> None:
+        if not 1 <= self.coarse <= 1024:
+            raise ConfigValueError("coarse", "must be in 1..1024")
+        if not 0.0 < self.floor <= 1.0:
+            raise ConfigValueError("floor", "must be in (0, 1]")
+        if not 0.0 <= self.min_width < 1.0:
+            raise ConfigValueError("min_width", "must be in [0, 1)")
 
 
 def optical_depth(phi_sigma: Tensor, posts: Tensor, activation: str = "relu") -> Tensor:
@@ -108,46 +127,74 @@ def posts_at_quantiles(
 
 
 def hierarchical_posts(
-    phi_sigma: Callable[[Tensor], Tensor],
+    depth: Callable[[Tensor], Tensor],
     near: Tensor,
     far: Tensor,
     n_sections: int,
     n_coarse: int,
     floor: float,
     min_width: float,
-    activation: str = "relu",
     generator: torch.Generator | None = None,
     jitter: bool = False,
 ) -> Tensor:
     """Fine posts [n_rays, N+1] at the quantiles of the coarse pass's floored pdf.
 
-    phi_sigma: t [n_rays, N_c+1] → Φσ [n_rays, N_c+1], the density integral at those distances.
-    Computed without autograd: the posts are a stop-gradient input of the render (the field
-    learns nothing from where its posts fall; a ``requires_grad`` False tensor comes back).
+    depth: t [n_rays, N_c+1] → τ [n_rays, N_c], the optical depth of the coarse bins (the
+    model's probe along these rays; called with autograd as it is, its result detached).
+    The posts are a stop-gradient input of the render (the field learns nothing from where its
+    posts fall; a ``requires_grad`` False tensor comes back).
+
+    Example::
+
+        posts = hierarchical_posts(lambda t: probe(rays, t), rays.near, rays.far, 8, 16, 0.1, 0.05)
     """
     with torch.no_grad():
         coarse = uniform_posts(near, far, n_coarse)  # [n_rays, N_c+1]
-        phi = phi_sigma(coarse).to(coarse.dtype)
-        pdf = coarse_pdf(optical_depth(phi, coarse, activation), floor)
+    tau = depth(coarse).detach().to(coarse.dtype)
+    with torch.no_grad():
+        pdf = coarse_pdf(tau, floor)
         levels = quantile_levels(
             len(near), n_sections, generator, jitter, coarse.dtype, coarse.device
         )
-        # clone: a normal tensor even where Φσ came from an inference-mode pass
+        # clone: a normal tensor even where τ came from an inference-mode pass
         return posts_at_quantiles(pdf, near, far, levels, min_width).clone()
 
 
-def field_phi_sigma(field, rays) -> Callable[[Tensor], Tensor]:
-    """Φσ of ``field`` (a `RadianceField`) along ``rays``, by the inference primal path: the
-    density network only (the shared trunk's first output; with a colour head, the trunk and σ
-    head only), no jets, `torch.inference_mode`."""
-    net = field.nets[0]  # σ first in both layouts (separate nets: [σ], [r, g, b])
+class HierarchicalSampler(Sampler):
+    """Posts at the quantiles of the probe's coarse pass (see the module)."""
 
-    def phi_sigma(t: Tensor) -> Tensor:
-        with torch.inference_mode():
-            x = field._inputs(rays, t)  # [n_rays, P, 13]
-            return density_inference(net, x)
+    probes = True
 
-    return phi_sigma
+    def sample(
+        self,
+        rays: Rays,
+        n: int | None = None,
+        probe: Probe | None = None,
+        generator: torch.Generator | None = None,
+        train: bool = False,
+    ) -> RaySamples:
+        """Fine posts [n_rays, N+1]; ``train``: stratified quantile levels from ``generator``."""
+        if probe is None:
+            raise ValueError("the hierarchical sampler needs the model's probe")
+        s = self.settings
+        posts = hierarchical_posts(
+            lambda t: probe(rays, t),
+            rays.near,
+            rays.far,
+            n or self.n,
+            s.coarse,
+            s.floor,
+            s.min_width,
+            generator,
+            train,
+        )
+        return RaySamples(posts)
+
+    def evals_per_ray(self, n: int | None = None) -> int:
+        return self.settings.coarse + 1  # the coarse pass
+
+    def flops_per_ray(self, n: int | None, probe_flops: float) -> float:
+        return (self.settings.coarse + 1) * probe_flops
 
 
 def guard_share(n_sections: int, floor: float, min_width: float, jitter: bool = False) -> float:

@@ -1,7 +1,7 @@
 """Grid posts: sections at the quantiles of a density grid kept up to date by the field's own
 integral.
 
-``field.sampler: grid``. No network of its own and no network evaluation when rendering: the
+``sampler.kind: grid``. No network of its own and no network evaluation when rendering: the
 posts of a ray come from cheap lookups in a coarse 3-D density grid, and the grid learns from
 exact integrals of the field it serves.
 
@@ -10,38 +10,45 @@ Vocabulary (per ray, all tensors batched over rays):
 - **grid** G [R, R, R]: a density (optical depth per unit length, ≥ 0) per cell of the box
   ``bounds`` [2, 3] (lower and upper corner), which holds the training rays' segments
   (`segment_bounds`). G starts at 0, which gives uniform posts.
-- **grid pass** (training): the primal density integral Φσ (no jets, no autograd) at the P + 1
-  uniform posts of a subset of the batch's rays. By the fundamental theorem of calculus each of
-  the P bins gets its exact mean density, relu(ΔΦσ_j)/δ_j — a thin surface inside a bin is not
-  missed the way a point sample can miss it. Each mean goes to the cell of its bin's midpoint.
-- **update** after the optimiser step: every cell decays, G ← γ·G (γ: ``field.grid_decay``),
+- **grid pass** (training): the model's probe (AutoInt: the primal density integral Φσ, no jets,
+  no autograd) at the P + 1 uniform posts of a subset of the batch's rays. By the fundamental
+  theorem of calculus each of the P bins gets its exact mean density, relu(ΔΦσ_j)/δ_j — a thin
+  surface inside a bin is not missed the way a point sample can miss it. Each mean goes to the
+  cell of its bin's midpoint.
+- **update** after the optimiser step: every cell decays, G ← γ·G (γ: ``sampler.decay``),
   and each cell the pass reached takes the maximum of that and the largest density the pass
   found in it: a running maximum that forgets what the field no longer has.
 - **bin weights** along a ray: the grid's density (trilinear) at the midpoints of M equal bins
   of [near, far], τ_j = σ_j·δ_j, w_j = T_j (1 − e^(−τ_j)), T_j = exp(−Σ_{k<j} τ_k).
-- **fine posts**: the quantiles of the floored pdf (1 − ε)·w/Σw + ε/M (ε: ``field.grid_floor``)
+- **fine posts**: the quantiles of the floored pdf (1 − ε)·w/Σw + ε/M (ε: ``sampler.floor``)
   at levels i/N (rendering) or stratified levels (training), each section widened to at least
-  ``min_section_width``·(far − near)/N, near and far exactly (`render.hierarchical`).
+  ``sampler.min_width``·(far − near)/N, near and far exactly (`samplers.hierarchical`).
 
 Collapse guard: as for the hierarchical sampler, the pdf is ≥ ε per unit of normalised length,
-so one section spans at most `hierarchical.guard_share` of the ray whatever the grid holds.
+so one section spans at most `samplers.hierarchical.guard_share` of the ray whatever the grid holds.
 
 Cost: no network evaluation to place the posts (M trilinear lookups per ray); in training the
-grid pass adds P + 1 primal evaluations of the density network for ``field.grid_fraction`` of
-the batch's rays every ``field.grid_every`` steps.
+grid pass adds P + 1 probe evaluations for ``sampler.fraction`` of the batch's rays every
+``sampler.every`` steps.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
-from .compositing import weights_from_optical_depth
+from ...config import ConfigValueError
+from ...rays import Rays
+from ..compositing import weights_from_optical_depth
+from ..sampling import posts_from_fractions, uniform_posts
+from .base import AllMax, Probe, RaySampleFn, RaySamples, Sampler, SamplerConfig
 from .hierarchical import coarse_pdf, posts_at_quantiles, quantile_levels
-from .sampling import posts_from_fractions, uniform_posts
 
 BOUNDS_RAYS = 65536  # training rays the box is fitted to at a fresh run's start
 
@@ -61,20 +68,26 @@ def segment_bounds(origins: Tensor, directions: Tensor, near: Tensor, far: Tenso
 
 
 def grid_densities(
-    phi_sigma: Callable[[Tensor], Tensor], near: Tensor, far: Tensor, n_bins: int
+    depth: Callable[[Tensor], Tensor], near: Tensor, far: Tensor, n_bins: int
 ) -> tuple[Tensor, Tensor]:
-    """The grid pass along some rays: each bin's exact mean density from Φσ at its edges.
+    """The grid pass along some rays: each bin's mean density from its optical depth.
 
-    phi_sigma: t [n_rays, P+1] → Φσ [n_rays, P+1], the density integral at those distances
+    depth: t [n_rays, P+1] → τ [n_rays, P], the optical depth of the bins (the model's probe;
+    AutoInt: relu(ΔΦσ), exact by the fundamental theorem of calculus)
     near, far: Tensor  # [n_rays]
-    Returns the bin midpoints t_mid [n_rays, P] and mean densities relu(ΔΦσ)/δ [n_rays, P]
-    (0 in a zero-length bin). No autograd.
+    Returns the bin midpoints t_mid [n_rays, P] and mean densities τ/δ [n_rays, P] (0 in a
+    zero-length bin). No autograd.
+
+    Example::
+
+        t_mid, density = grid_densities(lambda t: probe(rays, t), rays.near, rays.far, 64)
     """
     with torch.no_grad():
         t = uniform_posts(near, far, n_bins)  # [n_rays, P+1]
-        phi = phi_sigma(t).to(t.dtype)
+    tau = depth(t).detach().to(t.dtype)
+    with torch.no_grad():
         delta = t.diff(dim=-1)
-        density = torch.where(delta > 0, torch.relu(phi.diff(dim=-1)) / delta.clamp_min(1e-12), 0)
+        density = torch.where(delta > 0, tau / delta.clamp_min(1e-12), 0)
         return (0.5 * (t[:, 1:] + t[:, :-1])).clone(), density.clone()
 
 
@@ -267,3 +280,112 @@ def span_posts(
     frac = torch.diff(torch.cat([zero, q, one], -1), dim=-1).clamp_min(0.0)
     frac = frac / frac.sum(-1, keepdim=True)
     return posts_from_fractions(frac, near, far, min_width)
+
+
+@dataclass
+class GridConfig(SamplerConfig):
+    kind: str = "grid"
+    resolution: int = 32  # R cells per axis of the training rays' box
+    fraction: float = 0.0625  # share of each batch's rays in the grid pass
+    bins: int = 64  # P bins of a grid-pass ray (P + 1 probe evaluations)
+    every: int = 1  # a grid pass every this many steps
+    decay: float = 0.98  # γ: each pass G ← γ·G, then max with what it found
+    samples: int = 64  # M lookups per ray that place the posts
+    # clip (each ray's interval narrowed to the grid's visible span, N equal sections across
+    # it), span (a section before and after that span, N − 2 equal sections across it) or
+    # quantile (posts at the quantiles of the grid's weights)
+    posts: Literal["clip", "span", "quantile"] = "clip"
+    threshold: float = 0.01  # clip posts: grid bins of optical depth < this count as empty
+    # clip/span posts: the visible span ends where the grid's weights along the ray reach this
+    # share of their sum (lower: the sections end closer behind the surface)
+    span_end: float = 0.995
+    # clip/span posts: share of each batch's rays trained over their whole interval (uniform
+    # posts in clip mode), so surfaces the grid has not seen are still found (lego without
+    # the box, one seed: 17.20 dB without, 17.79 with)
+    explore: float = 0.0625
+    warmup: int = 100  # clip/span posts: steps before the grid may carve rays
+    jitter: bool = True  # stratified quantile levels in training (else i/N)
+    floor: float = 0.1  # ε of the pdf's uniform floor (the collapse guard)
+    min_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
+
+    def validate(self) -> None:
+        if not 2 <= self.resolution <= 256:
+            raise ConfigValueError("resolution", "must be in 2..256")
+        if not 0.0 < self.fraction <= 1.0:
+            raise ConfigValueError("fraction", "must be in (0, 1]")
+        for key in ("bins", "samples"):
+            if not 1 <= getattr(self, key) <= 1024:
+                raise ConfigValueError(key, "must be in 1..1024")
+        if self.every < 1:
+            raise ConfigValueError("every", "must be ≥ 1")
+        if not 0.0 <= self.decay <= 1.0:
+            raise ConfigValueError("decay", "must be in [0, 1]")
+        if not 0.0 <= self.explore <= 1.0:
+            raise ConfigValueError("explore", "must be in [0, 1]")
+        if not 0.0 <= self.threshold < 1.0:
+            raise ConfigValueError("threshold", "must be in [0, 1)")
+        if not 0.0 < self.floor <= 1.0:
+            raise ConfigValueError("floor", "must be in (0, 1]")
+        if not 0.5 <= self.span_end <= 1.0:
+            raise ConfigValueError("span_end", "must be in [0.5, 1]")
+        if not 0.0 <= self.min_width < 1.0:
+            raise ConfigValueError("min_width", "must be in [0, 1)")
+
+
+class GridSampler(Sampler):
+    """Posts from a density grid the probe keeps up to date (see the module); its state, the
+    `DensityGrid` ``density``, travels in the checkpoint.
+
+    Example::
+
+        sampler = GridSampler(GridConfig(resolution=16), n=8)
+        sampler.prepare_training(lambda n: rays[:n])  # the box
+        sampler.observe(rays, probe)  # training, each batch: the grid pass
+        sampler.after_step()  # the step's update
+        sampler.sample(sampler.narrow(rays), 8).t  # [n_rays, 9]
+    """
+
+    def __init__(self, settings: GridConfig, n: int):
+        super().__init__(settings, n)
+        s = settings
+        self.density = DensityGrid(
+            s.resolution, s.decay, s.samples, s.floor, s.min_width, s.posts, s.threshold, s.span_end
+        )
+
+    def sample(
+        self,
+        rays: Rays,
+        n: int | None = None,
+        probe: Probe | None = None,
+        generator: torch.Generator | None = None,
+        train: bool = False,
+    ) -> RaySamples:
+        """Posts [n_rays, N+1] from grid lookups (no network evaluation)."""
+        jitter = train and self.settings.jitter
+        return RaySamples(self.density.posts(rays, n or self.n, generator, jitter))
+
+    def prepare_training(self, sample: RaySampleFn) -> None:
+        """The box from `BOUNDS_RAYS` training rays."""
+        self.density.fit_bounds(sample(BOUNDS_RAYS))
+
+    def observe(self, rays: Rays, probe: Probe) -> None:
+        """The grid pass: the bin densities of the probe along the first ``fraction`` of
+        ``rays`` (those with a non-empty interval) every ``every`` steps."""
+        grid, s = self.density, self.settings
+        if not bool(grid.fitted):  # a model trained outside the trainer: this batch's box
+            grid.fit_bounds(rays)
+        if int(grid.steps) % s.every:
+            return
+        sub = rays[: max(1, math.ceil(s.fraction * len(rays)))]
+        sub = sub[(sub.far > sub.near).nonzero().squeeze(-1)]
+        if len(sub):
+            grid.record(sub, *grid_densities(lambda t: probe(sub, t), sub.near, sub.far, s.bins))
+
+    def narrow(self, rays: Rays, train: bool = False) -> Rays:
+        """Clip/span posts: the grid's empty rays emptied once ``warmup`` updates are in (in
+        training the first ``explore`` share keeps its interval)."""
+        explore = math.ceil(self.settings.explore * len(rays)) if train else 0
+        return self.density.carve(rays, self.settings.warmup, explore)
+
+    def after_step(self, all_max: AllMax | None = None) -> None:
+        self.density.apply_update(all_max)

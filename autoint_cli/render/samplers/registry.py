@@ -1,0 +1,76 @@
+"""The samplers a run config can name (``sampler.kind``), as `render.registry` holds the models.
+
+A new sampler is one module: its `Sampler` subclass, its settings (a `SamplerConfig` subclass
+whose ``kind`` default is its name) and one `register` call — here for the built-in ones, in
+the module itself for a script's or a test's (`registered`), or through the ``autoint.samplers``
+entry point for an installed package.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+from .base import _REGISTERED, Sampler, SamplerConfig, SamplerSpec
+from .coarse_fine import CoarseFineConfig, CoarseFineSampler
+from .grid import GridConfig, GridSampler
+from .hierarchical import HierarchicalConfig, HierarchicalSampler
+from .network import PaperConfig, QuantileConfig, QuantileNetwork, SamplingNetwork
+from .uniform import UniformConfig, UniformSampler
+
+
+def register(spec: SamplerSpec) -> SamplerSpec:
+    """Make ``sampler.kind: <spec.kind>`` a valid run config; returns the spec."""
+    _REGISTERED[spec.kind] = spec
+    return spec
+
+
+@contextlib.contextmanager
+def registered(spec: SamplerSpec) -> Iterator[SamplerSpec]:
+    """`register` ``spec`` for the ``with`` block only (a sampler defined by a test or script)."""
+    previous = _REGISTERED.get(spec.kind)
+    register(spec)
+    try:
+        yield spec
+    finally:
+        if previous is None:
+            _REGISTERED.pop(spec.kind, None)
+        else:
+            _REGISTERED[spec.kind] = previous
+
+
+def sampler_names() -> tuple[str, ...]:
+    return tuple(_REGISTERED)
+
+
+def sampler_specs() -> tuple[SamplerSpec, ...]:
+    return tuple(_REGISTERED.values())
+
+
+def sampler_spec(kind: str) -> SamplerSpec:
+    """The spec registered under ``kind`` (a ``KeyError`` naming the known ones otherwise)."""
+    try:
+        return _REGISTERED[kind]
+    except KeyError:
+        raise KeyError(f"sampler {kind!r}: not one of {', '.join(_REGISTERED)}") from None
+
+
+def build_sampler(settings: SamplerConfig, n: int) -> Sampler:
+    """The sampler of ``settings`` (its ``kind``) for a model trained at N = ``n``."""
+    return sampler_spec(settings.kind).build(settings, n)
+
+
+def default_settings(kind: str) -> SamplerConfig:
+    """The default settings of the sampler ``kind``."""
+    return sampler_spec(kind).config()
+
+
+for _spec in (
+    SamplerSpec("uniform", UniformConfig, UniformSampler, "equal intervals, nothing learned"),
+    SamplerSpec("paper", PaperConfig, SamplingNetwork, "the paper's sampling network, its N"),
+    SamplerSpec("quantile", QuantileConfig, QuantileNetwork, "a sampling network, any N"),
+    SamplerSpec("hierarchical", HierarchicalConfig, HierarchicalSampler, "the probe's quantiles"),
+    SamplerSpec("grid", GridConfig, GridSampler, "a density grid fed by the probe"),
+    SamplerSpec("coarse-fine", CoarseFineConfig, CoarseFineSampler, "NeRF's coarse + fine"),
+):
+    register(_spec)
