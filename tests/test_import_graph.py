@@ -34,6 +34,7 @@ LAYERS = [
         "threads",
         "budget",
         "catalog",
+        "plugins",
     }
     | {"progress", "__init__"},
     {"engine"},

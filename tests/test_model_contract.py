@@ -43,7 +43,7 @@ class Constant(nn.Module):
 
     def render(self, rays, background=None, options=None) -> RenderOutput:
         out = self.render_train(rays, background)
-        return RenderOutput(out.rgb, out.depth, out.acc, torch.tensor(0), 0, torch.tensor(0.0))
+        return RenderOutput(out.rgb, out.depth, out.acc, 0, torch.tensor(0.0))
 
 
 @pytest.fixture
@@ -134,7 +134,7 @@ def test_the_sampler_is_turned_off_by_the_options_not_by_editing_the_model():
         on = field.render(rays(), 1.0)
         off = field.render(rays(), 1.0, FieldRenderOptions(use_sampler=False))
         uniform = plain.render(rays(), 1.0)
-    assert field.sampler is not None and on.sampler and not off.sampler
+    assert on.settings["sampler"] and not off.settings["sampler"]
     assert (on.evals_per_ray, off.evals_per_ray) == (2 * 5 + 1, 2 * 5)
     torch.testing.assert_close(off.rgb, uniform.rgb, rtol=0, atol=0)
     assert (on.rgb - off.rgb).abs().max() > 1e-6

@@ -62,9 +62,7 @@ class Dummy(nn.Module):
     def render(self, rays, background=None, options=None) -> RenderOutput:
         out = render_hits(self._render, rays, background)
         k = self.cfg.samples
-        return RenderOutput(
-            out["rgb"], out["depth"], out["acc"], torch.tensor(0), k, torch.tensor(float(k))
-        )
+        return RenderOutput(out["rgb"], out["depth"], out["acc"], k, torch.tensor(float(k)))
 
 
 DUMMY = ModelSpec("dummy", "Dummy", DummyConfig, Dummy, summary=lambda c, n: f"Dummy K={c.samples}")

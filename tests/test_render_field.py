@@ -15,7 +15,11 @@ from autoint_cli.render.samplers.network import PaperConfig
 from autoint_cli.render.samplers.uniform import UniformConfig
 
 SMALL = dict(
-    width=32, layers=3, position_bands=4, orientation_bands=2, sampler=PaperConfig(width=32, layers=2)
+    width=32,
+    layers=3,
+    position_bands=4,
+    orientation_bands=2,
+    sampler=PaperConfig(width=32, layers=2),
 )
 
 

@@ -223,7 +223,7 @@ def test_render_outputs_and_evaluation_counts():
     model = Nerf(NerfConfig(**SMALL))
     out = model.render(make_rays(10), torch.ones(3))
     assert out.rgb.shape == (10, 3) and out.depth.shape == (10,)
-    assert out.acc.shape == (10,) and out.negative_sections.item() == 0
+    assert out.acc.shape == (10,) and out.totals == {} and out.settings == {}
     assert out.evals_per_ray == 256  # coarse net on 64, fine net on 64 + 128
     assert out.evals_per_ray_actual.item() == 256
     assert ((out.depth >= 2) | (out.acc < 1e-6)).all() and (out.depth <= 4).all()

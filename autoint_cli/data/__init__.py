@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..catalog import FORMATS
 from ..errors import UserError
+from ..plugins import FORMAT_PLUGINS, load_plugins
 from .blender import load_blender
 from .deepvoxels import load_deepvoxels
 from .formats import (
@@ -77,6 +78,15 @@ register_format(
         "intrinsics.txt",
     )
 )
+
+
+def load_installed_formats() -> list[str]:
+    """Register the formats installed packages offer (entry points ``autoint.formats``),
+    detected after the built-in ones."""
+    return load_plugins(FORMAT_PLUGINS, SceneFormat, register_format)
+
+
+load_installed_formats()
 
 
 def detect_format(path: Path) -> str:

@@ -216,7 +216,7 @@ def render_split(
         synchronize(device)
         times.append(time.perf_counter() - t0)
         del rays
-        negatives += int(out.negative_sections)
+        negatives += int(out.totals.get("negative_sections", 0))
         actual.append(float(out.evals_per_ray_actual))
         rgb = out.rgb.clamp(0, 1).view(k.height, k.width, 3).cpu().numpy()
         if write:
@@ -229,7 +229,13 @@ def render_split(
             on_view(i, rgb)
         if progress is not None:
             progress.advance(info=f"{1e3 * times[-1]:.0f} ms/frame")
-    meta = None if out is None else (out.n_sections, out.sampler, out.evals_per_ray)
+    meta = None
+    if out is not None:
+        meta = (
+            out.settings.get("n_sections"),
+            out.settings.get("sampler", False),
+            out.evals_per_ray,
+        )
     if distributed.active():
         # Images stay in the folder (every rank wrote its views before gathering); only
         # their numbers travel, and the in-memory colours of a render without files.

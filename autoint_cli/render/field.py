@@ -250,15 +250,20 @@ class RadianceField(nn.Module):
         `FieldRenderOptions`; the base `RenderOptions` renders as trained)."""
         o = _field_options(options)
         out = self.render_integral(rays, background, o)
+        keep = o.keep_samples
         return RenderOutput(
             out["rgb"],
             out["depth"],
             out["acc"],
-            out["negative_sections"],
             int(out["evals_per_ray"]),
             out["evals_per_ray_actual"],
-            o.n_sections or self.cfg.n_sections,
-            self._uses_sampler(o.n_sections, o.use_sampler),
+            totals={"negative_sections": out["negative_sections"]},
+            settings={
+                "n_sections": o.n_sections or self.cfg.n_sections,
+                "sampler": self._uses_sampler(o.n_sections, o.use_sampler),
+            },
+            samples=out["posts"] if keep else None,
+            weights=out["weights"] if keep else None,
         )
 
     def flops_per_ray(self, options: RenderOptions = AS_TRAINED) -> float:
@@ -397,6 +402,7 @@ class RadianceField(nn.Module):
         group = max(1, min(stop_group, n_sec)) if early_stop > 0 else n_sec
         color = posts.new_zeros(n, 3)
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
+        weights = posts.new_zeros(n, n_sec)  # skipped sections (early stop) keep 0
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
         uses = self._uses_sampler(n_sections, use_sampler)
@@ -419,6 +425,7 @@ class RadianceField(nn.Module):
             w, _ = weights_from_optical_depth(tau)
             w = w * torch.exp(log_t[active]).unsqueeze(-1)  # [m, g]
             rgb = torch.sigmoid(safe_divide(dphi[..., 1:], delta.unsqueeze(-1)))
+            weights[active, s:e] = w
             color = color.index_add(0, active, (w.unsqueeze(-1) * rgb).sum(-2))
             acc = acc.index_add(0, active, w.sum(-1))
             depth_sum = depth_sum.index_add(0, active, (w * 0.5 * (p[:, 1:] + p[:, :-1])).sum(-1))
@@ -432,6 +439,7 @@ class RadianceField(nn.Module):
             "acc": acc,
             "depth": depth_sum / acc.clamp_min(1e-10),
             "posts": posts,
+            "weights": weights,
             "negative_sections": torch.as_tensor(negatives),
             "evals_per_ray_actual": torch.tensor(evals / max(n, 1)),
         }

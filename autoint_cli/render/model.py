@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 from torch import Tensor
@@ -35,9 +35,13 @@ from ..rays import Rays
 class RenderOptions:
     """How to run an evaluation render; the defaults render a model as trained.
 
-    The base class has no settings: a model with its own (AutoInt: sections, precision, early
-    termination, sampler) subclasses it (`render.field.FieldRenderOptions`); a model given
-    settings it does not have raises ``ValueError`` naming them (see `unsupported`)."""
+    The base class has what every model honours; a model with settings of its own (AutoInt:
+    sections, precision, early termination, sampler on/off) subclasses it
+    (`render.field.FieldRenderOptions`); a model given settings it does not have raises
+    ``ValueError`` naming them (see `unsupported`)."""
+
+    #: also return each ray's sample distances and compositing weights (`RenderOutput.samples`)
+    keep_samples: bool = False
 
 
 def unsupported(options: RenderOptions, supported: type = RenderOptions) -> list[str]:
@@ -71,16 +75,23 @@ class TrainOutput:
 
 @dataclass
 class RenderOutput:
-    """The evaluation render of a batch of rays."""
+    """The evaluation render of a batch of rays: what every model returns, plus a model's own
+    ``totals`` and ``settings`` (AutoInt: ``totals["negative_sections"]``, the sections with
+    ΔΦσ < 0; ``settings["n_sections"]`` and ``settings["sampler"]``, whether a sampler that
+    follows the scene placed them)."""
 
     rgb: Tensor  # [n_rays, 3]
     depth: Tensor  # [n_rays]
     acc: Tensor  # [n_rays]
-    negative_sections: Tensor  # 0-dim int: sections with ΔΦσ < 0 (clamped to 0)
     evals_per_ray: int  # nominal network evaluations per ray
     evals_per_ray_actual: Tensor  # 0-dim float: mean over the rays of the evaluations made
-    n_sections: int | None = None  # sections per ray used (None: the model has none)
-    sampler: bool = False  # whether a learned sampler placed the sections
+    totals: dict[str, Tensor] = field(default_factory=dict)  # name → 0-dim count over the rays
+    settings: dict[str, Any] = field(default_factory=dict)  # name → what the render used
+    #: with ``keep_samples``: the sample distances [n_rays, P] (`samplers.RaySamples.t`) and
+    #: the compositing weight of each interval [n_rays, S] (AutoInt: S = P − 1 sections; NeRF:
+    #: S = P, its last interval open-ended)
+    samples: Tensor | None = None
+    weights: Tensor | None = None
 
 
 @runtime_checkable
@@ -112,8 +123,14 @@ def render_rays(
     options: RenderOptions = AS_TRAINED,
 ) -> RenderOutput:
     """Evaluation render of any number of rays in chunks of ``chunk``: per-ray outputs
-    concatenated, ``negative_sections`` summed, ``evals_per_ray_actual`` the mean over all
-    rays (one device→host wait per chunk)."""
+    concatenated, ``totals`` summed, ``evals_per_ray_actual`` the mean over all rays (one
+    device→host wait per chunk).
+
+    Example::
+
+        out = render_rays(model, rays, torch.ones(3), 8192)
+        out.rgb  # [n_rays, 3]
+    """
     outs, actual = [], 0.0
     for i in range(0, len(rays), chunk):
         part = rays[i : i + chunk]
@@ -122,15 +139,17 @@ def render_rays(
         actual += float(o.evals_per_ray_actual) * len(part)
     if not outs:
         raise ValueError("render_rays: no rays")
+    kept = outs[0].samples is not None
     return RenderOutput(
         torch.cat([o.rgb for o in outs]),
         torch.cat([o.depth for o in outs]),
         torch.cat([o.acc for o in outs]),
-        sum(o.negative_sections for o in outs),
         outs[0].evals_per_ray,
         torch.tensor(actual / len(rays)),
-        outs[0].n_sections,
-        outs[0].sampler,
+        {k: sum(o.totals[k] for o in outs) for k in outs[0].totals},
+        outs[0].settings,
+        torch.cat([o.samples for o in outs]) if kept else None,
+        torch.cat([o.weights for o in outs]) if kept else None,
     )
 
 

@@ -189,7 +189,7 @@ class Nerf(nn.Module):
         tau = torch.relu(sigma) * delta
         w, t_end = weights_from_optical_depth(tau)
         out = composite(w, torch.sigmoid(raw[..., 1:]), t_end, background, t)
-        out["weights"], out["tau"] = w, tau
+        out["weights"], out["tau"], out["samples"] = w, tau, t
         return out
 
     def _render(self, rays: Rays, background, generator, train: bool) -> dict[str, Tensor]:
@@ -227,10 +227,10 @@ class Nerf(nn.Module):
     ) -> RenderOutput:
         """Evaluation render (deterministic: coarse samples at linspace(near, far), fine at
         NeRF's ``det`` inverse-CDF quantiles, no σ noise): rgb [n, 3], depth [n], acc [n],
-        ``negative_sections`` (always 0), ``evals_per_ray`` (nominal: Nc + Nc + Nf) and
-        ``evals_per_ray_actual`` (mean over the rays; empty-interval rays count 0). NeRF has no
-        sections, sampler, early termination or precision switch: options of another model
-        (e.g. `FieldRenderOptions` set away from its defaults) are a ``ValueError``.
+        ``evals_per_ray`` (nominal: Nc + Nc + Nf) and ``evals_per_ray_actual`` (mean over the
+        rays; empty-interval rays count 0); with ``keep_samples`` the points and their weights.
+        NeRF has no section sweep, early termination or precision switch: options of another
+        model (e.g. `FieldRenderOptions` set away from its defaults) are a ``ValueError``.
 
         Example::
 
@@ -247,13 +247,15 @@ class Nerf(nn.Module):
             return out
 
         out = render_hits(run, self.sampler.narrow(rays), background)
+        keep = options.keep_samples
         return RenderOutput(
             out["rgb"],
             out["depth"],
             out["acc"],
-            torch.tensor(0),
             self.nominal_evals,
             out["evals_per_ray_actual"],
+            samples=out["samples"] if keep else None,
+            weights=out["weights"] if keep else None,
         )
 
     def flops_per_ray(self, options: RenderOptions) -> float:

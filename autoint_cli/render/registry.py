@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
+from ..plugins import MODEL_PLUGINS, load_plugins
 from .spec import ModelSpec, Sections
 
 __all__ = ["ModelSpec", "Sections", "model_names", "model_spec", "model_specs", "register"]
@@ -69,3 +70,11 @@ def _builtins() -> None:
 
 
 _builtins()
+
+
+def load_installed() -> list[str]:
+    """Register the models installed packages offer (entry points ``autoint.models``)."""
+    return load_plugins(MODEL_PLUGINS, ModelSpec, register)
+
+
+load_installed()

@@ -17,24 +17,41 @@ N). Finished run folders are reused (``autoint train`` resumes them).
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import sys
 import time
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all
 
-#: sampler → ``--set`` items; ``grid-colour``: the grid with the view input in the colour only
-#: (`field.view_input`), so one study trains it beside uniform posts of the paper's layout
-SAMPLERS = {
-    "uniform": ["field.sampler.kind=uniform"],
-    "paper": ["field.sampler.kind=paper"],
-    "grid": ["field.sampler.kind=grid"],
-    "grid-colour": ["field.sampler.kind=grid", "field.view_input=colour"],
-    "hierarchical": ["field.sampler.kind=hierarchical"],
-}
+
+class _Samplers(Mapping):
+    """sampler → ``--set`` items: every registered sampler kind (`render.samplers`: a plugin's
+    too), and ``grid-colour``, the grid with the view input in the colour only
+    (`field.view_input`), so one study trains it beside uniform posts of the paper's layout."""
+
+    def _items(self) -> dict[str, list[str]]:
+        from ..render.samplers import sampler_names  # torch: not at the CLI's start-up
+
+        items = {kind: [f"field.sampler.kind={kind}"] for kind in sampler_names()}
+        items["grid-colour"] = ["field.sampler.kind=grid", "field.view_input=colour"]
+        return items
+
+    def __getitem__(self, kind: str) -> list[str]:
+        return self._items()[kind]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items())
+
+    def __len__(self) -> int:
+        return len(self._items())
+
+
+SAMPLERS = _Samplers()
 #: sampler → what its posts are called in tables where it is not plain "<sampler> posts"
 POSTS_LABELS = {"grid-colour": "grid posts, view input to the colour only"}
 #: setting → (preset, scene folder under the data root, ``--set`` items)
@@ -107,36 +124,35 @@ def evaluate(run_dir: Path, every: int) -> dict:
     import torch
 
     from ..evaluation.metrics import psnr
-    from ..render.field import field_phi_sigma
     from ..runs import open_run
 
     torch.set_num_threads(1)
     run = open_run(run_dir, torch.device("cpu"))
     model, source = run.model, run.source
-    options, views = run.options(), range(0, source.num_views("test"), every)
-    bg, activation = source.background, run.cfg.field.density_activation
+    # the model contract: the render keeps each ray's posts and section weights
+    options = dataclasses.replace(run.options(), keep_samples=True)
+    views, bg = range(0, source.num_views("test"), every), source.background
     psnrs, seconds, evals, actual, widths = [], [], 0, [], []
     with torch.no_grad():
         for i in views:
             rays, image = source.view("test", i)
             start = time.perf_counter()
-            out = model.render_integral(rays, bg, options)
+            out = model.render(rays, bg, options)
             seconds.append(time.perf_counter() - start)
-            pred = out["rgb"].clamp(0, 1).view(image.shape).numpy()
+            pred = out.rgb.clamp(0, 1).view(image.shape).numpy()
             psnrs.append(psnr(pred, image.numpy()))
-            evals, actual = int(out["evals_per_ray"]), actual + [float(out["evals_per_ray_actual"])]
-            hit = (out["acc"] > 0.5) & (out["posts"][:, -1] > out["posts"][:, 0])
+            evals, actual = out.evals_per_ray, actual + [float(out.evals_per_ray_actual)]
+            posts = out.samples
+            hit = (out.acc > 0.5) & (posts[:, -1] > posts[:, 0])
             if bool(hit.any()):
-                posts = out["posts"][hit]
-                w = _weights(field_phi_sigma(model, rays[hit])(posts), posts, activation)
+                posts, w = posts[hit], out.weights[hit, : posts.shape[-1] - 1]
                 width = posts.diff(dim=-1).gather(-1, w.argmax(-1, keepdim=True)).squeeze(-1)
                 uniform = (rays.far[hit] - rays.near[hit]) / (posts.shape[-1] - 1)
                 widths.append(width / uniform)
         rays, image = source.view("test", 0)
         pick = torch.tensor(trace_pixels(image, bg))
-        traced = model.render_integral(rays[pick], bg, options)
-        t_posts = traced["posts"]
-        t_w = _weights(field_phi_sigma(model, rays[pick])(t_posts), t_posts, activation)
+        traced = model.render(rays[pick], bg, options)
+        t_posts, t_w = traced.samples, traced.weights
     return {
         "N": run.cfg.field.n_sections,
         "psnr": float(np.mean(psnrs)),
@@ -149,15 +165,6 @@ def evaluate(run_dir: Path, every: int) -> dict:
         "trace": {"pixels": pick.tolist(), "posts": t_posts.tolist(), "weights": t_w.tolist()},
         "views": len(views),
     }
-
-
-def _weights(phi_sigma, posts, activation: str):
-    """Compositing weights [n, N] of the sections between ``posts`` from Φσ at them, with the
-    optical depth the integral render takes (``activation``: the run's density activation)."""
-    from ..render.compositing import weights_from_optical_depth
-    from ..render.samplers.hierarchical import optical_depth
-
-    return weights_from_optical_depth(optical_depth(phi_sigma, posts, activation))[0]
 
 
 def spread(values: list[float]) -> str:

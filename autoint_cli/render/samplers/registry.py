@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
+from ...plugins import SAMPLER_PLUGINS, load_plugins
 from .base import _REGISTERED, Sampler, SamplerConfig, SamplerSpec
 from .coarse_fine import CoarseFineConfig, CoarseFineSampler
 from .grid import GridConfig, GridSampler
@@ -74,3 +75,11 @@ for _spec in (
     SamplerSpec("coarse-fine", CoarseFineConfig, CoarseFineSampler, "NeRF's coarse + fine"),
 ):
     register(_spec)
+
+
+def load_installed() -> list[str]:
+    """Register the samplers installed packages offer (entry points ``autoint.samplers``)."""
+    return load_plugins(SAMPLER_PLUGINS, SamplerSpec, register)
+
+
+load_installed()
