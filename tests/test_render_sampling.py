@@ -2,12 +2,8 @@
 
 import torch
 
-from autoint_cli.render.sampling import (
-    SamplingNetwork,
-    posts_from_fractions,
-    stratified_samples,
-    uniform_posts,
-)
+from autoint_cli.render.sampling import posts_from_fractions, stratified_samples, uniform_posts
+from autoint_cli.render.samplers.network import PaperConfig, SamplingNetwork
 
 
 def test_posts_span_exactly_and_respect_min_width():
@@ -42,7 +38,7 @@ def test_stratified_samples_stay_inside_their_sections():
 
 
 def test_sampling_network_starts_uniform_and_learns():
-    net = SamplingNetwork(8, width=32, layers=3)
+    net = SamplingNetwork(PaperConfig(width=32, layers=3), 8)
     o, d = torch.randn(5, 3), torch.randn(5, 3)
     near, far = torch.full((5,), 2.0), torch.full((5,), 6.0)
     posts = net(o, d, near, far)

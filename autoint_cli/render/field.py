@@ -106,6 +106,21 @@ def check_sampler(cfg: FieldConfig, sampler: SamplerConfig) -> None:
         )
 
 
+@dataclass
+class FieldRenderConfig:
+    """AutoInt's keys of the run config's ``render:`` section (`ModelSpec.render_config`)."""
+
+    precision: Literal["fp32", "fp64"] = "fp32"  # AutoInt: evaluation of Φ at the posts
+    early_stop: float = 1e-4  # AutoInt: stop a ray once its transmittance is ≤ this (0: off)
+    stop_group: int = STOP_GROUP  # AutoInt: sections evaluated between early-stop checks
+
+    def validate(self) -> None:
+        if not 0.0 <= self.early_stop < 1.0:
+            raise ConfigValueError("early_stop", "must be in [0, 1)")
+        if self.stop_group < 1:
+            raise ConfigValueError("stop_group", "must be ≥ 1")
+
+
 @dataclass(frozen=True)
 class FieldRenderOptions(RenderOptions):
     """AutoInt's evaluation-render settings. The defaults render the field as trained."""
@@ -120,9 +135,9 @@ class FieldRenderOptions(RenderOptions):
 AS_TRAINED = FieldRenderOptions()
 
 
-def render_options(cfg: FieldConfig, render, n_sections: int | None, sampler: bool):
-    """`FieldRenderOptions` from the run config's ``render`` section (``precision``,
-    ``early_stop``, ``stop_group``) at ``n_sections`` (None: as trained)."""
+def render_options(cfg: FieldConfig, render: FieldRenderConfig, n_sections: int | None, sampler):
+    """`FieldRenderOptions` from the run config's ``render`` section (its `FieldRenderConfig`
+    keys ``precision``, ``early_stop``, ``stop_group``) at ``n_sections`` (None: as trained)."""
     return FieldRenderOptions(
         n_sections=None if n_sections in (None, cfg.n_sections) else n_sections,
         dtype=torch.float64 if render.precision == "fp64" else None,
@@ -475,6 +490,7 @@ AUTOINT = ModelSpec(
     FieldConfig,
     RadianceField,
     section="field",  # the historical key of existing configs and run folders
+    render_config=FieldRenderConfig,
     render_options=render_options,
     sections=lambda f: Sections(f.n_sections),
     summary=lambda f, n: f"AutoInt N={n or f.n_sections}",

@@ -38,6 +38,9 @@ class ModelSpec:
     config: type | None  # the dataclass of the model's settings (None: it has none)
     build: Callable[[Any], torch.nn.Module]  # settings (or None) → untrained model
     section: str | None = None  # the run config's key of ``config`` (None: ``name``)
+    #: the model's own keys of the run config's ``render:`` section (a dataclass; None: none):
+    #: a run of this model has them, a run of another model ignores them
+    render_config: type | None = None
     #: (settings, run config's ``render`` section, N or None for as trained, sampler on) → the
     #: `RenderOptions` (or the model's subclass of it) its ``render`` takes
     render_options: Callable[[Any, Any, int | None, bool], RenderOptions] = _no_options

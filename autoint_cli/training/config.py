@@ -12,7 +12,6 @@ from typing import Literal
 from ..budget import require_fits, require_float32
 from ..config import ConfigValueError, describe_fields
 from ..data import format_names
-from ..render.field import STOP_GROUP
 from ..render.registry import ModelSpec, model_names, model_spec, model_specs
 from ..render.samplers import sampler_specs
 from .legacy import translate
@@ -138,11 +137,11 @@ class TrainConfig:
 
 @dataclass
 class RenderConfig:
+    """The ``render:`` keys every run has; a model's own (`ModelSpec.render_config`, AutoInt's
+    precision and early termination) join them in its runs (`render_config_type`)."""
+
     chunk: int = 8192  # rays per integral-mode rendering pass
     fps: int = 30  # frame rate of rendered videos
-    precision: Literal["fp32", "fp64"] = "fp32"  # AutoInt: evaluation of Φ at the posts
-    early_stop: float = 1e-4  # AutoInt: stop a ray once its transmittance is ≤ this (0: off)
-    stop_group: int = STOP_GROUP  # AutoInt: sections evaluated between early-stop checks
 
     def validate(self) -> None:
         for key in ("chunk", "fps"):
@@ -150,10 +149,6 @@ class RenderConfig:
                 raise ConfigValueError(key, "must be ≥ 1")
         if self.fps > MAX_FPS:
             raise ConfigValueError("fps", f"must be ≤ {MAX_FPS} (video encoders refuse more)")
-        if not 0.0 <= self.early_stop < 1.0:
-            raise ConfigValueError("early_stop", "must be in [0, 1)")
-        if self.stop_group < 1:
-            raise ConfigValueError("stop_group", "must be ≥ 1")
 
 
 DEFAULT_MODEL = "autoint"
@@ -193,7 +188,18 @@ class RunConfig:
         spec = model_spec(name)
         data = translate(data)
         others = {s.key for s in model_specs() if s.key and s.key != spec.key}
-        return run_config_type(spec), {k: v for k, v in data.items() if k not in others}
+        data = {k: v for k, v in data.items() if k not in others}
+        if isinstance(data.get("render"), dict):  # other models' render keys: ignored
+            own = {f.name for f in dataclasses.fields(render_config_type(spec))}
+            theirs = {
+                f.name
+                for s in model_specs()
+                if s.render_config is not None
+                for f in dataclasses.fields(s.render_config)
+            }
+            render = {k: v for k, v in data["render"].items() if k in own or k not in theirs}
+            data = {**data, "render": render}
+        return run_config_type(spec), data
 
     def __reduce__(self):  # pickling (torchrun's broadcast): the subclass is made at run time
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -209,6 +215,31 @@ def _rebuild(model: str, values: dict) -> RunConfig:
     return run_config_type(model_spec(model))(**values)
 
 
+def _rebuild_render(model: str, values: dict):
+    return render_config_type(model_spec(model))(**values)
+
+
+@functools.cache
+def render_config_type(spec: ModelSpec) -> type:
+    """The ``render:`` section of runs of ``spec``'s model: `RenderConfig` and its own keys."""
+    if spec.render_config is None:
+        return RenderConfig
+    own = spec.render_config
+
+    def validate(self) -> None:
+        RenderConfig.validate(self)
+        own.validate(self)
+
+    def reduce(self):  # pickling (torchrun's broadcast): the class is made at run time
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return _rebuild_render, (spec.name, values)
+
+    namespace = {"__module__": __name__, "validate": validate, "__reduce__": reduce}
+    return dataclasses.make_dataclass(
+        f"RenderConfig_{spec.name}", [], bases=(own, RenderConfig), namespace=namespace
+    )
+
+
 @functools.cache
 def _run_config_type(spec: ModelSpec) -> type:
     if spec.key is None:
@@ -218,6 +249,10 @@ def _run_config_type(spec: ModelSpec) -> type:
         fields = [
             (spec.key, spec.config, _field(default_factory=spec.config, metadata={"doc": doc}))
         ]
+    render = render_config_type(spec)
+    if render is not RenderConfig:
+        meta = {"doc": "integral-mode rendering"}
+        fields.append(("render", render, _field(default_factory=render, metadata=meta)))
     return dataclasses.make_dataclass(
         f"RunConfig_{spec.name}", fields, bases=(RunConfig,), namespace={"__module__": __name__}
     )

@@ -90,8 +90,12 @@ class Trainer:
         self.model = build_model(cfg).to(device)
         set_compiled_kernels(self.model, cfg.train.fused_kernels)  # its jet blocks, explicitly
         spec = model_spec(cfg.model)
-        fp32 = dataclasses.replace(cfg, render=dataclasses.replace(cfg.render, precision="fp32"))
-        self.render_options = spec.options(fp32)  # validation: as trained, in fp32
+        fp32 = cfg  # validation: as trained, in fp32 (a model with a precision key: AutoInt)
+        if hasattr(cfg.render, "precision"):
+            fp32 = dataclasses.replace(
+                cfg, render=dataclasses.replace(cfg.render, precision="fp32")
+            )
+        self.render_options = spec.options(fp32)
         self.pieces = distributed.batch_pieces(cfg.train.rays_per_step, cfg.train.chunk)
         groups = getattr(self.model, "param_groups", None)  # per-module learning rates
         params = groups(cfg.train.lr) if groups else self.model.parameters()
