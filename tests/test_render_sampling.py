@@ -2,8 +2,8 @@
 
 import torch
 
-from autoint_cli.render.sampling import posts_from_fractions, stratified_samples, uniform_posts
 from autoint_cli.render.samplers.network import PaperConfig, SamplingNetwork
+from autoint_cli.render.sampling import posts_from_fractions, stratified_samples, uniform_posts
 
 
 def test_posts_span_exactly_and_respect_min_width():
