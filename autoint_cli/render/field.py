@@ -362,9 +362,9 @@ class RadianceField(nn.Module):
         False: uniform posts even at the trained N.
 
         Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays], posts [n_rays, N+1],
-        negative_sections, evals_per_ray (nominal: (N+1)·nets, plus 1 for the sampling network
-        or N_c + 1 for the hierarchical coarse pass; the grid sampler's lookups are none) and
-        evals_per_ray_actual (the mean over the rays of the evaluations made).
+        negative_sections, evals_per_ray (nominal: (N+1)·nets plus what the sampler adds, its
+        `Sampler.evals_per_ray`) and evals_per_ray_actual (the mean over the rays of the
+        evaluations made); with ``keep_samples`` also weights [n_rays, N].
 
         Example::
 
@@ -417,7 +417,8 @@ class RadianceField(nn.Module):
         group = max(1, min(stop_group, n_sec)) if early_stop > 0 else n_sec
         color = posts.new_zeros(n, 3)
         acc, depth_sum, log_t = posts.new_zeros(n), posts.new_zeros(n), posts.new_zeros(n)
-        weights = posts.new_zeros(n, n_sec)  # skipped sections (early stop) keep 0
+        # the section weights, kept on request (skipped sections, early stop: 0)
+        weights = posts.new_zeros(n, n_sec) if options.keep_samples else None
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
         uses = self._uses_sampler(n_sections, use_sampler)
@@ -440,7 +441,8 @@ class RadianceField(nn.Module):
             w, _ = weights_from_optical_depth(tau)
             w = w * torch.exp(log_t[active]).unsqueeze(-1)  # [m, g]
             rgb = torch.sigmoid(safe_divide(dphi[..., 1:], delta.unsqueeze(-1)))
-            weights[active, s:e] = w
+            if weights is not None:
+                weights[active, s:e] = w
             color = color.index_add(0, active, (w.unsqueeze(-1) * rgb).sum(-2))
             acc = acc.index_add(0, active, w.sum(-1))
             depth_sum = depth_sum.index_add(0, active, (w * 0.5 * (p[:, 1:] + p[:, :-1])).sum(-1))
@@ -454,7 +456,7 @@ class RadianceField(nn.Module):
             "acc": acc,
             "depth": depth_sum / acc.clamp_min(1e-10),
             "posts": posts,
-            "weights": weights,
+            **({"weights": weights} if weights is not None else {}),
             "negative_sections": torch.as_tensor(negatives),
             "evals_per_ray_actual": torch.tensor(evals / max(n, 1)),
         }
