@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from . import distributed
+from .config import load_config
 from .device import keep_freed_memory, pick_device
 from .errors import UserError
-from .evaluation import SpeedPoint, ViewMetrics
-from .evaluation.evaluate import run_key, score_view, speed_point
+from .evaluation import SceneMetrics, SpeedPoint, ViewMetrics, aggregate
+from .evaluation.evaluate import score_view, speed_point
 from .evaluation.outputs import save_view_images
 from .evaluation.views import (
+    RenderRequest,
     RenderResult,
     has_float_colours,
     render_split,
@@ -35,18 +38,40 @@ from .evaluation.views import (
     view_name,
     view_truth,
 )
+from .metrics import ScoringTools
 from .progress import Progress
 from .rays import SceneRaySource
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
-from .training import distributed
 from .training.config import RunConfig
 from .training.logs import TrainLog, check_logger
+from .training.run import CONFIG_NAME, load_run, note, scene_source, training_run
 from .training.run import _requested as requested_config  # the config `training_run` resolves
-from .training.run import load_run, note, scene_source, training_run
 from .training.trainer import StepLog, Trainer, build_model
 
 SPEED_SECTIONS = (2, 4, 8, 16, 32, 64)  # the N swept by ``evaluate(speed=True)`` (Figure 6)
+NO_LPIPS = ScoringTools()  # scoring without the LPIPS network (its value None)
+
+
+def run_key(cfg: RunConfig) -> tuple[str, int | None, str]:
+    """(model, N or None, scene): runs sharing a key would share a table row."""
+    path = cfg.data.path
+    scene = "builtin" if path.startswith("builtin") else Path(path).name
+    return cfg.model, model_spec(cfg.model).n_sections(cfg), scene
+
+
+def variants(folders: list[str]) -> list[str]:
+    """A name per run folder: "" when its (model, N, scene) is unique among ``folders``, else
+    the folder's name, so that e.g. two AutoInt N=32 runs on lego get a row each instead of
+    being averaged into one. Folders that are not runs get "" (`open_run` says what is wrong)."""
+    keys = []
+    for folder in folders:
+        config = Path(folder) / CONFIG_NAME
+        keys.append(run_key(load_config(RunConfig, config)) if config.is_file() else None)
+    return [
+        Path(f).resolve().name if k is not None and keys.count(k) > 1 else ""
+        for f, k in zip(folders, keys, strict=True)
+    ]
 
 
 @dataclass
@@ -59,6 +84,17 @@ class Evaluation:
     views: list[ViewMetrics]
     speed: SpeedPoint
     as_trained: bool  # the run's own N and sampler (what its table row reports)
+    notes: dict[str, str] = field(default_factory=dict)  # why a metric is missing, by name
+
+    @property
+    def scene(self) -> SceneMetrics:
+        """The views combined by each registered metric's ``aggregate`` (one scene)."""
+        return aggregate(self.views, self.notes)[0]
+
+    @property
+    def stats(self) -> dict:
+        """The render's ``stats.json``: evaluations per ray, ms/frame, …"""
+        return self.result.stats
 
 
 class Run:
@@ -244,11 +280,12 @@ class Run:
         folder = Path(out) if out else self.render_folder(split, sections, sampler)
         if reuse and out is None and (old := self.reusable(split, sections, sampler, every, limit)):
             return old
-        options = self.options(sections, sampler)
-        return render_split(
-            self.model, self.cfg, self.source, split, folder, self.device, every, options,
-            limit, write, self.step, save_float, on_view, progress,
+        request = RenderRequest.for_run(
+            self.cfg, split, every=every, limit=limit, options=self.options(sections, sampler),
+            write=write, save_float=save_float, step=self.step,
         )  # fmt: skip
+        model, source = self.model, self.source
+        return render_split(model, source, request, folder, self.device, on_view, progress)
 
     def reusable(
         self, split: str, sections=None, sampler: bool = True, every: int = 1, limit=None
@@ -296,21 +333,27 @@ class Run:
         sections: list[int] | None = None,
         speed: bool = False,
         every: int = 1,
-        lpips_model=None,
+        tools: ScoringTools = NO_LPIPS,
         reuse: bool = True,
         save_float: bool = False,
         images: Path | None = None,
         progress: Progress | None = None,
+        only: list[tuple[int | None, bool]] | None = None,
     ) -> list[Evaluation]:
-        """Render (or reuse, `render`) and score every one of `settings`, one view at a
-        time as it is rendered. ``save_float``: keep the float colours in the render folder
-        (a later evaluation reuses them); ``images``: write each view's ground truth,
-        prediction, error heat map and strip (`outputs.save_view_images`) into
-        ``images/<render folder name>/``; ``progress`` advances by one per view scored."""
+        """The one evaluation path: render (or reuse, `render`) and score every one of
+        `settings` (or the (N, sampler) settings ``only``), one view at a time as it is
+        rendered, with every registered metric (`autoint_cli.metrics`; ``tools``: the LPIPS
+        network), and the render's evaluations per ray and ms/frame. ``save_float``: keep
+        the float colours in the render folder (a later evaluation reuses them); ``images``:
+        write each view's ground truth, prediction, error heat map and strip
+        (`outputs.save_view_images`) into ``images/<render folder name>/``; ``progress``
+        advances by one per view scored.
+
+        Example: ``run.evaluate("test", every=8)[0].scene.psnr`` (the mean test PSNR)."""
         trained, has_sampler = self.sections, self.spec.has_sampler(self.cfg)
         label = self.method + ("" if trained is None else f" (trained N={trained})")
         out = []
-        for n, sampler in self.settings(sections, speed):
+        for n, sampler in self.settings(sections, speed) if only is None else only:
             folder = (
                 None
                 if images is None
@@ -321,9 +364,7 @@ class Run:
             def score(view: int, pred: np.ndarray, gt=None, n=n, folder=folder, scored=scored):
                 gt = view_truth(self.source, split, view) if gt is None else gt
                 name = view_name(self.source, split, view)
-                scored.append(
-                    score_view(self.scene_name, self.method, n, name, pred, gt, lpips_model)
-                )
+                scored.append(score_view(self.scene_name, self.method, n, name, pred, gt, tools))
                 if folder is not None:
                     save_view_images(folder, name, pred, gt)
                 if progress is not None:
@@ -346,7 +387,7 @@ class Run:
             mean_psnr = float(np.mean([v.psnr for v in views]))
             point = speed_point(label, n, None if n is None else sampler, flops, res, mean_psnr)
             as_trained = n is None or (n == trained and sampler == has_sampler)
-            out.append(Evaluation(n, sampler, res, views, point, as_trained))
+            out.append(Evaluation(n, sampler, res, views, point, as_trained, tools.notes()))
         return out
 
 

@@ -20,8 +20,8 @@ from torch import nn
 from autoint_cli.config import load_config
 from autoint_cli.data.builtin import look_at
 from autoint_cli.data.procedural import ProceduralScene
-from autoint_cli.evaluation.metrics import psnr_from_mse as psnr
-from autoint_cli.evaluation.views import render_split
+from autoint_cli.evaluation.views import RenderRequest, render_split
+from autoint_cli.metrics import psnr_from_mse as psnr
 from autoint_cli.render.field import FieldRenderOptions
 from autoint_cli.render.model import render_rays
 from autoint_cli.render.nerf import Nerf, NerfConfig
@@ -79,7 +79,13 @@ def trained(written, tmp_path_factory):
 def test_evaluations_per_ray_order_autoint_8_32_then_nerf(trained, tmp_path):
     rows = {}
     for name, (cfg, source, model) in trained.items():
-        res = render_split(model, cfg, source, "test", tmp_path, torch.device("cpu"), write=False)
+        res = render_split(
+            model,
+            source,
+            RenderRequest.for_run(cfg, "test", write=False),
+            tmp_path,
+            torch.device("cpu"),
+        )
         s = res.stats
         mse = np.mean([np.mean((a - b) ** 2) for a, b in zip(res.rgb, res.gt, strict=True)])
         rows[name] = (s["evals_per_ray"], s["evals_per_ray_actual"], psnr(mse))

@@ -330,7 +330,7 @@ def test_hostile_yaml_is_one_line_naming_the_file(tmp_path, capsys, text, proble
 def test_cache_root_is_one_place_and_a_file_there_is_one_line(tmp_path, monkeypatch, capsys):
     from autoint_cli import paths
     from autoint_cli.data import builtin, cache
-    from autoint_cli.evaluation.metrics import weights
+    from autoint_cli.metrics import weights
 
     monkeypatch.setenv("AUTOINT_CACHE", "~/c")
     monkeypatch.setenv("HOME", str(tmp_path))

@@ -6,7 +6,7 @@ fixed seeds, recorded with the CPU build of torch 2.13.0, once per CPU kernel se
 AVX2 kernels round differently). NeRF's numbers changed by design with the faithful-NeRF change
 (last δ = 1e10, NeRF's skip layout, world view directions), and all of them when each chunk's
 jitter got its own stream keyed by (seed, step, first ray) for data-parallel training
-(`training.distributed.piece_seed`). Another torch version or CPU kernel set may legitimately
+(`distributed.piece_seed`). Another torch version or CPU kernel set may legitimately
 change them: re-record then, from a commit known to be right.
 """
 

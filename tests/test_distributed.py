@@ -26,10 +26,10 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from autoint_cli import distributed
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
-from autoint_cli.evaluation.views import render_split
-from autoint_cli.training import distributed
+from autoint_cli.evaluation.views import RenderRequest, render_split
 from autoint_cli.training.checkpoint import latest_checkpoint
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.logs import read_log
@@ -106,7 +106,13 @@ def _worker(rank: int, world: int, port: int, root: Path) -> None:
         cfg = tiny("autoint")
         model_ = build_model(cfg)
         model_.load_state_dict(torch.load(root / "autoint-ref.pt", weights_only=True))
-        res = render_split(model_.eval(), cfg, scene_source(cfg), "test", root / "render-ddp", CPU)
+        res = render_split(
+            model_.eval(),
+            scene_source(cfg),
+            RenderRequest.for_run(cfg, "test"),
+            root / "render-ddp",
+            CPU,
+        )
         found["views"] = torch.tensor(res.views)
         found["rgb"] = torch.from_numpy(np.stack(res.rgb))
         torch.save(found, root / f"rank{rank}.pt")
@@ -122,7 +128,13 @@ def runs(tmp_path_factory):
     autoint = trainers["autoint"]
     torch.save(autoint.model.state_dict(), root / "autoint-ref.pt")
     cfg = tiny("autoint")
-    res = render_split(autoint.model.eval(), cfg, scene_source(cfg), "test", root / "render-1", CPU)
+    res = render_split(
+        autoint.model.eval(),
+        scene_source(cfg),
+        RenderRequest.for_run(cfg, "test"),
+        root / "render-1",
+        CPU,
+    )
     ref["rgb"] = torch.from_numpy(np.stack(res.rgb))
     ref["views"] = torch.tensor(res.views)
     mp.spawn(_worker, args=(2, free_port(), root), nprocs=2, join=True)

@@ -41,7 +41,7 @@ def views():
 
 
 def test_aggregate_means_per_scene_and_keeps_inf_and_missing_lpips():
-    scenes = aggregate(views(), lpips_note="LPIPS unavailable: no weights")
+    scenes = aggregate(views(), {"lpips": "LPIPS unavailable: no weights"})
     by = {(s.label, s.scene): s for s in scenes}
     lego = by["AutoInt N=8", "lego"]
     assert (lego.views, lego.psnr, lego.ssim, lego.lpips) == (
@@ -89,7 +89,9 @@ def test_markdown_exact_with_mean_column_and_inf():
 
 
 def test_latex_exact():
-    scenes = [SceneMetrics("lego", "AutoInt", 8, 2, 25.0, 0.9, None, "LPIPS unavailable: x")]
+    scenes = [
+        SceneMetrics("lego", "AutoInt", 8, 2, 25.0, 0.9, None, lpips_note="LPIPS unavailable: x")
+    ]
     tex = to_latex(scene_tables(scenes), PROTOCOL).splitlines()
     assert tex[:8] == [
         r"\begin{table}[t]",

@@ -14,8 +14,8 @@ from rich.console import Console
 
 from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
-from autoint_cli.evaluation.metrics import psnr
 from autoint_cli.evaluation.outputs import ERROR_SCALE, colormap_table, error_map, save_view_images
+from autoint_cli.metrics import psnr
 from autoint_cli.progress import Progress
 from autoint_cli.training.logs import TrainLog, read_log
 

@@ -1,12 +1,17 @@
 """The package's import graph: no cycle between modules, and no import from a lower layer to a
-higher one (function-level imports count too: a lazy import still couples the two).
+higher one or between two modules of one layer that are different packages (function-level
+imports count too: a lazy import still couples the two).
 
-Layers, low → high (peers in one layer may import each other, without a cycle)::
+Layers, low → high; a layer's packages each import only themselves and the layers below::
 
     base utilities (errors, fileio, paths, config, stamps, device, presets, jobs, threads,
-    progress)
-    < engine < data < rays < render < {training, evaluation, experiments}
+    budget, catalog, progress, distributed, plot_style)
+    < metrics < engine < data < rays < render
+    < training | evaluation | experiments
     < runs < reproduce < download < cli
+
+``training | evaluation | experiments``: three layers side by side, none of which imports
+another (training validates with `metrics`, below it, not with evaluation).
 
 An import of ``a.b.c`` also runs the packages ``a.b`` and ``a`` (their ``__init__``), so the
 graph has an edge to each of them too, except to the importing module's own packages (those
@@ -35,12 +40,13 @@ LAYERS = [
         "budget",
         "catalog",
     }
-    | {"progress", "__init__"},
+    | {"progress", "distributed", "plot_style", "__init__"},
+    {"metrics"},
     {"engine"},
     {"data"},
     {"rays"},
     {"render"},
-    {"training", "evaluation", "experiments"},
+    ({"training"}, {"evaluation"}, {"experiments"}),  # side by side: no import between them
     {"runs"},
     {"reproduce"},
     {"download"},
@@ -102,12 +108,21 @@ def imports(name: str) -> set[str]:
 GRAPH = {name: imports(name) for name in MODULES}
 
 
+def top(name: str) -> str:
+    return name.split(".")[1] if "." in name else "__init__"
+
+
+def place(name: str) -> tuple[int, int]:
+    """(height, column): the layer's index in `LAYERS`, and which of side-by-side layers."""
+    for height, entry in enumerate(LAYERS):
+        for column, names in enumerate(entry if isinstance(entry, tuple) else (entry,)):
+            if top(name) in names:
+                return height, column
+    raise AssertionError(f"{name}: in no layer (add {top(name)!r} to LAYERS in this test)")
+
+
 def layer(name: str) -> int:
-    top = name.split(".")[1] if "." in name else "__init__"
-    for i, names in enumerate(LAYERS):
-        if top in names:
-            return i
-    raise AssertionError(f"{name}: in no layer (add {top!r} to LAYERS in this test)")
+    return place(name)[0]
 
 
 def test_the_graph_sees_the_imports():
@@ -115,7 +130,7 @@ def test_the_graph_sees_the_imports():
     assert "autoint_cli.rays.container" in GRAPH["autoint_cli.rays.source"]
     assert "autoint_cli.data.builtin" in GRAPH["autoint_cli.data"]  # inside load_scene
     assert "autoint_cli.rays" in GRAPH["autoint_cli.render.field"]
-    assert "autoint_cli.training" in GRAPH["autoint_cli.evaluation.views"]  # runs its __init__
+    assert "autoint_cli.evaluation" in GRAPH["autoint_cli.runs"]  # runs its __init__
     assert len(GRAPH) > 60
 
 
@@ -127,6 +142,27 @@ def test_no_import_goes_up_a_layer():
         if layer(b) > layer(a)
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_no_import_goes_sideways():
+    """Layers side by side (training, evaluation, experiments) import only the layers below,
+    never one another."""
+    bad = [
+        f"{a} imports {b}"
+        for a, targets in sorted(GRAPH.items())
+        for b in sorted(targets)
+        if layer(a) == layer(b) and place(a) != place(b)
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_docstring_states_the_order_checked():
+    """The docstring's diagram lists the layers in `LAYERS`' order."""
+    doc = " ".join(__doc__.split())
+    diagram = doc[doc.index("< metrics") :] + " "
+    names = [set().union(*e) if isinstance(e, tuple) else e for e in LAYERS[1:]]
+    positions = [min(diagram.find(f" {n} ") % len(diagram) for n in layer) for layer in names]
+    assert positions == sorted(positions) and max(positions) < len(diagram) - 1
 
 
 def test_no_import_cycle():

@@ -16,7 +16,7 @@ from scipy.signal import convolve2d
 from autoint_cli.cli.main import main
 from autoint_cli.data import builtin
 from autoint_cli.evaluation import read_metrics_json
-from autoint_cli.evaluation.metrics import (
+from autoint_cli.metrics import (
     MIN_SIZE,
     LpipsModel,
     LpipsNet,
@@ -27,9 +27,9 @@ from autoint_cli.evaluation.metrics import (
     skip_note,
     ssim,
 )
-from autoint_cli.evaluation.metrics import lpips_metric as L
-from autoint_cli.evaluation.metrics import weights as W
-from autoint_cli.evaluation.metrics.backbones import FEATURES
+from autoint_cli.metrics import lpips_metric as L
+from autoint_cli.metrics import weights as W
+from autoint_cli.metrics.backbones import FEATURES
 
 from .test_training import TINY
 
@@ -249,8 +249,8 @@ def test_lpips_without_the_lpips_package_or_torchvision(tmp_path):
     code = f"""
 import os, sys, numpy as np
 os.environ["AUTOINT_CACHE"] = {str(tmp_path)!r}
-from autoint_cli.evaluation.metrics import build_lpips, weights as W
-from autoint_cli.evaluation.metrics.backbones import FEATURES
+from autoint_cli.metrics import build_lpips, weights as W
+from autoint_cli.metrics.backbones import FEATURES
 state = {{k: v.numpy() for k, v in FEATURES["vgg"]().state_dict().items()}}
 W.save_backbone(state, "vgg", W.cached_backbone_path("vgg"), "random")
 d = build_lpips("vgg")(np.zeros((16, 16, 3)), np.ones((16, 16, 3)))

@@ -13,7 +13,7 @@ from torch import nn
 
 from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
-from autoint_cli.evaluation.metrics import psnr
+from autoint_cli.metrics import psnr
 from autoint_cli.rays import Rays
 from autoint_cli.render.field import FieldConfig, FieldRenderOptions, RadianceField
 from autoint_cli.render.model import Model, RenderOutput, TrainOutput

@@ -10,7 +10,8 @@ matplotlib.use("Agg", force=True)
 import matplotlib.pyplot as plt  # noqa: E402
 
 from autoint_cli.evaluation.speed import SpeedPoint, plot_speed  # noqa: E402
-from autoint_cli.evaluation.style import (  # noqa: E402
+from autoint_cli.experiments import integral_1d, multivar  # noqa: E402
+from autoint_cli.plot_style import (  # noqa: E402
     SAMPLER,
     UNIFORM,
     PlainLogFormatter,
@@ -18,7 +19,6 @@ from autoint_cli.evaluation.style import (  # noqa: E402
     plain_number,
     variant_style,
 )
-from autoint_cli.experiments import integral_1d, multivar  # noqa: E402
 from autoint_cli.reproduce import fig6  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"

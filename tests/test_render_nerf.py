@@ -8,7 +8,7 @@ import torch
 
 from autoint_cli.config import load_config
 from autoint_cli.errors import UserError
-from autoint_cli.evaluation.views import render_split
+from autoint_cli.evaluation.views import RenderRequest, render_split
 from autoint_cli.rays import Rays
 from autoint_cli.rays.container import NdcCamera
 from autoint_cli.render.nerf import Nerf, NerfConfig, coarse_samples, sample_pdf
@@ -263,7 +263,13 @@ def test_nerf_trains_and_renders_through_the_pipeline(scene_dir, tmp_path):
     trainer.fit(on_log=logs.append)
     assert trainer.step == 40
     assert logs[-1].loss < first.loss * 0.7
-    res = render_split(trainer.model.eval(), cfg, source, "test", tmp_path / "r", trainer.device)
+    res = render_split(
+        trainer.model.eval(),
+        source,
+        RenderRequest.for_run(cfg, "test"),
+        tmp_path / "r",
+        trainer.device,
+    )
     s = res.stats
     assert s["model"] == "nerf" and s["n_sections"] is None
     assert s["evals_per_ray"] == 16 + 32 and s["evals_per_ray_actual"] == pytest.approx(48)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from autoint_cli.cli.main import main
-from autoint_cli.evaluation.metrics import lpips_jax as J
-from autoint_cli.evaluation.metrics import weights as W
-from autoint_cli.evaluation.metrics.backbones import alexnet_features, vgg16_features
-from autoint_cli.evaluation.metrics.setup import setup_backbones
+from autoint_cli.metrics import lpips_jax as J
+from autoint_cli.metrics import weights as W
+from autoint_cli.metrics.backbones import alexnet_features, vgg16_features
+from autoint_cli.metrics.setup import setup_backbones
 
 
 class Evil:

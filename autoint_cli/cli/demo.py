@@ -7,7 +7,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ..evaluation.metrics import psnr, ssim
+from ..metrics import psnr, ssim
 from ..presets import resolve_config
 from ..runs import open_run
 from . import int_in

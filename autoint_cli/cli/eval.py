@@ -7,6 +7,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from .. import distributed
 from ..device import pick_device
 from ..errors import UserError
 from ..evaluation import (
@@ -23,13 +24,12 @@ from ..evaluation import (
     write_speed_csv,
 )
 from ..evaluation.consistency import run_consistency
-from ..evaluation.evaluate import make_lpips, protocol_for, variants
+from ..evaluation.evaluate import protocol_for, scoring_tools
 from ..evaluation.views import split_views
 from ..fileio import write_json, write_text
 from ..progress import Progress
-from ..runs import SPEED_SECTIONS, open_run
+from ..runs import SPEED_SECTIONS, open_run, variants
 from ..stamps import stamp_sentence, stamps
-from ..training import distributed
 from .render import MAX_SECTIONS, check_out, check_range
 
 
@@ -117,7 +117,7 @@ def eval_run(args) -> int:
         if args.out
         else (Path(args.runs[0]) / "eval" if len(args.runs) == 1 else Path("eval"))
     )
-    lpips_model, lpips_text = make_lpips(args.lpips, device)
+    tools = scoring_tools(args.lpips, device)
     views, points, protocol, reports = [], [], None, {}
     opened = [open_run(f, device, v) for f, v in zip(args.runs, variants(args.runs), strict=True)]
     # views × settings; under torchrun this rank's share (each rank scores what it renders)
@@ -137,7 +137,7 @@ def eval_run(args) -> int:
                 )
             images = out / "images" / r.folder.resolve().name if args.save_images else None
             for e in r.evaluate(
-                args.split, sections, args.speed, args.every, lpips_model,
+                args.split, sections, args.speed, args.every, tools,
                 not (args.no_reuse or args.speed),
                 args.save_float, images, bar,
             ):  # fmt: skip
@@ -158,12 +158,12 @@ def eval_run(args) -> int:
             if not distributed.is_main():
                 continue  # ranks > 0 only render their share of the views
             protocol = protocol or protocol_for(
-                r.source.scene, args.split, len(e.result.views), lpips_text
+                r.source.scene, args.split, len(e.result.views), tools.lpips_text
             )
     if not distributed.is_main():
         return 0
     protocol = dataclasses.replace(protocol, stamps=stamps(device))
-    scenes = aggregate(views, lpips_text if lpips_model is None else lpips_model.skip_note)
+    scenes = aggregate(views, tools.notes())
     dataset = protocol.dataset.lower() if protocol.dataset in ("Blender", "LLFF") else None
     tables = scene_tables(scenes, compare_paper=args.compare == "paper", dataset=dataset)
     write_metrics_json(

@@ -8,12 +8,12 @@ from pathlib import Path
 
 from rich.console import Console
 
+from .. import distributed
 from ..errors import UserError
-from ..evaluation.views import SPLITS, render_split, split_views
+from ..evaluation.views import SPLITS, RenderRequest, render_split, split_views
 from ..progress import Progress
 from ..rays.camera_path import parse_resolution, read_camera_path
 from ..runs import open_run
-from ..training import distributed
 
 
 def register(sub) -> None:
@@ -164,7 +164,6 @@ def render_camera_path(args) -> int:
         intrinsics=[path.intrinsics(height, width), *scene.intrinsics[1:]],
     )
     fps = args.fps or path.fps or run_.cfg.render.fps
-    cfg = dataclasses.replace(run_.cfg, render=dataclasses.replace(run_.cfg.render, fps=fps))
     folder = (
         Path(args.out) if args.out else run_.folder / "renders" / f"camera-path-{path.source.stem}"
     )
@@ -176,10 +175,12 @@ def render_camera_path(args) -> int:
         console,
         distributed.is_main(),
     ) as bar:
-        res = render_split(
-            run_.model, cfg, source, "path", folder, run_.device, args.every,
-            run_.options(args.sections), args.limit, True, run_.step, args.save_float, None, bar,
+        request = RenderRequest.for_run(
+            run_.cfg, "path", every=args.every, limit=args.limit,
+            options=run_.options(args.sections), save_float=args.save_float, fps=fps,
+            step=run_.step,
         )  # fmt: skip
+        res = render_split(run_.model, source, request, folder, run_.device, progress=bar)
     if not distributed.is_main():
         return 0
     s = res.stats

@@ -15,8 +15,8 @@ import argparse
 import sys
 import time
 
-from ..evaluation.metrics.setup import setup_backbones
-from ..evaluation.metrics.weights import NETS, SPECS, WeightsError, cache_dir
+from ..metrics.setup import setup_backbones
+from ..metrics.weights import NETS, SPECS, WeightsError, cache_dir
 from ..progress import Progress
 
 
@@ -34,7 +34,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from ..evaluation.metrics.lpips_metric import LpipsUnavailable, build_lpips
+    from ..metrics.lpips_metric import LpipsUnavailable, build_lpips
 
     console = Console(highlight=False, soft_wrap=True)
     t0 = time.perf_counter()

@@ -8,10 +8,10 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from .. import distributed
 from ..presets import resolve_config
 from ..render.registry import model_spec
 from ..runs import Run, open_run
-from ..training import distributed
 from ..training.config import describe_run_config
 from ..training.run import RESUMABLE_KEYS
 from ..training.signals import Interrupted

@@ -12,10 +12,10 @@ from collections.abc import Iterable
 
 import torch
 
+from ..metrics.quality import psnr_from_mse
 from ..rays import Rays
 from ..render.aabb import render_hits
 from ..render.field import FieldRenderOptions, RadianceField
-from .metrics.quality import psnr_from_mse
 
 
 @torch.no_grad()

@@ -1,22 +1,15 @@
-"""Score rendered views: PSNR/SSIM/LPIPS per view, the protocol, and speed points.
+"""Score rendered views: every registered metric per view, the protocol, and speed points.
 
 Renders come from `runs.Run.render` (fresh, or reused float colours of an earlier render of
-the same checkpoint); metrics from `autoint_cli.evaluation.metrics`; tables and plots from
+the same checkpoint); metrics from `autoint_cli.metrics`; tables and plots from
 `autoint_cli.evaluation`.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import numpy as np
 import torch
 
-from ..config import load_config
-from ..render.registry import model_spec
-from ..training.config import RunConfig
-from ..training.run import CONFIG_NAME
-from .metrics import LpipsUnavailable, build_lpips, lpips_protocol, psnr, ssim
+from ..metrics import LpipsUnavailable, ScoringTools, build_lpips, lpips_protocol, score_images
 from .records import ViewMetrics
 from .speed import SpeedPoint
 from .tables import EvalProtocol
@@ -25,55 +18,36 @@ from .views import RenderResult
 DATASET_NAMES = {"blender": "Blender", "llff": "LLFF", "deepvoxels": "DeepVoxels"}
 
 
-def run_key(cfg: RunConfig) -> tuple[str, int | None, str]:
-    """(model, N or None, scene): runs sharing a key would share a table row."""
-    path = cfg.data.path
-    scene = "builtin" if path.startswith("builtin") else Path(path).name
-    return cfg.model, model_spec(cfg.model).n_sections(cfg), scene
-
-
-def variants(folders: list[str]) -> list[str]:
-    """A name per run folder: "" when its (model, N, scene) is unique among ``folders``, else
-    the folder's name, so that e.g. two AutoInt N=32 runs on lego get a row each instead of
-    being averaged into one. Folders that are not runs get "" (`open_run` says what is wrong)."""
-    keys = []
-    for folder in folders:
-        config = Path(folder) / CONFIG_NAME
-        keys.append(run_key(load_config(RunConfig, config)) if config.is_file() else None)
-    return [
-        Path(f).resolve().name if k is not None and keys.count(k) > 1 else ""
-        for f, k in zip(folders, keys, strict=True)
-    ]
-
-
 def score_view(
-    scene: str, method: str, n_sections: int | None, name: str, pred, gt, lpips_model
+    scene: str, method: str, n_sections: int | None, name: str, pred, gt, tools: ScoringTools
 ) -> ViewMetrics:
-    """PSNR, SSIM and (when ``lpips_model``) LPIPS of one view: pred, gt [H, W, 3] float32."""
-    lp = None if lpips_model is None else lpips_model(pred, gt)  # None: images too small
-    pred = np.clip(pred, 0, 1)
-    return ViewMetrics(scene, method, n_sections, name, psnr(pred, gt), ssim(pred, gt), lp)
+    """Every registered metric (`autoint_cli.metrics`) of one view: pred, gt [H, W, 3]
+    float32; pred is clipped to [0, 1].
+
+    Example: ``score_view("lego", "AutoInt", 8, "r_0", pred, gt, ScoringTools()).psnr``."""
+    return ViewMetrics(scene, method, n_sections, name, **score_images(pred, gt, tools))
 
 
 def view_metrics(
-    scene: str, method: str, res: RenderResult, n_sections: int | None, lpips_model
+    scene: str, method: str, res: RenderResult, n_sections: int | None, tools: ScoringTools
 ) -> list[ViewMetrics]:
     """`score_view` of every view of a render with its float colours, named by image."""
     names = res.names or [str(v) for v in res.views]
     return [
-        score_view(scene, method, n_sections, name, pred, gt, lpips_model)
+        score_view(scene, method, n_sections, name, pred, gt, tools)
         for name, pred, gt in zip(names, res.rgb, res.gt, strict=True)
     ]
 
 
-def make_lpips(net: str, device: torch.device):
-    """(model or None, protocol string) — None with the 'LPIPS unavailable: …' reason."""
+def scoring_tools(net: str, device: torch.device) -> ScoringTools:
+    """The LPIPS network ``net`` ("alex", "vgg"; "none": not computed) on ``device``, with its
+    protocol sentence, or None with the 'LPIPS unavailable: …' reason."""
     if net == "none":
-        return None, "LPIPS not computed (--lpips none)"
+        return ScoringTools(None, "LPIPS not computed (--lpips none)")
     try:
-        return build_lpips(net, str(device)), lpips_protocol(net)
+        return ScoringTools(build_lpips(net, str(device)), lpips_protocol(net))
     except LpipsUnavailable as e:
-        return None, str(e)
+        return ScoringTools(None, str(e))
 
 
 def protocol_for(scene, split: str, views: int, lpips_text: str) -> EvalProtocol:

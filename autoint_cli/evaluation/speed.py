@@ -125,7 +125,7 @@ def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from .style import plain_log_ticks, variant_style
+    from ..plot_style import plain_log_ticks, variant_style
 
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120, layout="constrained")
     series: dict[tuple, list[SpeedPoint]] = {}

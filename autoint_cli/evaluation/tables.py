@@ -1,7 +1,8 @@
 """Per-scene tables in the paper's layout, as Markdown, LaTeX and rich; optionally beside the paper.
 
 Scenes are columns (the paper's order where it knows them), one row per method/N, a block each
-for PSNR ↑, SSIM ↑ and LPIPS ↓, and a mean column (over the columns shown; "—" where a row lacks a
+for PSNR ↑, SSIM ↑, LPIPS ↓ and any other registered metric (`autoint_cli.metrics`), and a mean
+column (over the columns shown; "—" where a row lacks a
 scene). A cell of the user's rows reads "mean ± std" over that scene's views (the std where the
 records know it); the mean column is the plain mean of the scene means. With
 ``compare_paper=True`` each of the user's rows whose label matches a published row ("AutoInt
@@ -24,14 +25,12 @@ from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from importlib import resources
 
+from ..metrics import get_metric, metric_names
+from ..metrics.lpips_metric import lpips_protocol
+from ..metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
 from ..stamps import stamp_sentence
-from .metrics.lpips_metric import lpips_protocol
-from .metrics.quality import PSNR_PROTOCOL, SSIM_PROTOCOL
 from .records import SceneMetrics, row_label
 
-METRICS = ("psnr", "ssim", "lpips")
-HEADERS = {"psnr": "PSNR ↑", "ssim": "SSIM ↑", "lpips": "LPIPS ↓"}
-DIGITS = {"psnr": 2, "ssim": 3, "lpips": 3}
 MISSING = "—"
 
 
@@ -82,8 +81,15 @@ class EvalProtocol:
             f"{self.background} background"
         )
 
+    def metric_text(self, metric: str) -> str:
+        """How ``metric`` was computed: this protocol's own sentence for the paper's three,
+        else the registered metric's ``protocol``."""
+        own = {"psnr": self.psnr, "ssim": self.ssim, "lpips": self.lpips}
+        return own.get(metric) or get_metric(metric).protocol or metric
+
     def lines(self) -> list[str]:
-        out = [f"Protocol: {self.summary()}.", f"{self.psnr}.", f"{self.ssim}.", f"{self.lpips}."]
+        out = [f"Protocol: {self.summary()}."]
+        out += [f"{self.metric_text(m)}." for m in metric_names()]
         return out + ([stamp_sentence(self.stamps)] if self.stamps else [])
 
     def as_dict(self) -> dict:
@@ -100,7 +106,7 @@ class Row:
 
 @dataclass
 class MetricTable:
-    metric: str  # "psnr", "ssim" or "lpips"
+    metric: str  # a registered metric's name: "psnr", "ssim", "lpips", …
     scenes: list[str]  # display names, in column order
     keys: list[str]  # scene_key of each column
     rows: list[Row]
@@ -130,7 +136,7 @@ class MetricTable:
 def scene_tables(
     scenes: list[SceneMetrics], compare_paper: bool = False, dataset: str | None = None
 ) -> list[MetricTable]:
-    """Three MetricTables (PSNR, SSIM, LPIPS) from per-scene records.
+    """One MetricTable per registered metric (PSNR, SSIM, LPIPS, …) from per-scene records.
 
     ``dataset`` ("blender" / "llff") picks the paper table to compare with; inferred from the
     scene names when None.
@@ -147,13 +153,13 @@ def scene_tables(
     labels = list(dict.fromkeys(_sort_labels(scenes)))
 
     tables = []
-    for metric in METRICS:
+    for metric in metric_names():
         rows, notes = [], []
         published = {}
         if compare_paper and pd:
             published = {
                 label: {scene_key(sc): v for sc, v in vals.items()}
-                for label, vals in pd["metrics"][metric].items()
+                for label, vals in pd["metrics"].get(metric, {}).items()
             }
         used = set()
         for label in labels:
@@ -162,8 +168,8 @@ def scene_tables(
                 if s.label == label:
                     vals[scene_key(s.scene)] = getattr(s, metric)
                     stds[scene_key(s.scene)] = s.std(metric)
-                    if metric == "lpips" and s.lpips is None and s.lpips_note:
-                        notes.append(s.lpips_note)
+                    if getattr(s, metric) is None and s.notes.get(metric):
+                        notes.append(s.notes[metric])
             rows.append(Row(label, vals, stds=stds))
             match = next((p for p in published if p.lower() == label.lower()), None)
             if match:
@@ -214,13 +220,13 @@ def format_cell(value: float | None, metric: str, diff: bool = False, latex: boo
         return "--" if latex else MISSING
     if math.isinf(value):
         return r"$\infty$" if latex else "∞"
-    d = DIGITS[metric]
+    d = get_metric(metric).digits
     text = f"{value:+.{d}f}" if diff else f"{value:.{d}f}"
     return f"${text}$" if latex and diff else text
 
 
 def _pm(std: float, metric: str, latex: bool) -> str:
-    text = f"{std:.{DIGITS[metric]}f}"
+    text = f"{std:.{get_metric(metric).digits}f}"
     return f" $\\pm$ {text}" if latex else f" ± {text}"
 
 
@@ -244,7 +250,7 @@ def to_markdown(tables: list[MetricTable], protocol: EvalProtocol) -> str:
     """The blocks as GitHub Markdown tables, then the notes and protocol lines."""
     out = []
     for t in tables:
-        out.append("| " + " | ".join([HEADERS[t.metric], *t.scenes, "mean"]) + " |")
+        out.append("| " + " | ".join([get_metric(t.metric).header, *t.scenes, "mean"]) + " |")
         out.append("|" + "---|" * (len(t.scenes) + 2))
         for r in t.rows:
             out.append("| " + " | ".join([r.label, *t.texts(r)]) + " |")
@@ -289,7 +295,8 @@ def to_latex(tables: list[MetricTable], protocol: EvalProtocol) -> str:
     for i, t in enumerate(tables):
         if i:
             out.append(r"\midrule")
-        out.append(" & ".join(latex_escape(c) for c in [HEADERS[t.metric], *t.scenes, "mean"]))
+        heading = [get_metric(t.metric).header, *t.scenes, "mean"]
+        out.append(" & ".join(latex_escape(c) for c in heading))
         out[-1] += r" \\"
         out.append(r"\midrule")
         for r in t.rows:
@@ -311,9 +318,9 @@ def to_rich(tables: list[MetricTable], protocol: EvalProtocol) -> list:
 
     out = []
     for t in tables:
-        what = {"psnr": protocol.psnr, "ssim": protocol.ssim, "lpips": protocol.lpips}[t.metric]
+        what = protocol.metric_text(t.metric)
         caption = "\n".join([*t.notes, f"{protocol.summary()}; {what.split(' (')[0]}"])
-        rt = Table(title=HEADERS[t.metric], caption=caption, caption_justify="left")
+        rt = Table(title=get_metric(t.metric).header, caption=caption, caption_justify="left")
         rt.add_column("")
         for name in [*t.scenes, "mean"]:
             rt.add_column(name, justify="right")

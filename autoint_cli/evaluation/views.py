@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .. import distributed
 from ..data.images import colorize_depth
 from ..device import synchronize
 from ..errors import UserError
@@ -31,8 +32,6 @@ from ..progress import Progress
 from ..rays import SceneRaySource
 from ..render.model import AS_TRAINED, RenderOptions, render_rays
 from ..stamps import stamps
-from ..training import distributed
-from ..training.config import RunConfig
 
 SPLITS = ("test", "val", "train", "path")
 
@@ -166,112 +165,174 @@ def _write_view(folder: Path, i: int, rgb, depth, acc, near_far, exr: bool, floa
     write_png(folder / f"depth_{i:03d}.png", colorize_depth(depth, acc, *near_far))
 
 
-def render_split(
-    model: torch.nn.Module,
-    cfg: RunConfig,
-    source: SceneRaySource,
-    split: str,
-    out_dir: Path,
-    device: torch.device,
-    every: int = 1,
-    options: RenderOptions = AS_TRAINED,
-    limit: int | None = None,
-    write: bool = True,
-    step: int | None = None,
-    save_float: bool = True,
-    on_view: Callable[[int, np.ndarray], None] | None = None,
-    progress: Progress | None = None,
-) -> RenderResult:
-    """Render every ``every``-th view of ``split`` with ``options`` and (``write``) write the
-    folder described in the module docstring (``stats["depth_exr"]``: EXRs written;
-    ``save_float``: the float colours too, ``stats["float_colours"]``). ms/frame is the render
-    alone (rays already on ``device``), per frame after one warm-up chunk, device
-    synchronised. ``step``: the checkpoint rendered (stats; renders are reused by eval).
-    ``on_view(view, rgb)`` gets each view's float colours [H, W, 3] as it is rendered;
-    ``progress`` advances by one per view (this rank's views).
-    Under torchrun each rank renders (and writes) its share of the views and rank 0 gathers
-    them: its result holds every view, the video and ``stats.json``; the other ranks return
-    their own views only. Without ``save_float`` a written result's ``rgb`` is the 8-bit
-    PNGs read back.
+@dataclass(frozen=True)
+class RenderRequest:
+    """What to render of a split and what to keep of it.
+
+    every, limit: every ``every``-th view of ``split``, at most ``limit``
+    options: the model's render options; chunk: rays per batch (the run's ``render.chunk``)
+    write: write the render folder (else keep the colours in memory); save_float: with the
+        float colours (``rgb_XXX.npy``, `read_rgb`), what an evaluation may reuse
+    fps: the render path's video; step: the checkpoint rendered (reuse checks it);
+    model, seed: recorded in ``stats.json``
+
+    Example: ``RenderRequest.for_run(run.cfg, "test", every=8, step=run.step)``.
     """
-    scene = source.scene
-    everything = split_views(source, split, every, limit)
-    views = distributed.shard(everything)
-    bg = None if source.background is None else source.background.to(device)
-    k = scene.intrinsics[0]
-    folder = Path(out_dir)
-    exr = has_openimageio() and write
-    floats = bool(save_float and write)
-    chunk = cfg.render.chunk
-    if views:  # warm-up
-        first = view_rays(source, split, views[0])
-        render_rays(model, first[: min(len(first), chunk)].to(device), bg, chunk, options)
-        del first
-    times, negatives, actual, out, kept = [], 0, [], None, []
-    for i in views:  # one view at a time: its rays exist only while it renders
-        rays = view_rays(source, split, i).to(device)  # not part of ms/frame
-        synchronize(device)
-        t0 = time.perf_counter()
-        out = render_rays(model, rays, bg, chunk, options)
-        synchronize(device)
-        times.append(time.perf_counter() - t0)
-        del rays
-        negatives += int(out.negative_sections)
-        actual.append(float(out.evals_per_ray_actual))
-        rgb = out.rgb.clamp(0, 1).view(k.height, k.width, 3).cpu().numpy()
-        if write:
-            depth = out.depth.view(k.height, k.width).cpu().numpy()
-            acc = out.acc.view(k.height, k.width).cpu().numpy()
-            _write_view(folder, i, rgb, depth, acc, scene.view_near_far(0), exr, floats)
-        else:
-            kept.append(rgb)
-        if on_view is not None:
-            on_view(i, rgb)
-        if progress is not None:
-            progress.advance(info=f"{1e3 * times[-1]:.0f} ms/frame")
-    meta = None if out is None else (out.n_sections, out.sampler, out.evals_per_ray)
-    if distributed.active():
-        # Images stay in the folder (every rank wrote its views before gathering); only
-        # their numbers travel, and the in-memory colours of a render without files.
-        parts = distributed.gather((views, kept, times, negatives, actual, meta))
+
+    split: str
+    chunk: int
+    every: int = 1
+    limit: int | None = None
+    options: RenderOptions = AS_TRAINED
+    write: bool = True
+    save_float: bool = True
+    fps: float = 30.0
+    step: int | None = None
+    model: str = ""
+    seed: int = 0
+
+    @classmethod
+    def for_run(cls, cfg, split: str, **kw) -> RenderRequest:
+        """A request with a run config's chunk, fps, model name and seed (``kw`` the rest)."""
+        kw = {"fps": cfg.render.fps, "model": cfg.model, "seed": cfg.train.seed, **kw}
+        return cls(split, cfg.render.chunk, **kw)
+
+
+@dataclass
+class _Tally:
+    """What the views rendered so far add up to (on this rank, until `gathered`)."""
+
+    views: list[int] = field(default_factory=list)
+    kept: list[np.ndarray] = field(default_factory=list)  # colours of a render without files
+    seconds: list[float] = field(default_factory=list)
+    actual: list[float] = field(default_factory=list)  # evaluations per ray made, per view
+    negatives: int = 0  # AutoInt: sections with ΔΦσ < 0
+    meta: tuple | None = None  # (n_sections, sampler, nominal evaluations per ray)
+
+    def add(self, view: int, out, seconds: float) -> None:
+        self.views.append(view)
+        self.seconds.append(seconds)
+        self.negatives += int(out.negative_sections)
+        self.actual.append(float(out.evals_per_ray_actual))
+        self.meta = (out.n_sections, out.sampler, out.evals_per_ray)
+
+    def gathered(self) -> _Tally | None:
+        """Every rank's tally on rank 0 (None on the others); itself without torchrun. Images
+        stay in the folder (each rank wrote its own); only numbers travel, and the in-memory
+        colours of a render without files."""
+        if not distributed.active():
+            return self
+        parts = distributed.gather(self)
         if parts is None:
-            return _result(source, folder, split, views, {}, None if write else kept, floats)
-        views, kept, times, actual = [], [], [], []
-        for vs, ks, ts, _, act, m in parts:  # rank order = view order
-            views += vs
-            kept += ks
-            times += ts
-            actual += act
-            meta = meta or m  # None from a rank without views
-        negatives = sum(part[3] for part in parts)
-    n_sections, sampler, evals = meta
-    ms = 1e3 * np.array(times)
-    stats = {
-        "split": split,
-        "views": len(everything),
-        "every": every,
+            return None
+        total = _Tally()
+        for part in parts:  # rank order = view order
+            total.views += part.views
+            total.kept += part.kept
+            total.seconds += part.seconds
+            total.actual += part.actual
+            total.negatives += part.negatives
+            total.meta = total.meta or part.meta  # None from a rank without views
+        return total
+
+
+def render_timed(model, rays, background, request: RenderRequest, device: torch.device):
+    """(`RenderOutput`, seconds) of one view's rays [n] (already on ``device``): the render
+    alone, device synchronised before and after."""
+    synchronize(device)
+    t0 = time.perf_counter()
+    out = render_rays(model, rays, background, request.chunk, request.options)
+    synchronize(device)
+    return out, time.perf_counter() - t0
+
+
+def render_stats(request: RenderRequest, tally: _Tally, total: int, k, device) -> dict:
+    """``stats.json``: the views, model and setting, evaluations per ray and ms/frame."""
+    n_sections, sampler, evals = tally.meta
+    ms = 1e3 * np.array(tally.seconds)
+    exr = has_openimageio() and request.write
+    return {
+        "split": request.split,
+        "views": total,
+        "every": request.every,
         "height": k.height,
         "width": k.width,
-        "model": cfg.model,
+        "model": request.model,
         "n_sections": n_sections,
         "sampler": sampler,
         "evals_per_ray": evals,  # nominal
-        "evals_per_ray_actual": float(np.mean(actual)),  # box misses, early termination
-        "early_stop": getattr(options, "early_stop", 0.0),  # a model's own option (AutoInt)
-        "negative_sections": negatives,
+        "evals_per_ray_actual": float(np.mean(tally.actual)),  # box misses, early termination
+        "early_stop": getattr(request.options, "early_stop", 0.0),  # a model's own (AutoInt)
+        "negative_sections": tally.negatives,
         "ms_per_frame_mean": float(ms.mean()),
         "ms_per_frame_std": float(ms.std()),
         "ms_per_frame": [round(float(t), 3) for t in ms],
         "device": str(device),
         "depth_exr": exr,
-        "float_colours": floats,  # rgb_XXX.npy written: reusable by an evaluation
-        "step": step,
-        "stamps": stamps(device, cfg.train.seed),
+        "float_colours": bool(request.save_float and request.write),  # reusable by an eval
+        "step": request.step,
+        "stamps": stamps(device, request.seed),
     }
-    result = _result(source, folder, split, views, stats, None if write else kept, floats)
-    if not write:
-        return result
-    if split == "path":
-        write_video(folder / "video.mp4", result.rgb, cfg.render.fps)
-    write_json(folder / "stats.json", stats)
+
+
+def render_split(
+    model: torch.nn.Module,
+    source: SceneRaySource,
+    request: RenderRequest,
+    out_dir: Path,
+    device: torch.device,
+    on_view: Callable[[int, np.ndarray], None] | None = None,
+    progress: Progress | None = None,
+) -> RenderResult:
+    """Render the views ``request`` names and (``request.write``) write the folder described
+    in the module docstring. ms/frame is the render alone (rays already on ``device``), per
+    frame after one warm-up chunk (`render_timed`). ``on_view(view, rgb)`` gets each view's
+    float colours [H, W, 3] as it is rendered; ``progress`` advances by one per view (this
+    rank's views).
+    Under torchrun each rank renders (and writes) its share of the views and rank 0 gathers
+    them: its result holds every view, the video and ``stats.json``; the other ranks return
+    their own views only. Without ``save_float`` a written result's ``rgb`` is the 8-bit
+    PNGs read back.
+
+    Example: ``render_split(model, source, RenderRequest("test", 4096), out, device)``.
+    """
+    split, scene, folder = request.split, source.scene, Path(out_dir)
+    everything = split_views(source, split, request.every, request.limit)
+    views = distributed.shard(everything)
+    bg = None if source.background is None else source.background.to(device)
+    k = scene.intrinsics[0]
+    exr = has_openimageio() and request.write
+    floats = bool(request.save_float and request.write)
+    if views:  # warm-up: one chunk
+        first = view_rays(source, split, views[0])[: request.chunk].to(device)
+        render_rays(model, first, bg, request.chunk, request.options)
+        del first
+    tally = _Tally()
+    for i in views:  # one view at a time: its rays exist only while it renders
+        rays = view_rays(source, split, i).to(device)  # not part of ms/frame
+        out, seconds = render_timed(model, rays, bg, request, device)
+        del rays
+        tally.add(i, out, seconds)
+        rgb = out.rgb.clamp(0, 1).view(k.height, k.width, 3).cpu().numpy()
+        if request.write:
+            depth = out.depth.view(k.height, k.width).cpu().numpy()
+            acc = out.acc.view(k.height, k.width).cpu().numpy()
+            _write_view(folder, i, rgb, depth, acc, scene.view_near_far(0), exr, floats)
+        else:
+            tally.kept.append(rgb)
+        if on_view is not None:
+            on_view(i, rgb)
+        if progress is not None:
+            progress.advance(info=f"{1e3 * seconds:.0f} ms/frame")
+    kept = None if request.write else tally.kept
+    total = tally.gathered()
+    if total is None:  # a rank > 0: its own views
+        return _result(source, folder, split, views, {}, kept, floats)
+    stats = render_stats(request, total, len(everything), k, device)
+    kept = None if request.write else total.kept
+    result = _result(source, folder, split, total.views, stats, kept, floats)
+    if request.write:
+        if split == "path":
+            write_video(folder / "video.mp4", result.rgb, request.fps)
+        write_json(folder / "stats.json", stats)
     return result

@@ -1,5 +1,5 @@
 """Helpers shared by the experiments: optimisation, figures, table cells (PSNR:
-`autoint_cli.evaluation.metrics.psnr` with a ``data_range``)."""
+`autoint_cli.metrics.psnr` with a ``data_range``)."""
 
 from __future__ import annotations
 

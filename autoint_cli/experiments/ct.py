@@ -48,8 +48,8 @@ from ..engine import (
     definite_integral,
     mlp,
 )
-from ..evaluation.metrics.quality import psnr
 from ..fileio import save_figure
+from ..metrics.quality import psnr
 from .common import Progress, Table, adam_cosine, positive, pyplot
 from .integral_1d import Activation
 

@@ -298,7 +298,7 @@ def tables(result: dict) -> list[Table]:
 
 
 def plot(result: dict, path) -> None:
-    from ..evaluation.style import plain_log_ticks
+    from ..plot_style import plain_log_ticks
 
     plt = pyplot()
     imgs = result["arrays"]

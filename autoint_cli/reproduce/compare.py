@@ -33,6 +33,7 @@ from pathlib import Path
 from ..errors import UserError
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
+from ..metrics import metrics
 from ..render.registry import model_spec
 from .plan import BUILTIN, autoint
 from .samplers import POSTS_LABELS, SAMPLERS
@@ -121,37 +122,33 @@ def _autoint(*args: str) -> list[str]:
 
 
 def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
-    """Render the test split of one trained run → its row of the table (no timing)."""
-    import numpy as np
+    """Render the test split of one trained run → its row of the table (no timing): the
+    scene's value of every registered metric (`Run.evaluate`, the one evaluation path)."""
     import torch
 
-    from ..evaluation.evaluate import make_lpips, view_metrics
+    from ..evaluation.evaluate import scoring_tools
     from ..runs import open_run
 
     if threads:
         torch.set_num_threads(threads)
     device = torch.device("cpu")
     run = open_run(run_dir, device)
-    n = run.sections
+    tools = scoring_tools(lpips, device)
     with torch.no_grad():
-        res = run.render("test", every=every, reuse=True)
-    lpips_model, lpips_text = make_lpips(lpips, device)
-    views = view_metrics(run.scene_name, run.method, res, n, lpips_model)
-    state = run.state
+        (e,) = run.evaluate("test", every=every, tools=tools, save_float=True)  # as trained
+    state, stats = run.state, e.stats
     return {
         "method": run.spec.label,
-        "N": n,
-        "psnr": float(np.mean([v.psnr for v in views])),
-        "ssim": float(np.mean([v.ssim for v in views])),
-        "lpips": None if lpips_model is None else float(np.mean([v.lpips for v in views])),
-        "lpips_protocol": lpips_text,
-        "evals_per_ray": res.stats["evals_per_ray"],
-        "evals_per_ray_actual": res.stats["evals_per_ray_actual"],
+        "N": run.sections,
+        **e.scene.values,
+        "lpips_protocol": tools.lpips_text,
+        "evals_per_ray": stats["evals_per_ray"],
+        "evals_per_ray_actual": stats["evals_per_ray_actual"],
         "train_minutes": float(state.get("train_seconds", 0.0)) / 60.0,
         "train_cpu_minutes": float(state.get("train_cpu_seconds", 0.0)) / 60.0,
         "steps": run.step,
-        "views": res.stats["views"],
-        "size": f"{res.stats['width']}x{res.stats['height']}",
+        "views": stats["views"],
+        "size": f"{stats['width']}x{stats['height']}",
     }
 
 
@@ -200,19 +197,23 @@ def add_timing(rows: dict[str, dict], ms: dict[str, list[float]]) -> None:
 def table(rows: dict[str, dict]) -> list[str]:
     """The rows as a Markdown table, with the speed-up and PSNR gap against NeRF."""
     nerf = rows.get("nerf")
-    head = "| method | N | PSNR (dB) | SSIM | LPIPS | ms/frame | evals/ray nominal | evals/ray "
-    head += "actual | steps | train CPU / wall min | speed-up vs NeRF [min–max] | ΔPSNR vs NeRF |"
-    lines = [head, "|" + "---|" * 12]
+    shown = metrics()
+    head = "| method | N | " + "".join(f"{m.header} | " for m in shown)
+    head += "ms/frame | evals/ray nominal | evals/ray actual | steps | train CPU / wall min | "
+    head += "speed-up vs NeRF [min–max] | ΔPSNR vs NeRF |"
+    lines = [head, "|" + "---|" * (9 + len(shown))]
     for r in rows.values():
         speed = "–"
         if "speedup" in r:
             lo, hi = r["speedup_range"]
             speed = f"{r['speedup']:.1f}× [{lo:.1f}–{hi:.1f}]"
         gap = f"{r['psnr'] - nerf['psnr']:+.2f}" if nerf else "–"
-        lp = "–" if r.get("lpips") is None else f"{r['lpips']:.3f}"
+        values = "".join(
+            "– | " if r.get(m.name) is None else f"{r[m.name]:.{m.digits}f} | " for m in shown
+        )
         lines.append(
-            f"| {r['method']} | {r['N'] or '–'} | {r['psnr']:.2f} | {r['ssim']:.3f} | {lp} "
-            f"| {r['ms_per_frame']:.1f} | {r['evals_per_ray']} | {r['evals_per_ray_actual']:.1f} "
+            f"| {r['method']} | {r['N'] or '–'} | {values}{r['ms_per_frame']:.1f} "
+            f"| {r['evals_per_ray']} | {r['evals_per_ray_actual']:.1f} "
             f"| {r['steps']} | {r['train_cpu_minutes']:.1f} / {r['train_minutes']:.1f} "
             f"| {speed} | {gap} |"
         )

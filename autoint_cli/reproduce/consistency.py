@@ -63,12 +63,8 @@ def open_cpu_run(run_dir: Path):
 
 def test_psnr(run, every: int, n: int, sampler: bool) -> float:
     """Mean test PSNR of the integral render at ``n`` sections, with the sampler or uniform."""
-    import numpy as np
-
-    from ..evaluation.metrics import psnr
-
-    res = run.render("test", n, sampler, every, reuse=True)
-    return float(np.mean([psnr(np.clip(p, 0, 1), g) for p, g in zip(res.rgb, res.gt, strict=True)]))
+    (e,) = run.evaluate("test", every=every, save_float=True, only=[(n, sampler)])
+    return e.scene.psnr
 
 
 def remedies(args) -> tuple[dict, list[str]]:

@@ -103,10 +103,8 @@ def train_all(args, runs: dict[str, tuple[int, bool]]) -> None:
 def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     """Test PSNR (mean over every ``every``-th view, integral renderer) of one trained run; with
     the sampler also the PSNR of the same weights rendered with uniform posts."""
-    import numpy as np
     import torch
 
-    from ..evaluation.metrics import psnr
     from ..runs import open_run
 
     if threads:
@@ -115,8 +113,9 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     sampler = run.cfg.field.use_sampler
 
     def mean_psnr(with_sampler: bool) -> float:
-        res = run.render("test", every=every, sampler=with_sampler, reuse=True)
-        return float(np.mean([psnr(np.clip(p, 0, 1), g) for p, g in zip(res.rgb, res.gt)]))
+        only = [(run.sections, with_sampler)]
+        (e,) = run.evaluate("test", every=every, save_float=True, only=only)
+        return e.scene.psnr
 
     record = run_dir.parent / f"{run_dir.name}.cpu"  # written by `train_all`
     return {
@@ -192,14 +191,14 @@ def table(rows: dict[str, dict], sections: list[int]) -> list[str]:
 
 def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> Path:
     """PSNR against N (log₂ axis): ours with/without the sampler solid, the paper's dashed, in
-    the colours and markers of `autoint_cli.evaluation.style` (as ``autoint eval --speed``)."""
+    the colours and markers of `autoint_cli.plot_style` (as ``autoint eval --speed``)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from ..evaluation.style import plain_log_ticks, variant_style
     from ..fileio import save_figure
+    from ..plot_style import plain_log_ticks, variant_style
 
     paper = paper_row()
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100, layout="constrained")

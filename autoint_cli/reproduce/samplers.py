@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
 from pathlib import Path
 
 from ..errors import UserError
@@ -106,7 +105,6 @@ def evaluate(run_dir: Path, every: int) -> dict:
     import numpy as np
     import torch
 
-    from ..evaluation.metrics import psnr
     from ..render.hierarchical import field_phi_sigma
     from ..runs import open_run
 
@@ -115,16 +113,13 @@ def evaluate(run_dir: Path, every: int) -> dict:
     model, source = run.model, run.source
     options, views = run.options(), range(0, source.num_views("test"), every)
     bg, activation = source.background, run.cfg.field.density_activation
-    psnrs, seconds, evals, actual, widths = [], [], 0, [], []
+    with torch.no_grad():  # the scores, evaluations per ray and ms/frame: the one eval path
+        (scored,) = run.evaluate("test", every=every, reuse=False)
+    widths = []
     with torch.no_grad():
-        for i in views:
+        for i in views:  # the posts of each view, for the width of the surface's section
             rays, image = source.view("test", i)
-            start = time.perf_counter()
             out = model.render_integral(rays, bg, options)
-            seconds.append(time.perf_counter() - start)
-            pred = out["rgb"].clamp(0, 1).view(image.shape).numpy()
-            psnrs.append(psnr(pred, image.numpy()))
-            evals, actual = int(out["evals_per_ray"]), actual + [float(out["evals_per_ray_actual"])]
             hit = (out["acc"] > 0.5) & (out["posts"][:, -1] > out["posts"][:, 0])
             if bool(hit.any()):
                 posts = out["posts"][hit]
@@ -139,12 +134,12 @@ def evaluate(run_dir: Path, every: int) -> dict:
         t_w = _weights(field_phi_sigma(model, rays[pick])(t_posts), t_posts, activation)
     return {
         "N": run.cfg.field.n_sections,
-        "psnr": float(np.mean(psnrs)),
+        **scored.scene.values,
         "steps": run.step,
         "train_cpu_minutes": float(run.state.get("train_cpu_seconds", 0.0)) / 60.0,
-        "ms_per_frame": 1000.0 * float(np.median(seconds)),
-        "evals_per_ray": evals,
-        "evals_per_ray_actual": float(np.mean(actual)),
+        "ms_per_frame": float(np.median(scored.stats["ms_per_frame"])),
+        "evals_per_ray": int(scored.stats["evals_per_ray"]),
+        "evals_per_ray_actual": scored.stats["evals_per_ray_actual"],
         "surface_width": float(torch.cat(widths).mean()) if widths else None,
         "trace": {"pixels": pick.tolist(), "posts": t_posts.tolist(), "weights": t_w.tolist()},
         "views": len(views),

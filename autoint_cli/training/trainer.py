@@ -14,17 +14,17 @@ from typing import Protocol
 
 import torch
 
+from .. import distributed
 from ..config import to_dict
 from ..device import configure_matmul, make_generator, precision_context
 from ..engine.ops import set_compiled_kernels
 from ..errors import UserError
-from ..evaluation.metrics.quality import psnr_from_mse
+from ..metrics import psnr_from_mse, score_images
 from ..rays import Rays
 from ..render.compositing import background_rows
 from ..render.model import render_rays
 from ..render.registry import model_spec
 from ..stamps import stamps
-from . import distributed
 from .checkpoint import (
     latest_checkpoint,
     load_latest,
@@ -36,6 +36,7 @@ from .checkpoint import (
 from .config import RunConfig
 from .signals import Interrupted, stop_requests
 
+VALIDATION_METRICS = ("psnr",)  # what a validation scores (the others cost time in the budget)
 PREPARE_KEY = 2**40  # `Trainer._prepare`'s ray stream: the `piece_seed` of a step never reached
 
 
@@ -208,9 +209,10 @@ class Trainer:
 
     def validate(self) -> dict:
         """Integral-mode PSNR on the first ``val_views`` validation views (split across the
-        ranks under torchrun)."""
+        ranks under torchrun): the registered ``psnr`` metric of each view (what evaluations
+        report, `autoint_cli.metrics`), combined over the views by its mean."""
         self.model.eval()
-        mses = []
+        scores = []
         split = "val" if self.source.num_views("val") else "test"
         bg = self.source.background
         n_views = min(self.cfg.data.val_views, self.source.num_views(split))
@@ -223,14 +225,16 @@ class Trainer:
                 self.cfg.render.chunk,
                 self.render_options,
             )
-            pred = out.rgb.clamp(0, 1).cpu().view(image.shape)
-            mses.append((pred - image).pow(2).mean().item())
+            pred = out.rgb.clamp(0, 1).cpu().view(image.shape).numpy()
+            scores.append(score_images(pred, image.numpy(), names=VALIDATION_METRICS)["psnr"])
             if i == 0:  # for the logs' images: (prediction, ground truth) [H, W, 3]
-                self.val_images = (pred.numpy(), image.numpy())
+                self.val_images = (pred, image.numpy())
         self.model.train()
-        total = distributed.all_sum(torch.tensor([sum(mses), len(mses)], dtype=torch.float64))
-        mse, count = (float(total[0]) / max(float(total[1]), 1), int(total[1]))
-        record = {"step": self.step, "val_psnr": psnr_from_mse(mse), "val_views": count}
+        # the mean over every rank's views (`mean_over_views`: ∞ stays ∞)
+        total = distributed.all_sum(torch.tensor([sum(scores), len(scores)], dtype=torch.float64))
+        count = int(total[1])
+        val_psnr = float(total[0]) / max(count, 1)
+        record = {"step": self.step, "val_psnr": val_psnr, "val_views": count}
         self.history.append(record)
         return record
 

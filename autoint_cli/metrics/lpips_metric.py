@@ -3,8 +3,8 @@
 Vocabulary:
 
 - **trunk**: torchvision's AlexNet or VGG16 ``features`` layer stack
-  (:mod:`autoint_cli.evaluation.metrics.backbones`) with its ImageNet weights
-  (:func:`autoint_cli.evaluation.metrics.weights.find_backbone`, filled by ``autoint
+  (:mod:`autoint_cli.metrics.backbones`) with its ImageNet weights
+  (:func:`autoint_cli.metrics.weights.find_backbone`, filled by ``autoint
   setup-metrics``), loaded strictly;
 - **taps**: the five ReLU outputs LPIPS compares, given as the ``features`` index each slice ends
   before (AlexNet relu1..relu5, VGG16 relu1_2..relu5_3);
@@ -42,7 +42,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ...fileio import sha256_file
+from ..fileio import sha256_file
 from .backbones import FEATURES
 from .quality import _pair
 from .weights import NETS, WeightsError, find_backbone, spec

@@ -5,7 +5,7 @@ torchvision. torchvision itself is not a dependency (its wheels pin one torch bu
 resolving it beside a CPU torch pulls a CUDA one), so these are the same two layer stacks, copied
 layer for layer from torchvision 0.29.1's ``models/alexnet.py`` and ``models/vgg.py``
 (configuration "D", no batch norm), without weights: the ImageNet weights are loaded strictly
-afterwards (see :mod:`autoint_cli.evaluation.metrics.weights`).
+afterwards (see :mod:`autoint_cli.metrics.weights`).
 
 Example::
 
