@@ -3,11 +3,10 @@ there (CPU: a few minutes), with the ``builtin`` preset (``configs/builtin.yaml`
 
 from __future__ import annotations
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ..metrics import psnr, ssim
+from ..metrics import metrics
 from ..presets import resolve_config
 from ..runs import open_run
 from . import int_in
@@ -37,23 +36,23 @@ def run(args) -> int:
     overrides += [f"device={args.device}"] if args.device else []
     run_ = open_run(args.run_dir)
     train_with_progress(run_, console, resolve_config(PRESET), overrides)
-    test, path = run_.render("test"), run_.render("path")
-    scores = [(psnr(p, g), ssim(p, g)) for p, g in zip(test.rgb, test.gt, strict=True)]
-    s = test.stats
+    (test,) = run_.evaluate("test", save_float=True)  # every registered metric but LPIPS
+    path = run_.render("path")
+    s, scene = test.stats, test.scene
+    shown = [m for m in metrics() if scene.values.get(m.name) is not None]
     table = Table(
         title=f"AutoInt on the built-in scene: {s['views']} test views, "
         f"{s['width']}×{s['height']}, white background"
     )
-    for col in ("N", "PSNR ↑", "SSIM ↑", "network evals/ray", "ms/frame", "device"):
+    for col in ("N", *(m.header for m in shown), "network evals/ray", "ms/frame", "device"):
         table.add_column(col, justify="right")
     table.add_row(
         str(s["n_sections"]),
-        f"{np.mean([p for p, _ in scores]):.2f}",
-        f"{np.mean([q for _, q in scores]):.3f}",
+        *(f"{scene.values[m.name]:.{m.digits}f}" for m in shown),
         str(s["evals_per_ray"]),
         f"{s['ms_per_frame_mean']:.1f}",
         s["device"],
     )
     Console().print(table)
-    console.print(f"renders: {test.folder}  video: {path.folder / 'video.mp4'}")
+    console.print(f"renders: {test.result.folder}  video: {path.folder / 'video.mp4'}")
     return 0
