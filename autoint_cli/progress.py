@@ -1,10 +1,16 @@
-"""One progress display for long commands (render, eval, setup-metrics, reproduce).
+"""One progress display for every long command (train, render, eval, experiment,
+process-data, setup-metrics, reproduce).
 
-On a terminal: a rich bar with the count done of the total, the rate, the time left and a short
-status text. Elsewhere (a log file, a batch job, a pipe): plain lines such as
+On a terminal: a rich bar with the amount done of the total, the rate, the time left and a
+short status text. Elsewhere (a log file, a batch job, a pipe): plain lines such as
 ``render test: 40/200 views (20 %), 3.1 views/s, ETA 52 s``, one each time another tenth of
-the total is done or at least ``every_seconds`` have passed since the last line, and a last
-line when it ends.
+the total is done or at least ``every_seconds`` have passed since the last line (or whenever
+the caller asks, `update`'s ``line``), and a last line when it ends.
+
+The amount is a count of ``unit`` (views, steps, …), or, with ``unit="min"``, seconds of a
+time budget shown in minutes (``train: 3.2/10.0 min (32 %), ETA 6 min 48 s``): the time left
+is then the budget's, at the rate the budget is being spent. Rate and time left count from
+where the display started (``start``: a resumed run's steps or spent seconds).
 
 A base utility (rich only), so any layer may report progress through it.
 
@@ -14,6 +20,8 @@ Example::
         for v in views:
             ...
             bar.advance(info=f"view {v}")
+    with Progress("train", total=600, unit="min", start=spent) as bar:   # a 10-minute budget
+        bar.update(spent_seconds, info="step 438  loss 0.0123", line=True)
 """
 
 from __future__ import annotations
@@ -21,13 +29,7 @@ from __future__ import annotations
 import time
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    TaskProgressColumn,
-    TextColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import BarColumn, TaskProgressColumn, TextColumn
 from rich.progress import Progress as RichProgress
 
 EVERY_SECONDS = 5.0  # plain lines: at least this often while work is done
@@ -44,49 +46,68 @@ def _duration(seconds: float) -> str:
 
 
 class Progress:
-    """Count ``total`` items of ``unit`` done under ``label`` (see the module docstring).
+    """Count ``total`` of ``unit`` done under ``label`` (see the module docstring).
 
     ``console``: where to draw (default: a stderr console); ``enabled`` False shows nothing
-    (e.g. ranks > 0 under torchrun). The total may grow with `add_total`.
+    (e.g. ranks > 0 under torchrun); ``start``: the amount already done when it starts; the
+    total may grow with `add_total`.
     """
 
     def __init__(
         self,
         label: str,
-        total: int,
+        total: float,
         unit: str = "items",
         console: Console | None = None,
         enabled: bool = True,
         every_seconds: float = EVERY_SECONDS,
+        start: float = 0,
     ):
-        self.label, self.total, self.unit, self.done = label, int(total), unit, 0
+        self.label, self.unit, self.minutes = label, unit, unit == "min"
+        self.total = total if self.minutes else int(total)
+        self.done = self._first = self._last_done = start
         self.console = console or Console(stderr=True, highlight=False)
         self.enabled, self.every_seconds = enabled, every_seconds
         self.info = ""
         self._start = self._last_time = time.perf_counter()
-        self._last_done = 0
         self._bar = None
         if enabled and self.console.is_terminal:
             self._bar = RichProgress(
                 TextColumn("{task.description}"),
                 BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn(unit),
+                TextColumn("{task.fields[amount]}"),
                 TaskProgressColumn(),
                 TextColumn("{task.fields[rate]}"),
-                TimeRemainingColumn(),
+                TextColumn("{task.fields[eta]}"),
                 TextColumn("{task.fields[info]}"),
                 console=self.console,
                 transient=False,
             )
-            self._task = self._bar.add_task(label, total=self.total, rate="", info="")
+            self._task = self._bar.add_task(
+                label, total=self.total, completed=start, amount=self.amount(), rate="", eta="",
+                info="",
+            )  # fmt: skip
             self._bar.start()
 
     # -- counting ------------------------------------------------------------------------------
     def rate(self) -> float:
-        """Items per second so far (0 before the first)."""
+        """Amount per second since the display started (0 before any)."""
         elapsed = time.perf_counter() - self._start
-        return self.done / elapsed if elapsed > 0 and self.done else 0.0
+        done = self.done - self._first
+        return done / elapsed if elapsed > 0 and done > 0 else 0.0
+
+    def amount(self) -> str:
+        """``40/200 views``, or for a time budget ``3.2/10.0 min``."""
+        if self.minutes:
+            digits = 1 if self.total >= 60 else 2  # a budget under a minute: hundredths
+            return f"{self.done / 60:.{digits}f}/{self.total / 60:.{digits}f} min"
+        return f"{self.done}/{self.total} {self.unit}"
+
+    def _rate_text(self) -> str:
+        r = self.rate()
+        if not r or self.minutes:  # a budget's rate is about 1 s/s: not worth showing
+            return ""
+        return f"{r:.2f} {self.unit}/s" if r < 10 else f"{r:.0f} {self.unit}/s"
 
     def eta_seconds(self) -> float | None:
         """Seconds left at the rate so far (None before the first item)."""
@@ -99,22 +120,30 @@ class Progress:
         if self._bar is not None:
             self._bar.update(self._task, total=self.total)
 
-    def advance(self, n: int = 1, info: str | None = None) -> None:
-        """``n`` more items done; ``info``: a short status shown beside the count."""
-        self.done += n
+    def advance(self, n: float = 1, info: str | None = None) -> None:
+        """``n`` more done; ``info``: a short status shown beside the amount."""
+        self.update(self.done + n, info)
+
+    def update(self, done: float, info: str | None = None, line: bool = False) -> None:
+        """``done`` in all (a step count, seconds of a budget); ``line``: off a terminal,
+        write a plain line now (else one each tenth of the total or ``every_seconds``)."""
+        self.done = min(done, self.total) if self.minutes else done
         if info is not None:
             self.info = info
         if not self.enabled:
             return
         if self._bar is not None:
-            r = self.rate()
-            rate = f"{r:.2f} {self.unit}/s" if r < 10 else f"{r:.0f} {self.unit}/s"
-            self._bar.update(self._task, completed=self.done, rate=rate, info=self.info)
+            eta = self.eta_seconds()
+            self._bar.update(
+                self._task, completed=self.done, amount=self.amount(), rate=self._rate_text(),
+                eta="" if eta is None else f"ETA {_duration(eta)}", info=self.info,
+            )  # fmt: skip
             return
         now = time.perf_counter()
-        step = max(1, int(self.total * FRACTION))
+        step = max(1, int(self.total * FRACTION)) if not self.minutes else self.total * FRACTION
         if (
-            self.done >= self.total
+            line
+            or self.done >= self.total
             or self.done - self._last_done >= step
             or now - self._last_time >= self.every_seconds
         ):
@@ -123,11 +152,10 @@ class Progress:
     def line(self) -> str:
         """The plain line describing where the work is."""
         pct = f" ({100 * self.done / self.total:.0f} %)" if self.total else ""
-        r = self.rate()
         eta = self.eta_seconds()
-        parts = [f"{self.label}: {self.done}/{self.total} {self.unit}{pct}"]
-        if r:
-            parts.append(f"{r:.2f} {self.unit}/s" if r < 10 else f"{r:.0f} {self.unit}/s")
+        parts = [f"{self.label}: {self.amount()}{pct}"]
+        if self._rate_text():
+            parts.append(self._rate_text())
         if eta is not None and self.done < self.total:
             parts.append(f"ETA {_duration(eta)}")
         elif self.done >= self.total:

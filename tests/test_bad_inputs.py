@@ -565,7 +565,7 @@ def wait_for_steps(proc, n=3):
     seen = []
     for line in proc.stderr:
         seen.append(line)
-        if line.startswith(f"step {n}/"):
+        if line.startswith(f"train: {n}/"):
             return seen
     raise AssertionError("".join(seen))
 
@@ -704,5 +704,5 @@ def test_read_only_run_folder(scene, trained, tmp_path):
     for (rc, err), (_, name) in zip(json.loads(done.stdout), cases, strict=True):
         assert rc == 2, err
         assert_one_error(err, name, "Permission denied")
-        assert "step 1/" not in err  # train refused before training any step
+        assert "train: 1/" not in err  # train refused before training any step
     assert {run: snapshot(run) for run in (part, full)} == before

@@ -15,7 +15,6 @@ from dataclasses import asdict
 
 import torch
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from ..config import dump_config, load_config
@@ -24,6 +23,7 @@ from ..errors import UserError
 from ..experiments import EXPERIMENTS, load
 from ..fileio import write_json, write_text
 from ..presets import resolve_config
+from ..progress import Progress
 from ..stamps import stamps
 from . import add_set_argument, int_in
 
@@ -79,21 +79,22 @@ def run(args) -> int:
         raise UserError(f"--out {out}: {here} is a file, not a folder")
     console.print(f"[bold]autoint experiment {args.name}[/] on {device} → {out}")
     start = time.perf_counter()
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.fields[status]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-    ) as bar:
-        task = bar.add_task(args.name, total=None, status="")
+    bar: Progress | None = None
 
-        def progress(step: int, total: int, status: str) -> None:
-            bar.update(task, completed=step, total=total, status=status)
+    def progress(step: int, total: int, status: str) -> None:
+        """The experiment's ``progress(step, total, status)`` on the one progress display."""
+        nonlocal bar
+        if bar is None:
+            bar = Progress(args.name, total, "steps")
+        elif total != bar.total:
+            bar.add_total(total - bar.total)
+        bar.update(step, status)
 
+    try:
         result = module.run(cfg, device, progress)
+    finally:
+        if bar is not None:
+            bar.close()
     seconds = time.perf_counter() - start
     for title, header, rows in module.tables(result):
         table = Table(title=title)

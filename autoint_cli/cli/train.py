@@ -6,10 +6,10 @@ import argparse
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .. import distributed
 from ..presets import resolve_config
+from ..progress import Progress
 from ..render.registry import model_spec
 from ..runs import Run, open_run
 from ..training.config import describe_run_config
@@ -71,6 +71,16 @@ def run(args) -> int:
     return 0
 
 
+def training_progress(trainer: Trainer, console: Console) -> Progress:
+    """The display of a training run: minutes of ``train.max_minutes`` when it is set (the
+    steps are then usually a bound never reached), else steps of ``train.steps``; both count
+    from where a resumed run stands."""
+    tc = trainer.cfg.train
+    if tc.max_minutes:
+        return Progress("train", 60.0 * tc.max_minutes, "min", console, start=trainer.spent_seconds)
+    return Progress("train", tc.steps, "steps", console, start=trainer.step)
+
+
 def data_overrides(path: str | None) -> list[str]:
     """The ``--set`` items ``--data PATH`` stands for (before the user's own, which win)."""
     if path is None:
@@ -81,19 +91,15 @@ def data_overrides(path: str | None) -> list[str]:
 def train_with_progress(
     run_: Run, console: Console, config=None, overrides=(), restart: bool = False
 ) -> Trainer:
-    """`Run.train` with a progress bar (or plain log lines when not on a terminal)."""
-    bar = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TextColumn("{task.fields[info]}"),
-        TimeRemainingColumn(),
-        console=console,
-    )
-    task, steps = None, 0
+    """`Run.train` with the one progress display (`autoint_cli.progress`): steps done of
+    ``train.steps``, or with a time budget (``train.max_minutes``) the minutes spent of it, on
+    the budget's clock, with the time left at the rate it is being spent. Off a terminal, a
+    plain line per logged step."""
+    bar, training = None, None
 
     def on_start(trainer: Trainer, resuming: bool) -> None:
-        nonlocal task, steps
+        nonlocal bar, training
+        training = trainer
         cfg, scene = trainer.cfg, trainer.source.scene
         steps = cfg.train.steps
         console.print(
@@ -103,28 +109,32 @@ def train_with_progress(
             f"{scene.width}×{scene.height}), {model_spec(cfg.model).describe(cfg)}"
             + (f", {distributed.world_size()} processes" if distributed.active() else "")
         )
-        bar.start()
-        task = bar.add_task("train", total=steps, completed=trainer.step, info="")
+        bar = training_progress(trainer, console)
 
     def on_log(log) -> None:
         info = (
             f"loss {log.loss:.4f}  PSNR {log.psnr:.2f}  "
             f"{log.rays_per_second / 1e3:.1f}k rays/s  lr {log.lr:.1e}"
         )
-        bar.update(task, completed=log.step, info=info)
-        if not console.is_terminal:  # logs and batch jobs get plain lines
-            bar.console.print(f"step {log.step}/{steps}: {info}")
+        if bar.minutes:  # the budget's minutes are the bar; the step goes to the status
+            bar.update(training.spent_seconds, f"step {log.step}  {info}", line=True)
+        else:
+            bar.update(log.step, info, line=True)
 
     def on_val(rec) -> None:
-        bar.console.print(
+        bar.print(
             f"step {rec['step']}: validation PSNR (integral renderer) "
             f"{rec['val_psnr']:.2f} dB on {rec['val_views']} view(s)"
         )
 
+    def stop_bar() -> None:
+        if bar is not None:
+            bar.close(final=False)
+
     try:
         trainer = run_.train(config, overrides, restart, on_start, on_log, on_val)
     except Interrupted as stop:
-        bar.stop()
+        stop_bar()
         if stop.step is None:  # while the run was being set up: nothing of it was kept
             console.print(
                 f"{stop}: stopped before training started; {run_.folder or 'the run'} is as it was"
@@ -136,7 +146,7 @@ def train_with_progress(
             )
         raise
     finally:
-        bar.stop()
+        stop_bar()
     if not distributed.is_main():  # ranks > 0 train silently; rank 0 reports
         return trainer
     cfg = trainer.cfg

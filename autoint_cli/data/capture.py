@@ -34,14 +34,14 @@ from ..errors import UserError
 from ..fileio import to_uint8, write_json, write_npy
 from . import colmap
 from . import images as imgs
-from .colmap import Capture, Note, Progress, _quiet
+from .colmap import Capture, Note, ReportPhase, _quiet
 from .scene import Intrinsics
 
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm")
 OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])  # flips the camera's y and z axes
 
 
-def check_images(files: Sequence[Path], source: Path, progress: Progress = _quiet) -> tuple:
+def check_images(files: Sequence[Path], source: Path, progress: ReportPhase = _quiet) -> tuple:
     """Decode every file once (a truncated JPEG fails here, not inside COLMAP); returns the
     shared (width, height). ``UserError`` for fewer than 3 images, an unreadable file or mixed
     sizes."""
@@ -77,7 +77,7 @@ def sharpness(img: np.ndarray) -> float:
 
 
 def video_frames(
-    video: Path, out: Path, n: int, sharpest: bool = False, progress: Progress = _quiet
+    video: Path, out: Path, n: int, sharpest: bool = False, progress: ReportPhase = _quiet
 ) -> list[Path]:
     """Write ``n`` evenly spaced frames of ``video`` as PNGs in ``out``: frame k is the centre
     of the k-th of ``n`` equal windows, or with ``sharpest`` the window's frame with the largest
@@ -139,7 +139,7 @@ def _save(path: Path, img: np.ndarray) -> None:
 
 
 def write_images(
-    cap: Capture, out: Path, downscales: Sequence[int], progress: Progress = _quiet
+    cap: Capture, out: Path, downscales: Sequence[int], progress: ReportPhase = _quiet
 ) -> Capture:
     """``images/`` and ``images_<f>/`` (area-downscaled, same file names), all cropped to a
     multiple of every factor (of 8 when there is none: the LLFF loader's default). Returns
@@ -267,7 +267,7 @@ def process(
     sharpest: bool = False,
     colmap_model: Path | None = None,
     threads: int = -1,
-    progress: Progress = _quiet,
+    progress: ReportPhase = _quiet,
     note: Note = _quiet,
 ) -> Capture:
     """The whole of ``autoint process-data``: ``source`` (a folder of images or a video) →

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import UserError
 from .scene import Intrinsics
 
-Progress = Callable[[str, int, int], None]
+ReportPhase = Callable[[str, int, int], None]  # progress(phase, done, total)
 Note = Callable[[str], None]
 
 #: camera models offered by ``process-data --camera-model`` (COLMAP's names).
@@ -106,7 +106,7 @@ def run_sfm(
     matcher: str = "exhaustive",
     threads: int = -1,
     seed: int = 0,
-    progress: Progress = _quiet,
+    progress: ReportPhase = _quiet,
     note: Note = _quiet,
 ):
     """COLMAP on the CPU: SIFT features, exhaustive or sequential matching, incremental mapping.
@@ -213,7 +213,7 @@ def distortion_params(camera) -> dict[str, float]:
     return dict(zip(keys, [float(v) for v in camera.params[-len(keys) :]])) if keys else {}
 
 
-def undistort(rec, image_dir: Path, work: Path, progress: Progress = _quiet):
+def undistort(rec, image_dir: Path, work: Path, progress: ReportPhase = _quiet):
     """Undistorted images (COLMAP's pinhole model, same focal) in ``work/undistorted/images``;
     returns (reconstruction, image folder)."""
     pycolmap = require_pycolmap()

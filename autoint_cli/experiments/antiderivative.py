@@ -20,7 +20,7 @@ import torch
 from ..config import ConfigValueError
 from ..engine import IntegralNetwork, Linear, PositionalEncoding, Sequential, definite_integral, mlp
 from ..fileio import save_figure
-from .common import Progress, Table, adam_cosine, e, positive, pyplot
+from .common import ReportStep, Table, adam_cosine, e, positive, pyplot
 from .integral_1d import Activation
 
 
@@ -103,7 +103,7 @@ def evaluate(net: IntegralNetwork, cfg: Config, gen: torch.Generator) -> dict:
     }
 
 
-def run(cfg: Config, device: torch.device | None = None, progress: Progress = None) -> dict:
+def run(cfg: Config, device: torch.device | None = None, progress: ReportStep = None) -> dict:
     device = device or torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)

@@ -9,7 +9,7 @@ import torch
 
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]
-Progress = Callable[[int, int, str], None] | None
+ReportStep = Callable[[int, int, str], None] | None  # progress(step, total, status)
 
 
 def adam_cosine(params, lr: float, steps: int) -> tuple[torch.optim.Optimizer, object]:

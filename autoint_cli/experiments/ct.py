@@ -50,7 +50,7 @@ from ..engine import (
 )
 from ..fileio import save_figure
 from ..metrics.quality import psnr
-from .common import Progress, Table, adam_cosine, positive, pyplot
+from .common import ReportStep, Table, adam_cosine, positive, pyplot
 from .integral_1d import Activation
 
 
@@ -275,7 +275,7 @@ def scores(estimate: np.ndarray, sino: np.ndarray, columns: np.ndarray, ref_fbp,
     )
 
 
-def run(cfg: Config, device: torch.device | None = None, progress: Progress = None) -> dict:
+def run(cfg: Config, device: torch.device | None = None, progress: ReportStep = None) -> dict:
     device = device or torch.device("cpu")
     gen = torch.Generator().manual_seed(cfg.seed)
     image = phantom(cfg.size)

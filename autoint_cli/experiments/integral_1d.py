@@ -16,7 +16,7 @@ import torch
 from ..config import ConfigValueError
 from ..engine import IntegralNetwork, PositionalEncoding, Sequential, definite_integral, mlp
 from ..fileio import save_figure
-from .common import Progress, Table, adam_cosine, e, positive, pyplot
+from .common import ReportStep, Table, adam_cosine, e, positive, pyplot
 
 
 def polynomial(x):
@@ -100,7 +100,7 @@ def curves(net: IntegralNetwork, cfg: Integral1DConfig) -> dict:
     }
 
 
-def run(cfg: Integral1DConfig, device: torch.device | None = None, progress: Progress = None):
+def run(cfg: Integral1DConfig, device: torch.device | None = None, progress: ReportStep = None):
     """Train and evaluate; returns the metrics before and after training (JSON-serialisable,
     except ``arrays``: the curves for the figure)."""
     device = device or torch.device("cpu")

@@ -30,7 +30,7 @@ import torch
 from ..config import ConfigValueError
 from ..engine import IntegralNetwork, PositionalEncoding, Sequential, definite_integral, mlp
 from ..fileio import save_figure
-from .common import Progress, Table, adam_cosine, e, positive, pyplot
+from .common import ReportStep, Table, adam_cosine, e, positive, pyplot
 from .integral_1d import Activation
 
 TargetName = Literal["gauss2d", "image2d", "gauss3d"]
@@ -256,7 +256,7 @@ def field_images(net, target, res: int = 96) -> dict:
     return {"f": target(x).numpy(), "fit": fit.numpy()}
 
 
-def run(cfg: Config, device: torch.device | None = None, progress: Progress = None) -> dict:
+def run(cfg: Config, device: torch.device | None = None, progress: ReportStep = None) -> dict:
     device = device or torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
