@@ -1,4 +1,5 @@
-"""Shared fixtures: small built-in scenes written once per session (no /work/shared needed)."""
+"""Shared fixtures: small built-in scenes written once per session, so no test needs a
+downloaded dataset."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Bad inputs and faults against `autoint` (issue 11), table-driven.
+"""Bad inputs and faults against `autoint`, table-driven.
 
 Every case asserts: the exit code, exactly one ``autoint: error:`` line that names the file or
 key, no traceback, and that the files already in the run folder are byte-identical afterwards.

@@ -1,4 +1,4 @@
-"""The toy comparison of issue 5 on the built-in scene: network evaluations per ray (AutoInt N=8
+"""AutoInt against NeRF on the built-in scene: network evaluations per ray (AutoInt N=8
 < N=32 < NeRF, nominal and actual), and what box clipping and early termination cost in image
 error while saving evaluations.
 

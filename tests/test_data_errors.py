@@ -1,4 +1,4 @@
-"""Every bad input of issue 3 gives one line naming the file and the problem (no traceback)."""
+"""Every bad dataset input gives one line naming the file and the problem (no traceback)."""
 
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ from .test_training import TINY
 
 
 def grid_image(h=96, w=128):
-    """The issue's base image: channel c is 0.5 + 0.5·sin(x/7 + c)·cos(y/11 − c)."""
+    """The base test image: channel c is 0.5 + 0.5·sin(x/7 + c)·cos(y/11 − c)."""
     y, x = np.mgrid[0:h, 0:w].astype(np.float64)
     img = np.stack([0.5 + 0.5 * np.sin(x / 7 + c) * np.cos(y / 11 - c) for c in range(3)], -1)
     return img, x, y
