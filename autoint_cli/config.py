@@ -47,6 +47,7 @@ import yaml
 
 from .errors import UserError
 from .fileio import read_user_text
+from .presets import find_preset
 
 T = TypeVar("T")
 
@@ -125,7 +126,6 @@ def _base_file(path: Path, ref: str) -> Path:
     relative = path.parent / Path(ref).expanduser()
     if relative.is_file():
         return relative
-    from .presets import find_preset  # presets import nothing of this module
 
     preset = find_preset(ref)
     if preset is None:

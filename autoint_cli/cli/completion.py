@@ -12,6 +12,7 @@ shtab is an optional dependency (``pip install shtab``): only this command needs
 from __future__ import annotations
 
 from ..errors import UserError
+from .main import build_parser
 
 SHELLS = ("bash", "zsh", "tcsh")
 
@@ -34,7 +35,6 @@ def run(args) -> int:
         import shtab
     except ImportError:
         raise UserError("completion: needs the shtab package: pip install shtab") from None
-    from .main import build_parser
 
     print(shtab.complete(build_parser(), shell=args.shell), end="")
     return 0

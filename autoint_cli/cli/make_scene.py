@@ -7,6 +7,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from ..data.builtin import make_scene
 from ..errors import UserError
 from . import int_in
 
@@ -52,7 +53,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..data.builtin import make_scene
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

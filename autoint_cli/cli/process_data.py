@@ -8,6 +8,8 @@ from pathlib import Path
 
 from rich.console import Console
 
+from ..data.capture import process
+from ..data.colmap import CAMERA_MODELS
 from ..errors import UserError
 from ..progress import Progress
 
@@ -15,7 +17,6 @@ FORMATS = {"llff": ("llff",), "transforms": ("transforms",), "both": ("llff", "t
 
 
 def register(sub) -> None:
-    from ..data.colmap import CAMERA_MODELS
 
     p = sub.add_parser(
         "process-data",
@@ -105,7 +106,6 @@ class Reporter:
 
 
 def run(args) -> int:
-    from ..data.capture import process
 
     if any(f < 2 for f in args.downscale):
         raise UserError(f"--downscale {' '.join(map(str, args.downscale))}: factors must be >= 2")

@@ -9,8 +9,10 @@ from pathlib import Path
 
 from rich.console import Console
 
+from ..config import load_config
 from ..errors import UserError
 from ..paths import data_root
+from ..presets import resolve_config
 from ..reproduce import (
     PARTS,
     SlurmOptions,
@@ -22,6 +24,7 @@ from ..reproduce import (
 )
 from ..reproduce.launch import GPU_REQUESTS, run_eval
 from ..reproduce.plan import table_methods
+from ..training.config import RunConfig
 from . import add_set_argument, int_in, reproduce_studies
 
 
@@ -180,9 +183,6 @@ def _print_collect(commands: dict[str, list]) -> None:
 def _check_configs(runs) -> None:
     """Every run's config with its --set items, checked before anything is written or
     launched: a bad key or value is one line now, not one failure per task later."""
-    from ..config import load_config
-    from ..presets import resolve_config
-    from ..training.config import RunConfig
 
     checked = set()
     for r in runs:

@@ -8,7 +8,11 @@ import argparse
 from pathlib import Path
 
 from ..errors import UserError
+from ..fileio import write_json
 from ..paths import data_root
+from ..reproduce import fig6, samplers
+from ..reproduce.consistency import study
+from ..reproduce.samplers import SAMPLERS, SCENES
 from ..runs import SPEED_SECTIONS
 from . import add_set_argument, int_in
 
@@ -95,8 +99,6 @@ def register(sub) -> None:
     c.add_argument("--out", type=Path, help="output folder (default: runs/consistency_STUDY_SCENE)")
     c.set_defaults(func=run_consistency)
 
-    from ..reproduce.samplers import SAMPLERS, SCENES
-
     s = sub.add_parser(
         "samplers",
         help="the samplers side by side at equal CPU time: PSNR, speed, posts",
@@ -129,11 +131,8 @@ def register(sub) -> None:
 
 
 def run_fig6(args) -> int:
-    from ..reproduce import fig6
 
     if args.worker:
-        from ..fileio import write_json
-
         write_json(
             args.worker / fig6.ROW_FILE, fig6.evaluate(args.worker, args.every, args.threads)
         )
@@ -153,7 +152,6 @@ def run_fig6(args) -> int:
 
 
 def run_consistency(args) -> int:
-    from ..reproduce.consistency import study
 
     if args.study == "remedies" and args.sections and len(args.sections) > 1:
         raise UserError(f"--sections {' '.join(map(str, args.sections))}: remedies takes one N")
@@ -168,8 +166,6 @@ def run_consistency(args) -> int:
 
 
 def run_samplers(args) -> int:
-    from ..fileio import write_json
-    from ..reproduce import samplers
 
     if args.worker:
         write_json(args.worker / samplers.ROW_FILE, samplers.evaluate(args.worker, args.every))

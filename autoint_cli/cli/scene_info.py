@@ -8,6 +8,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from ..data import load_scene
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -35,7 +37,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..data import load_scene
 
     start = time.perf_counter()
     scene = load_scene(args.path, args.format, factor=args.factor, background=args.background)

@@ -15,6 +15,7 @@ import argparse
 import sys
 import time
 
+from ..metrics.lpips_metric import LpipsUnavailable, build_lpips
 from ..metrics.setup import setup_backbones
 from ..metrics.weights import NETS, SPECS, WeightsError, cache_dir
 from ..progress import Progress
@@ -33,8 +34,6 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
-
-    from ..metrics.lpips_metric import LpipsUnavailable, build_lpips
 
     console = Console(highlight=False, soft_wrap=True)
     t0 = time.perf_counter()

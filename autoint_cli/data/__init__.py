@@ -9,6 +9,7 @@ from pathlib import Path
 from ..catalog import FORMATS
 from ..errors import UserError
 from .blender import load_blender
+from .builtin import builtin_format, builtin_path
 from .deepvoxels import load_deepvoxels
 from .formats import (
     NEUTRAL_OPTIONS,
@@ -118,7 +119,6 @@ def load_scene(
         scene = load_scene("nerf_synthetic/lego", factor=2)
         scene.images.shape, scene.splits["test"].size  # (400, 400, 400, 3), 200
     """
-    from .builtin import builtin_format, builtin_path
 
     fmt = builtin_format(path, format)
     if fmt is not None:

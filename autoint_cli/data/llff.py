@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..fileio import read_json
 from . import images as imgs
 from .scene import Intrinsics, SceneData, require_finite, require_folder
 
@@ -185,7 +186,6 @@ def _image_files(root: Path, factor: int, n_poses: int, npy: Path) -> tuple[list
 def _scene_info(root: Path) -> dict:
     """Optional ``autoint_scene.json`` (written by ``autoint make-scene``): background and
     bounding box in the *original* world frame (before rescaling and recentring)."""
-    from ..fileio import read_json
 
     p = root / "autoint_scene.json"
     if not p.is_file():

@@ -23,6 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..catalog import DATA_FOLDERS, paper_scenes
+from ..errors import UserError
+from ..paths import data_root
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -92,7 +96,6 @@ class SceneData:
 
 def require_finite(path: Path, array: np.ndarray, what: str) -> None:
     """``UserError`` naming ``path`` when ``array`` holds NaN or infinity."""
-    from ..errors import UserError
 
     bad = ~np.isfinite(np.asarray(array, dtype=np.float64))
     if bad.any():
@@ -102,7 +105,6 @@ def require_finite(path: Path, array: np.ndarray, what: str) -> None:
 
 def require_folder(root: Path) -> None:
     """``UserError`` unless ``root`` is a folder (naming a file as such)."""
-    from ..errors import UserError
 
     if root.is_file():
         raise UserError(f"{root}: is a file, not a dataset folder")
@@ -113,8 +115,6 @@ def require_folder(root: Path) -> None:
 def _download_hint(root: Path) -> str:
     """How to get a missing paper scene folder ``<data root>/nerf_synthetic/lego``: the
     ``autoint download`` command that unpacks it there (nothing for any other folder)."""
-    from ..catalog import DATA_FOLDERS, paper_scenes
-    from ..paths import data_root
 
     for dataset, folder in DATA_FOLDERS.items():
         if root.parent.name == folder and root.name in paper_scenes(dataset):

@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import UserError
 from . import images as imgs
 from .blender import _frame_image, _frame_pose, _intrinsics, read_json
-from .scene import SceneData, require_folder
+from .scene import Intrinsics, SceneData, require_folder
 
 FILE = "transforms.json"
 PINHOLE_MODELS = ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV", "SIMPLE_RADIAL", "RADIAL")
@@ -186,7 +186,6 @@ def load_transforms(
 
 def _rescale(k, h: int, w: int):
     """Intrinsics of ``k`` (for its own size) for an image of ``h`` × ``w`` pixels."""
-    from .scene import Intrinsics
 
     sx, sy = w / k.width, h / k.height
     return Intrinsics(k.focal_x * sx, k.focal_y * sy, k.cx * sx, k.cy * sy, h, w)

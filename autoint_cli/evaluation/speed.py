@@ -22,6 +22,7 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from ..device import synchronize
 from ..fileio import save_figure, write_text
 from .records import row_label
 
@@ -119,12 +120,13 @@ def speed_markdown(points: list[SpeedPoint], protocol: str) -> str:
 
 def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: str = "") -> Path:
     """PNG of PSNR against ms/frame (log x, plain-number ticks), one series per (method,
-    sampler) in the shared colours of `style`, the Pareto front as a dashed step line."""
+    sampler) in the shared colours of `plot_style`, the Pareto front as a dashed step line."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
+    # after the Agg backend is chosen: plot_style imports matplotlib (heavy, plots only)
     from ..plot_style import plain_log_ticks, variant_style
 
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120, layout="constrained")
@@ -178,8 +180,6 @@ def matmul_gflops(
     hidden width × hidden width for one hidden layer.
     """
     import torch
-
-    from ..device import synchronize
 
     dev = torch.device(device)
     dtype = dtype or torch.float32

@@ -7,6 +7,8 @@ from collections.abc import Callable
 
 import torch
 
+from ..config import ConfigValueError
+
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]
 ReportStep = Callable[[int, int, str], None] | None  # progress(step, total, status)
@@ -36,7 +38,6 @@ def e(x: float) -> str:
 
 def positive(obj, *names: str) -> None:
     """Raise `ConfigValueError` naming the first of ``names`` that is not > 0."""
-    from ..config import ConfigValueError
 
     for name in names:
         if not getattr(obj, name) > 0:

@@ -298,7 +298,7 @@ def tables(result: dict) -> list[Table]:
 
 
 def plot(result: dict, path) -> None:
-    from ..plot_style import plain_log_ticks
+    from ..plot_style import plain_log_ticks  # imports matplotlib: heavy, for the figure only
 
     plt = pyplot()
     imgs = result["arrays"]

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import yaml
 
+from ..catalog import DATA_FOLDERS, paper_scenes
 from ..errors import UserError
+from ..paths import data_root
 
 _HERE = Path(__file__).resolve().parent
 
@@ -82,8 +84,6 @@ def resolve_config(name: str | os.PathLike | None) -> Path | None:
 
 def _hint(text: str) -> str:
     """What to try instead of the unknown config ``text``."""
-    from ..catalog import DATA_FOLDERS, paper_scenes
-    from ..paths import data_root
 
     dataset, _, scene = text.partition("/")
     if dataset in DATA_FOLDERS and scene in paper_scenes(dataset):  # a former per-scene preset

@@ -30,11 +30,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..data import detect_format
 from ..errors import UserError
+from ..evaluation.evaluate import scoring_tools
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
 from ..metrics import metrics
+from ..render.model import render_rays
 from ..render.registry import model_spec
+from ..runs import open_run
 from .plan import BUILTIN, autoint
 from .samplers import POSTS_LABELS, SAMPLERS
 
@@ -66,7 +70,6 @@ def scene_format(scene: str) -> str:
     """'blender' or 'llff' (the formats with a CPU preset) from the scene folder's files."""
     if scene == BUILTIN:
         return "blender"
-    from ..data import detect_format
 
     fmt = detect_format(Path(scene))
     if fmt not in ("blender", "llff"):
@@ -126,9 +129,6 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
     scene's value of every registered metric (`Run.evaluate`, the one evaluation path)."""
     import torch
 
-    from ..evaluation.evaluate import scoring_tools
-    from ..runs import open_run
-
     if threads:
         torch.set_num_threads(threads)
     device = torch.device("cpu")
@@ -156,9 +156,6 @@ def time_frames(run_dirs: list[Path], rounds: int, threads: int) -> dict[str, li
     """Wall-clock ms of one frame (test view 0) per method and round, interleaved: round r
     renders the methods starting from the r-th, so none always runs first or last."""
     import torch
-
-    from ..render.model import render_rays
-    from ..runs import open_run
 
     if threads:
         torch.set_num_threads(threads)

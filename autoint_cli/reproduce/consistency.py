@@ -24,8 +24,10 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
+from ..evaluation.consistency import run_consistency
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_jobs
+from ..runs import open_run
 
 SCENES = {"builtin": "builtin", "lego": "blender/cpu"}  # scene → preset
 REMEDIES = {  # run name → overrides: the paper's method and each remedy
@@ -55,8 +57,6 @@ def train(args, run_dir: Path, overrides: list[str]) -> None:
 def open_cpu_run(run_dir: Path):
     import torch
 
-    from ..runs import open_run
-
     torch.set_num_threads(1)
     return open_run(run_dir, torch.device("cpu"))
 
@@ -70,8 +70,6 @@ def test_psnr(run, every: int, n: int, sampler: bool) -> float:
 def remedies(args) -> tuple[dict, list[str]]:
     """The remedies study: run name → consistency report and test PSNR; the table's lines."""
     import torch
-
-    from ..evaluation.consistency import run_consistency
 
     budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}"]  # the config's steps
     n_set = [f"field.n_sections={args.sections[0]}"] if args.sections else []

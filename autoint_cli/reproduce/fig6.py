@@ -22,8 +22,11 @@ import textwrap
 from pathlib import Path
 
 from ..errors import UserError
-from ..fileio import read_json, write_json, write_text
+from ..evaluation.tables import paper_tables
+from ..fileio import read_json, save_figure, write_json, write_text
 from ..jobs import Finished, Job, run_all
+from ..plot_style import plain_log_ticks, variant_style
+from ..runs import open_run
 
 # The built-in scene: a tiny field without view input, box from the scene (plumbing only).
 BUILTIN = [
@@ -105,8 +108,6 @@ def evaluate(run_dir: Path, every: int, threads: int) -> dict:
     the sampler also the PSNR of the same weights rendered with uniform posts."""
     import torch
 
-    from ..runs import open_run
-
     if threads:
         torch.set_num_threads(threads)
     run = open_run(run_dir, torch.device("cpu"))
@@ -149,7 +150,6 @@ def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
 
 
 def paper_row() -> dict:
-    from ..evaluation.tables import paper_tables
 
     return paper_tables()["figure6"]
 
@@ -196,9 +196,6 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
-
-    from ..fileio import save_figure
-    from ..plot_style import plain_log_ticks, variant_style
 
     paper = paper_row()
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100, layout="constrained")

@@ -17,8 +17,12 @@ from pathlib import Path
 
 import torch
 
+from ..config import from_dict, to_dict
+from ..device import make_generator
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_atomic
+from ..render.registry import model_spec
+from .config import RunConfig
 
 _NAME = re.compile(r"^step-(\d+)\.pt$")
 _GLOBAL = re.compile(r"GLOBAL (\S+)")  # the callable a refused pickle names
@@ -154,9 +158,6 @@ def check_fits(path, state: dict, config: dict) -> None:
     """Refuse a checkpoint saved by a model config other than ``config`` (e.g. a foreign run's
     file, or ``--set field.width=32`` on a width-16 run): one line naming the keys. The keys
     compared are the model's (`ModelSpec.checkpoint_keys`: ``model`` and its section)."""
-    from ..config import to_dict
-    from ..render.registry import model_spec
-    from .config import RunConfig
 
     saved = state.get("config")
     if not isinstance(saved, dict):
@@ -212,10 +213,6 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
     in place of the weights, is refused here rather than deep inside ``load_state_dict``. The
     training state (optimizer, scheduler, RNG states, step, timings) is checked where present;
     render and eval need only ``model`` and ``step``."""
-    from ..config import from_dict
-    from ..device import make_generator
-    from ..render.registry import model_spec
-    from .config import RunConfig
 
     check_fits(path, state, config)
     step = state.get("step")

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import to_dict
 from ..errors import UserError
 from ..fileio import save_figure, write_text
 
@@ -177,8 +178,6 @@ def _wandb_run(run_dir: Path, config):
     import os
 
     import wandb
-
-    from ..config import to_dict
 
     id_file = run_dir / "wandb" / "run_id"
     run_id = id_file.read_text().strip() if id_file.is_file() else wandb.util.generate_id()

@@ -23,6 +23,7 @@ from ..device import pick_device
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_atomic, write_text
 from ..rays import SceneRaySource
+from ..render.registry import model_spec
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
     checkpoint_dir,
@@ -34,6 +35,7 @@ from .checkpoint import (
     validate_checkpoint,
 )
 from .config import RunConfig
+from .signals import Interrupted
 
 try:  # POSIX; Windows has no fcntl (the lock then uses an O_EXCL file; other commands need none)
     import fcntl
@@ -175,8 +177,6 @@ def checkpoint_bytes(cfg: RunConfig) -> int:
     device, so nothing is allocated."""
     import torch
 
-    from ..render.registry import model_spec
-
     with torch.device("meta"):
         params = sum(p.numel() for p in model_spec(cfg.model).model(cfg).parameters())
     return 3 * 4 * params + (1 << 20)
@@ -194,7 +194,6 @@ def _terminate_raises() -> Iterator[None]:
         return
 
     def stop(signum, frame):
-        from .signals import Interrupted
 
         raise Interrupted(signum)
 
