@@ -25,7 +25,6 @@ from ..errors import UserError
 from ..evaluation.tables import paper_tables
 from ..fileio import read_json, save_figure, write_json, write_text
 from ..jobs import Finished, Job, run_all
-from ..plot_style import plain_log_ticks, variant_style
 from ..runs import open_run
 
 # The built-in scene: a tiny field without view input, box from the scene (plumbing only).
@@ -196,6 +195,9 @@ def plot(rows: dict[str, dict], sections: list[int], path: Path, title: str) -> 
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
+    # after the Agg backend is chosen: plot_style imports matplotlib (heavy, plots only)
+    from ..plot_style import plain_log_ticks, variant_style
 
     paper = paper_row()
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100, layout="constrained")
