@@ -15,7 +15,7 @@ from autoint_cli.cli import eval as cli_eval
 from autoint_cli.cli import experiment as cli_experiment
 from autoint_cli.cli.main import main
 from autoint_cli.errors import UserError
-from autoint_cli.training import trainer
+from autoint_cli.training import checkpoint, trainer
 
 from .device_guard import DEVICE, MixedDevices, OnDevice, on_second_device
 
@@ -33,7 +33,7 @@ TINY = [
 def second_device(monkeypatch):
     """CLI commands pick `DEVICE`; its generators are CPU ones (see `device_guard`)."""
     cpu_generator = lambda device, seed: torch.Generator().manual_seed(seed)  # noqa: E731
-    for module in (devices, trainer):
+    for module in (devices, trainer, checkpoint):
         monkeypatch.setattr(module, "make_generator", cpu_generator)
     for module in (runs, cli_eval, cli_experiment):
         monkeypatch.setattr(module, "pick_device", lambda name="auto": DEVICE)

@@ -53,7 +53,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a folder")

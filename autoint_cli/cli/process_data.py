@@ -17,7 +17,6 @@ FORMATS = {"llff": ("llff",), "transforms": ("transforms",), "both": ("llff", "t
 
 
 def register(sub) -> None:
-
     p = sub.add_parser(
         "process-data",
         help="camera poses for your own photos or video (COLMAP), as an LLFF or transforms.json "
@@ -106,7 +105,6 @@ class Reporter:
 
 
 def run(args) -> int:
-
     if any(f < 2 for f in args.downscale):
         raise UserError(f"--downscale {' '.join(map(str, args.downscale))}: factors must be >= 2")
     if args.frames < 3:

@@ -131,7 +131,6 @@ def register(sub) -> None:
 
 
 def run_fig6(args) -> int:
-
     if args.worker:
         write_json(
             args.worker / fig6.ROW_FILE, fig6.evaluate(args.worker, args.every, args.threads)
@@ -152,7 +151,6 @@ def run_fig6(args) -> int:
 
 
 def run_consistency(args) -> int:
-
     if args.study == "remedies" and args.sections and len(args.sections) > 1:
         raise UserError(f"--sections {' '.join(map(str, args.sections))}: remedies takes one N")
     if args.minutes <= 0:
@@ -166,7 +164,6 @@ def run_consistency(args) -> int:
 
 
 def run_samplers(args) -> int:
-
     if args.worker:
         write_json(args.worker / samplers.ROW_FILE, samplers.evaluate(args.worker, args.every))
         return 0

@@ -37,7 +37,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-
     start = time.perf_counter()
     scene = load_scene(args.path, args.format, factor=args.factor, background=args.background)
     seconds = time.perf_counter() - start

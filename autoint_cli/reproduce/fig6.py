@@ -149,7 +149,6 @@ def evaluate_all(args, runs: dict[str, tuple[int, bool]]) -> dict[str, dict]:
 
 
 def paper_row() -> dict:
-
     return paper_tables()["figure6"]
 
 

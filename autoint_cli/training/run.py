@@ -194,7 +194,6 @@ def _terminate_raises() -> Iterator[None]:
         return
 
     def stop(signum, frame):
-
         raise Interrupted(signum)
 
     previous = signal.signal(signal.SIGTERM, stop)
