@@ -1,5 +1,5 @@
 """Helpers shared by the experiments: optimisation, figures, table cells (PSNR:
-`autoint_cli.evaluation.metrics.psnr` with a ``data_range``)."""
+`autoint_cli.metrics.psnr` with a ``data_range``)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ from collections.abc import Callable
 
 import torch
 
+from ..config import ConfigValueError
+
 # (title, header, rows): a metric table as strings, rendered by the CLI with rich.
 Table = tuple[str, list[str], list[list[str]]]
-Progress = Callable[[int, int, str], None] | None
+ReportStep = Callable[[int, int, str], None] | None  # progress(step, total, status)
 
 
 def adam_cosine(params, lr: float, steps: int) -> tuple[torch.optim.Optimizer, object]:
@@ -36,7 +38,6 @@ def e(x: float) -> str:
 
 def positive(obj, *names: str) -> None:
     """Raise `ConfigValueError` naming the first of ``names`` that is not > 0."""
-    from ..config import ConfigValueError
 
     for name in names:
         if not getattr(obj, name) > 0:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import sys
-import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -123,7 +122,6 @@ def evaluate(run_dir: Path, every: int) -> dict:
     import numpy as np
     import torch
 
-    from ..evaluation.metrics import psnr
     from ..runs import open_run
 
     torch.set_num_threads(1)
@@ -132,16 +130,13 @@ def evaluate(run_dir: Path, every: int) -> dict:
     # the model contract: the render keeps each ray's posts and section weights
     options = dataclasses.replace(run.options(), keep_samples=True)
     views, bg = range(0, source.num_views("test"), every), source.background
-    psnrs, seconds, evals, actual, widths = [], [], 0, [], []
+    with torch.no_grad():  # the scores, evaluations per ray and ms/frame: the one eval path
+        (scored,) = run.evaluate("test", every=every, reuse=False)
+    widths = []
     with torch.no_grad():
-        for i in views:
+        for i in views:  # the posts of each view, for the width of the surface's section
             rays, image = source.view("test", i)
-            start = time.perf_counter()
             out = model.render(rays, bg, options)
-            seconds.append(time.perf_counter() - start)
-            pred = out.rgb.clamp(0, 1).view(image.shape).numpy()
-            psnrs.append(psnr(pred, image.numpy()))
-            evals, actual = out.evals_per_ray, actual + [float(out.evals_per_ray_actual)]
             posts = out.samples
             hit = (out.acc > 0.5) & (posts[:, -1] > posts[:, 0])
             if bool(hit.any()):
@@ -155,12 +150,12 @@ def evaluate(run_dir: Path, every: int) -> dict:
         t_posts, t_w = traced.samples, traced.weights
     return {
         "N": run.cfg.field.n_sections,
-        "psnr": float(np.mean(psnrs)),
+        **scored.scene.values,
         "steps": run.step,
         "train_cpu_minutes": float(run.state.get("train_cpu_seconds", 0.0)) / 60.0,
-        "ms_per_frame": 1000.0 * float(np.median(seconds)),
-        "evals_per_ray": evals,
-        "evals_per_ray_actual": float(np.mean(actual)),
+        "ms_per_frame": float(np.median(scored.stats["ms_per_frame"])),
+        "evals_per_ray": int(scored.stats["evals_per_ray"]),
+        "evals_per_ray_actual": scored.stats["evals_per_ray_actual"],
         "surface_width": float(torch.cat(widths).mean()) if widths else None,
         "trace": {"pixels": pick.tolist(), "posts": t_posts.tolist(), "weights": t_w.tolist()},
         "views": len(views),
