@@ -73,9 +73,25 @@ started_munge=""
 cleanup() {
   set +e
   scancel --full --quiet --name=autoint-reproduce 2>/dev/null
-  [ -f "$SMOKE_DIR/slurmctld.pid" ] && kill "$(cat "$SMOKE_DIR/slurmctld.pid")" 2>/dev/null
-  [ -f "$SMOKE_DIR/slurmd.pid" ] && kill "$(cat "$SMOKE_DIR/slurmd.pid")" 2>/dev/null
-  [ -n "$started_munge" ] && kill "$(cat /run/munge/munged.pid)" 2>/dev/null
+  for _ in $(seq 60); do  # the tasks first: slurmd does not exit while a job step is left
+    squeue -h 2>/dev/null | grep -q . || break
+    sleep 1
+  done
+  local daemons=() pid
+  for pid in "$SMOKE_DIR"/slurmctld.pid "$SMOKE_DIR"/slurmd.pid; do
+    [ -f "$pid" ] && daemons+=("$(cat "$pid")")
+  done
+  [ -n "$started_munge" ] && daemons+=("$(cat /run/munge/munged.pid)")
+  [ ${#daemons[@]} = 0 ] && return
+  kill "${daemons[@]}" 2>/dev/null
+  for _ in $(seq 30); do
+    local alive=()
+    for pid in "${daemons[@]}"; do kill -0 "$pid" 2>/dev/null && alive+=("$pid"); done
+    [ ${#alive[@]} = 0 ] && return
+    sleep 1
+  done
+  echo "== killing daemons that did not stop: ${alive[*]}" >&2
+  kill -KILL "${alive[@]}" 2>/dev/null
 }
 trap cleanup EXIT
 
@@ -108,7 +124,9 @@ SCENE=(--scenes builtin --parts table2 --methods nerf,autoint8)
 # first time step GATE_STEP is trained, write GATE_DIR/<array job>_<task>.rank<rank> and wait
 # there for this process's SIGTERM, passing it on to autoint's own handler: the run then
 # stops at that step boundary, checkpoints and exits 143, as on any preemption.
-GATE_STEP=6  # after the first periodic checkpoint (step 4), before the next (8)
+# GATE_STEP: after the first periodic checkpoint (step 4), before the next (8); SMOKE_GATE_STEP=30
+# (past train.steps) shows how a task that is never preempted fails
+GATE_STEP=${SMOKE_GATE_STEP:-6}
 mkdir -p "$SMOKE_DIR/gate" "$SMOKE_DIR/gate/waiting"
 cat > "$SMOKE_DIR/gate/sitecustomize.py" <<'EOF'
 import os
