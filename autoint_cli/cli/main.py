@@ -119,15 +119,15 @@ def error(text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    set_command(["autoint", *(sys.argv[1:] if argv is None else argv)])
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
-    if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    try:
+    try:  # the parser imports every subcommand (torch too): a Ctrl-C there is a stop as well
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        set_command(["autoint", *(sys.argv[1:] if argv is None else argv)])
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 0
+        if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         return int(args.func(args) or 0)
     except UserError as e:
         error(str(e))

@@ -54,6 +54,11 @@ def list_checkpoints(run_dir) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
+def checkpoint_step(path: str | os.PathLike) -> int:
+    """The step a checkpoint file's name says (``step-00000020.pt`` → 20)."""
+    return int(_NAME.match(Path(path).name).group(1))
+
+
 def remove_temporaries(run_dir) -> None:
     """Delete the temp files an interrupted atomic write left in the run folder and its
     checkpoints (call only while holding the run's lock: another writer's temp file is live)."""

@@ -26,6 +26,7 @@ from ..rays import SceneRaySource
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
     checkpoint_dir,
+    checkpoint_step,
     config_differences,
     describe,
     list_checkpoints,
@@ -34,6 +35,7 @@ from .checkpoint import (
     validate_checkpoint,
 )
 from .config import RunConfig
+from .signals import Interrupted
 
 try:  # POSIX; Windows has no fcntl (the lock then uses an O_EXCL file; other commands need none)
     import fcntl
@@ -194,8 +196,6 @@ def _terminate_raises() -> Iterator[None]:
         return
 
     def stop(signum, frame):
-        from .signals import Interrupted
-
         raise Interrupted(signum)
 
     previous = signal.signal(signal.SIGTERM, stop)
@@ -306,10 +306,13 @@ def training_run(
                     header = stamp_lines(stamps(device, cfg.train.seed))
                     write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
                 yield cfg, folder, resuming
-        except BaseException:
-            if not list_checkpoints(folder):
+        except BaseException as e:
+            kept = list_checkpoints(folder)
+            if not kept:
                 with contextlib.suppress(OSError):
                     undo()
+            elif isinstance(e, Interrupted) and e.step is None:  # stopped after the loop
+                e.step = checkpoint_step(kept[-1])  # (closing the logs): say what is kept
             raise
 
 

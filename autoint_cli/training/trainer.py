@@ -206,15 +206,20 @@ class Trainer:
             self.sched.get_last_lr()[0],
         )
 
-    def validate(self) -> dict:
+    def validate(self, stop: list[int] | None = None) -> dict | None:
         """Integral-mode PSNR on the first ``val_views`` validation views (split across the
-        ranks under torchrun)."""
+        ranks under torchrun). ``stop``: `stop_requests`' list; in a single process a stop
+        request abandons the validation between two views (None is returned, nothing
+        recorded); under torchrun every rank finishes it (they meet in one all-reduce)."""
         self.model.eval()
         mses = []
         split = "val" if self.source.num_views("val") else "test"
         bg = self.source.background
         n_views = min(self.cfg.data.val_views, self.source.num_views(split))
         for i in distributed.shard(range(n_views)):
+            if stop and not distributed.active():
+                self.model.train()
+                return None
             rays, image = self.source.view(split, i)
             out = render_rays(
                 self.model,
@@ -305,13 +310,19 @@ class Trainer:
             if signum:
                 self.save()
                 raise Interrupted(signum, self.step)
-        stopped = {"step": self.step, "stopped": "max_minutes"}
-        if self.step < tc.steps and self.history[-1:] != [stopped]:
-            self.history.append(stopped)
-        record = self.validate() if tc.val_every else None
-        if on_val and record:
-            on_val(record)
-        self.save()
+            stopped = {"step": self.step, "stopped": "max_minutes"}
+            if self.step < tc.steps and self.history[-1:] != [stopped]:
+                self.history.append(stopped)
+            # the final validation is inside the stop handler too: a stop during it (a slow
+            # render) keeps every trained step, and the resume validates again
+            record = self.validate(stop) if tc.val_every else None
+            if on_val and record:
+                on_val(record)
+            tick()
+            self.save()
+            signum, _ = self._agree_to_stop(stop)
+            if signum and record is None and tc.val_every:
+                raise Interrupted(signum, self.step)
 
     def _agree_to_stop(self, stop: list[int]) -> tuple[int, bool]:
         """(signal number or 0, out of time): this rank's view, maximised over all ranks (a
