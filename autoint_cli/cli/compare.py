@@ -10,14 +10,20 @@ from pathlib import Path
 from ..errors import UserError
 from ..fileio import write_json
 from ..reproduce.compare import (
+    BUILTIN,
+    CPU_PRESETS,
     Settings,
     compare,
     evaluate,
+    methods,
+    overrides,
     parse_also,
+    scene_format,
     scene_name,
     time_frames,
 )
 from . import add_set_argument
+from .preflight import check_out, check_trainings
 
 
 def register(sub) -> None:
@@ -83,11 +89,28 @@ def run(args) -> int:
         args.every, args.rounds, args.parallel, args.threads, args.lpips, args.overrides,
         args.eval_only, tuple(parse_also(a) for a in args.also),
     )  # fmt: skip
-    for scene in args.scenes:
-        name = scene_name(scene)
-        if args.out is None:
-            out = Path("runs") / f"compare_{name}"
-        else:
-            out = args.out if len(args.scenes) == 1 else args.out / name
+    outs = {scene: out_folder(args, scene) for scene in args.scenes}
+    for scene, out in outs.items():  # every scene, flag and training before OUT is made
+        check_out(out)
+        if not s.eval_only:
+            check_trainings(train_commands(scene, out, s))
+    for scene, out in outs.items():
         print(compare(scene, out.resolve(), s), flush=True)
     return 0
+
+
+def out_folder(args, scene: str) -> Path:
+    """OUT of one scene: ``--out`` (several scenes: ``--out``/SCENE), else runs/compare_SCENE."""
+    if args.out is None:
+        return Path("runs") / f"compare_{scene_name(scene)}"
+    return args.out if len(args.scenes) == 1 else args.out / scene_name(scene)
+
+
+def train_commands(scene: str, out: Path, s: Settings) -> dict[str, list[str]]:
+    """Method → the ``autoint train`` command `compare` will run for it on ``scene``."""
+    config = s.config or CPU_PRESETS[BUILTIN if scene == BUILTIN else scene_format(scene)]
+    commands = {}
+    for name, extra in methods(s.sections, s.nerf, s.also).items():
+        cmd = ["autoint", "train", config, "--run-dir", str(out / name)]
+        commands[name] = cmd + [a for item in overrides(scene, s, extra) for a in ("--set", item)]
+    return commands

@@ -11,6 +11,7 @@ from ..errors import UserError
 from ..paths import data_root
 from ..runs import SPEED_SECTIONS
 from . import add_set_argument, int_in
+from .preflight import check_out, check_trainings
 
 
 def lego() -> Path:
@@ -147,6 +148,10 @@ def run_fig6(args) -> int:
         for n, sampler in fig6.plan(args.sections).values():
             print(" ".join(fig6.train_command(args, n, sampler)))
         return 0
+    check_out(args.out)
+    if not args.eval_only:
+        runs = fig6.plan(args.sections).items()
+        check_trainings({name: fig6.train_command(args, *run) for name, run in runs})
     print(fig6.fig6(args), flush=True)
     print(f"wrote {args.out / 'table.md'}, {args.out / 'results.json'}, {args.out / 'fig6.png'}")
     return 0
@@ -163,6 +168,9 @@ def run_consistency(args) -> int:
         raise UserError(f"--draw {args.draw[0]} {args.draw[1]}: the first must be ≤ the second")
     args.data = (args.data or lego()).resolve()
     args.out = (args.out or Path("runs") / f"consistency_{args.study}_{args.scene}").resolve()
+    check_out(args.out)
+    if not args.no_train:
+        check_trainings(consistency_trainings(args))
     print(study(args))
     return 0
 
@@ -182,9 +190,41 @@ def run_samplers(args) -> int:
         for r in samplers.plan(args):
             print(" ".join(samplers.train_command(args, *r)))
         return 0
+    check_out(args.out)
+    if not args.eval_only:
+        commands = {f"{r[0]}/{samplers.run_name(*r[1:])}": samplers.train_command(args, *r)
+                    for r in samplers.plan(args)}  # fmt: skip
+        check_trainings(commands)
     print(samplers.study(args), flush=True)
     out = args.out
     print(
         f"wrote {out / 'table.md'}, {out / 'results.json'}, {out / 'psnr.png'}, {out / 'posts.png'}"
     )
     return 0
+
+
+def consistency_trainings(args) -> dict[str, list[str]]:
+    """The ``autoint train`` commands of a consistency study, one of each kind it starts (the
+    config and scene they share, and the flags that reach them: --sections, --minutes,
+    --draw), for `check_trainings`."""
+    from ..reproduce import consistency
+
+    scene = consistency._scene(args)
+    if args.study == "remedies":
+        n_set = [f"field.n_sections={args.sections[0]}"] if args.sections else []
+        budget = ["train.clock=cpu", f"train.max_minutes={args.minutes}"]
+        runs = {name: [*n_set, *extra, *budget] for name, extra in consistency.REMEDIES.items()}
+    else:
+        lo, hi = args.draw
+        draw = [f"field.train_sections_min={lo}", f"field.train_sections_max={hi}"]
+        quantile = ["field.sampler=quantile", f"field.n_sections={args.trained_n}", *draw]
+        runs = {"quantile": [*quantile, f"train.steps={args.steps}"]}
+        if not args.per_n:
+            sections = args.sections or consistency.SAMPLER_SECTIONS
+            runs.update({f"N{n}_sampler": [f"field.n_sections={n}"] for n in sections})
+    preset = consistency.SCENES[args.scene]
+    return {
+        name: ["autoint", "train", preset]
+        + [a for item in [*scene, *extra, "device=cpu"] for a in ("--set", item)]
+        for name, extra in runs.items()
+    }

@@ -1,0 +1,253 @@
+"""A third pass of bad inputs and faults against `autoint` (see `test_bad_inputs`), table-driven.
+
+Every refused case asserts exit 2 (143/130 for signals), exactly one ``autoint: error:`` line
+naming the offending file, key or flag, no traceback, and that the run folder, OUT and the
+files around them are byte for byte as before the command."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from autoint_cli.training.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
+
+from .test_bad_inputs import CLI, ENV, assert_one_error, snapshot, tiny_args
+from .test_bad_inputs import scene as scene  # noqa: F401 — fixture
+
+
+def flat(text: str) -> str:
+    """``text`` with rich's line wrapping undone (one space between words)."""
+    return " ".join(text.split())
+
+
+# -- a stop during the final validation keeps every trained step -------------------------------
+
+#: `autoint train` with each validation view slowed to 0.3 s, so a signal lands mid-validation.
+SLOW_VALIDATION = textwrap.dedent(
+    """
+    import sys, time
+    from autoint_cli.training import trainer
+    real = trainer.render_rays
+    def slow(*a, **k):
+        print("validating a view", file=sys.stderr, flush=True)
+        time.sleep(0.3)
+        return real(*a, **k)
+    trainer.render_rays = slow
+    from autoint_cli.cli.main import main
+    sys.exit(main(sys.argv[1:]))
+    """
+)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("ckpt_every", [1000, 2], ids=["no-checkpoint-yet", "checkpoints"])
+def test_stop_during_final_validation_keeps_the_run(scene, tmp_path, sig, ckpt_every):  # noqa: F811
+    """A 6-step run whose only validation is the final one, stopped while it renders: exit
+    128 + signal, a checkpoint at step 6 (the last), a message that says how to resume; the
+    resume validates and finishes at step 6 without training a step more."""
+    run = tmp_path / "run"
+    steps = ["train.steps=6", "train.val_every=6", "data.val_views=20", "train.log_every=1"]
+    args = [
+        "train",
+        "--run-dir",
+        str(run),
+        *tiny_args(scene, *steps, f"train.ckpt_every={ckpt_every}"),
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_VALIDATION, *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if line.startswith("validating a view"):
+            proc.send_signal(sig)
+            break
+    err = flat("".join(seen) + proc.stderr.read())
+    assert proc.wait(120) == 128 + sig, err
+    assert "step 6/6" in err, err
+    assert "Traceback" not in err, err
+    name = signal.Signals(sig).name
+    assert f"{name}: saved checkpoint at step 6 in {run}; run the same command to resume" in err
+    assert load_checkpoint(latest_checkpoint(run))["step"] == 6
+    done = subprocess.run([*CLI, *args], capture_output=True, text=True, env=ENV, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = flat(done.stderr)
+    assert f"resuming {run} at step 6/6" in out and "validation PSNR" in out, out
+    assert f"trained {run} to step 6" in out, out
+    history = load_checkpoint(latest_checkpoint(run))["history"]
+    assert [r["step"] for r in history if "val_psnr" in r] == [6]
+
+
+def test_stop_while_closing_the_logs_names_the_kept_step(scene, tmp_path, monkeypatch, capsys):  # noqa: F811
+    """SIGTERM after the loop finished (here: as the logs close) keeps the run and says so,
+    not 'stopped before training started'."""
+    import os
+
+    from autoint_cli.cli.main import main
+    from autoint_cli.training import logs
+
+    real = logs.TrainLog.close
+
+    def close(self):
+        real(self)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(logs.TrainLog, "close", close)
+    run = tmp_path / "run"
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        rc = main(["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=3")])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    err = flat(capsys.readouterr().err)
+    assert rc == 143, err
+    assert f"SIGTERM: saved checkpoint at step 3 in {run}" in err, err
+    assert [p.name for p in list_checkpoints(run)] == ["step-00000003.pt"]
+
+
+def test_ctrl_c_during_the_imports_is_quiet(tmp_path):
+    """SIGINT while `autoint` imports its subcommands (torch): exit 130, no traceback."""
+    code = "import signal, os; os.kill(os.getpid(), signal.SIGINT)"
+    wrapper = (
+        "import importlib, sys\n"
+        "real = importlib.import_module\n"
+        "def hit(name, *a):\n"
+        f"    if name.endswith('.render'): exec({code!r})\n"
+        "    return real(name, *a)\n"
+        "importlib.import_module = hit\n"
+        "from autoint_cli.cli.main import main\n"
+        "sys.exit(main(['--version']))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", wrapper], capture_output=True, text=True, env=ENV, timeout=120
+    )
+    assert done.returncode == 130, done.stderr
+    assert "Traceback" not in done.stderr and "autoint: interrupted" in done.stderr
+    assert snapshot(tmp_path) == {}
+
+
+# -- orchestrators check everything they pass on before OUT exists or a job starts -------------
+
+
+def bad_yaml(tmp):
+    path = tmp / "bad.yaml"
+    path.write_text("train:\n  lr: fast\n")
+    return str(path)
+
+
+def scene_root(scene, tmp):
+    """A data root holding ``scene`` as nerf_synthetic/lego (what the studies look for)."""
+    root = tmp / "data"
+    (root / "nerf_synthetic").mkdir(parents=True, exist_ok=True)
+    link = root / "nerf_synthetic" / "lego"
+    if not link.exists():
+        link.symlink_to(scene)
+    return root
+
+
+COMPARE = ["compare", "--minutes", "0.01", "--sections", "4", "--no-nerf", "--lpips", "none"]
+FIG6 = ["reproduce", "fig6", "--steps", "2", "--sections", "2"]
+SAMPLERS = ["reproduce", "samplers", "--minutes", "0.01", "--sections", "4", "--seeds", "0"]
+CONSISTENCY = ["reproduce", "consistency", "remedies", "--scene", "lego", "--minutes", "0.01"]
+
+# (id, argv builder(scene, tmp) -> argv (OUT is tmp/out unless the case says), names in the line)
+ORCHESTRATOR_CASES = [
+    ("compare flag", lambda s, t: [*COMPARE, str(s), "--every", "0"], ["--every"]),
+    ("compare --also", lambda s, t: [*COMPARE, str(s), "--also", "grid@x"], ["--also grid@x"]),
+    (
+        "compare --also N",
+        lambda s, t: [*COMPARE, str(s), "--also", "grid@100000"],
+        ["autoint100000_grid", "field.n_sections"],
+    ),
+    ("compare config", lambda s, t: [*COMPARE, str(s), "--config", bad_yaml(t)], ["bad.yaml"]),
+    ("compare --set", lambda s, t: [*COMPARE, str(s), "--set", "train.lr=fast"], ["train.lr"]),
+    ("compare --set key", lambda s, t: [*COMPARE, str(s), "--set", "train.lrr=1"], ["train.lrr"]),
+    ("compare scene", lambda s, t: [*COMPARE, str(t / "nosuch")], ["nosuch"]),
+    (
+        "compare 2nd scene",  # the first scene's OUT is not made either
+        lambda s, t: [*COMPARE, str(s), str(t / "nosuch")],
+        ["nosuch"],
+    ),
+    ("compare out file", lambda s, t: [*COMPARE, str(s), "--out", str(t / "f")], ["--out"]),
+    (
+        "compare out under a file",
+        lambda s, t: [*COMPARE, str(s), "--out", str(t / "f" / "x")],
+        ["--out", "is a file"],
+    ),
+    (
+        "compare out dangling",
+        lambda s, t: [*COMPARE, str(s), "--out", str(t / "dangling" / "x")],
+        ["--out", "dangling"],
+    ),
+    ("fig6 flag", lambda s, t: [*FIG6, "--data", str(s), "--steps", "0"], ["--steps"]),
+    ("fig6 config", lambda s, t: [*FIG6, "--data", str(s), "--config", bad_yaml(t)], ["bad.yaml"]),
+    ("fig6 --set", lambda s, t: [*FIG6, "--data", str(s), "--set", "train.lr=fast"], ["train.lr"]),
+    ("fig6 scene", lambda s, t: [*FIG6, "--data", str(t / "nosuch")], ["nosuch"]),
+    ("fig6 out file", lambda s, t: [*FIG6, "--data", str(s), "--out", str(t / "f")], ["--out"]),
+    (
+        "samplers flag",
+        lambda s, t: [*SAMPLERS, "--data-root", str(scene_root(s, t)), "--minutes", "0"],
+        ["--minutes"],
+    ),
+    (
+        "samplers --set",
+        lambda s, t: [*SAMPLERS, "--data-root", str(scene_root(s, t)), "--set", "field.width=0"],
+        ["field.width"],
+    ),
+    ("samplers scene", lambda s, t: [*SAMPLERS, "--data-root", str(t / "nosuch")], ["nosuch"]),
+    (
+        "samplers out file",
+        lambda s, t: [*SAMPLERS, "--data-root", str(scene_root(s, t)), "--out", str(t / "f")],
+        ["--out"],
+    ),
+    (
+        "consistency flag",
+        lambda s, t: [*CONSISTENCY, "--data", str(s), "--minutes", "0"],
+        ["--minutes"],
+    ),
+    ("consistency scene", lambda s, t: [*CONSISTENCY, "--data", str(t / "nosuch")], ["nosuch"]),
+    (
+        "consistency --sections",
+        lambda s, t: [*CONSISTENCY, "--data", str(s), "--sections", "4", "8"],
+        ["--sections"],
+    ),
+    (
+        "consistency out file",
+        lambda s, t: [*CONSISTENCY, "--data", str(s), "--out", str(t / "f")],
+        ["--out"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "build,names", [c[1:] for c in ORCHESTRATOR_CASES], ids=[c[0] for c in ORCHESTRATOR_CASES]
+)
+def test_orchestrator_checks_before_out(build, names, scene, tmp_path, monkeypatch, capsys):  # noqa: F811
+    """Refused before OUT (or runs/…) is created and before any job starts: exit 2, one line
+    naming the flag, file, key or scene; the working folder byte for byte as before."""
+    from autoint_cli.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "f").write_text("a file\n")
+    (tmp_path / "dangling").symlink_to(tmp_path / "gone")
+    argv = build(scene, tmp_path)
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    before = snapshot(tmp_path)
+    try:
+        rc = main(argv)
+    except SystemExit as e:  # argparse's own one-line errors
+        rc = e.code
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert snapshot(tmp_path) == before
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
