@@ -16,7 +16,10 @@ import pytest
 from autoint_cli.training.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
 
 from .test_bad_inputs import CLI, ENV, assert_one_error, snapshot, tiny_args
-from .test_bad_inputs import scene as scene  # noqa: F401 — fixture
+from .test_bad_inputs import run as run  # noqa: F401 — fixtures
+from .test_bad_inputs import scene as scene  # noqa: F401
+from .test_bad_inputs import trained as trained  # noqa: F401
+from .test_bad_inputs_more import field, rewrite_all
 
 
 def flat(text: str) -> str:
@@ -251,3 +254,50 @@ def test_orchestrator_checks_before_out(build, names, scene, tmp_path, monkeypat
     assert_one_error(capsys.readouterr().err, *names)
     assert snapshot(tmp_path) == before
     assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
+# -- a refused resume rewrites nothing: the training state is checked whole --------------------
+
+
+def dropped(key):
+    def change(state):
+        del state[key]
+        return state
+
+    return change
+
+
+RESUME_CASES = [  # (id, change(state) -> state, names in the line)
+    ("empty optimizer", field("optimizer", {}), ["optimizer"]),
+    (
+        "optimizer of no weights",
+        field("optimizer", {"state": {}, "param_groups": []}),
+        ["optimizer"],
+    ),
+    (
+        "optimizer of another model",
+        field("optimizer", {"state": {}, "param_groups": [{"params": [0, 1]}]}),
+        ["optimizer", "2 weights"],
+    ),
+    ("no torch_rng", dropped("torch_rng"), ["torch_rng", "missing"]),
+    ("no generator", dropped("generator"), ["generator", "missing"]),
+    ("no optimizer", dropped("optimizer"), ["optimizer", "missing"]),
+    ("no scheduler", dropped("scheduler"), ["scheduler", "missing"]),
+    ("scaler string", field("scaler", "x"), ["scaler"]),
+]
+
+
+@pytest.mark.parametrize(
+    "change,names", [c[1:] for c in RESUME_CASES], ids=[c[0] for c in RESUME_CASES]
+)
+def test_refused_resume_keeps_config_yaml(change, names, scene, run, capsys):  # noqa: F811
+    """A resume with a new train.steps refused for its checkpoint's training state leaves
+    config.yaml and every other file byte for byte as they were."""
+    from autoint_cli.cli.main import main
+
+    rewrite_all(run, change)
+    before = snapshot(run)
+    rc = main(["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "step-", *names)
+    assert snapshot(run) == before

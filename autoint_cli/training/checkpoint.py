@@ -209,14 +209,15 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
+def validate_checkpoint(path, state: dict, config: dict, device="cpu", resume=False) -> None:
     """Check every field of a checkpoint against the run config ``config`` before any of it is
     used (resume, render, eval): one `UserError` line naming the file and the field. The model's
     weights are compared, name by name, with the shapes and dtypes of ``config``'s model built
     on the meta device (no memory): a missing, extra or mis-shaped tensor, or a list or string
     in place of the weights, is refused here rather than deep inside ``load_state_dict``. The
     training state (optimizer, scheduler, RNG states, step, timings) is checked where present;
-    render and eval need only ``model`` and ``step``."""
+    render and eval need only ``model`` and ``step``; ``resume``: the training state must be
+    there too (a resume restores it), the optimiser's holding one entry per weight."""
     from ..config import from_dict
     from ..device import make_generator
     from ..render.registry import model_spec
@@ -231,7 +232,8 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
         raise UserError(f"{path}: model: not a set of named weight tensors")
     with torch.device("meta"):
         cfg = from_dict(RunConfig, config)
-        expected = model_spec(cfg.model).model(cfg).state_dict()
+        model = model_spec(cfg.model).model(cfg)
+        expected = model.state_dict()
     missing = [k for k in expected if k not in weights]
     extra = [k for k in weights if k not in expected]
     wrong = [
@@ -256,9 +258,15 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
             raise UserError(f"{path}: {key}: {value!r} is not a time in seconds (finite, ≥ 0)")
     if not isinstance(state.get("history", []), list):
         raise UserError(f"{path}: history: not a list")
-    for key in ("optimizer", "scheduler"):
+    training = ("optimizer", "scheduler", "generator", "torch_rng")
+    missing = [k for k in training if k not in state] if resume else []
+    if missing:
+        raise UserError(f"{path}: {missing[0]}: missing (a resume restores it)")
+    for key in ("optimizer", "scheduler", "scaler"):
         if key in state and not isinstance(state[key], dict):
             raise UserError(f"{path}: {key}: not a state dict")
+    if resume:
+        _check_optimizer(path, state["optimizer"], sum(1 for _ in model.parameters()))
     rngs = (("generator", torch.device(device)), ("torch_rng", torch.device("cpu")))
     for key, where in rngs:
         if key not in state:
@@ -272,3 +280,18 @@ def validate_checkpoint(path, state: dict, config: dict, device="cpu") -> None:
             raise UserError(
                 f"{path}: {key}: not the random-number state of a {where.type} generator"
             ) from None
+
+
+def _check_optimizer(path, opt: dict, n_weights: int) -> None:
+    """An optimiser state dict shaped as torch writes it: ``param_groups`` a list of groups
+    whose ``params`` together number the model's ``n_weights``, ``state`` a dict."""
+    groups = opt.get("param_groups")
+    ok = isinstance(groups, list) and groups and isinstance(opt.get("state"), dict)
+    ok = ok and all(isinstance(g, dict) and isinstance(g.get("params"), list) for g in groups)
+    count = sum(len(g["params"]) for g in groups) if ok else None
+    if count != n_weights:
+        raise UserError(
+            f"{path}: optimizer: not the state of this model's optimiser "
+            f"({'no parameter groups' if count is None else f'{count} weights'}, the model has "
+            f"{n_weights})"
+        )

@@ -269,7 +269,9 @@ def training_run(
                 "use another --run-dir"
             )
         path, state, _ = load_latest(folder)
-        validate_checkpoint(path, state, to_dict(cfg), device)  # before config.yaml changes
+        validate_checkpoint(
+            path, state, to_dict(cfg), device, resume=True
+        )  # before config.yaml changes
         del state
     for probe, size, what in (
         (folder, 0, "the run folder"),

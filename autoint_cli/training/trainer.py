@@ -143,7 +143,9 @@ class Trainer:
         }
 
     def _restore(self, path, state: dict) -> None:
-        validate_checkpoint(path, state, to_dict(self.cfg), self.device)  # every field, first
+        validate_checkpoint(
+            path, state, to_dict(self.cfg), self.device, resume=True
+        )  # every field, first
         load_weights(self.model, state["model"], path)
         load_weights(self.opt, state["optimizer"], path, "optimiser")
         load_weights(self.sched, state["scheduler"], path, "scheduler")
