@@ -4,7 +4,8 @@
   ``$AUTOINT_CACHE`` (``~`` expanded), else ``$XDG_CACHE_HOME/autoint``, else
   ``~/.cache/autoint``.
 - **data root**: where ``autoint download`` unpacks the NeRF datasets and where the presets'
-  default ``data.path`` points: ``$AUTOINT_DATA`` (``~`` expanded), else ``datasets`` relative
+  default ``data.path`` points (a relative ``data.path`` in ``datasets/`` is read from the data
+  root, `data_path`): ``$AUTOINT_DATA`` (``~`` expanded), else ``datasets`` relative
   to the working directory (the checkout's top-level ``datasets/`` when run from it), holding
   ``nerf_synthetic/<scene>`` and ``nerf_llff_data/<scene>``.
 
@@ -33,7 +34,14 @@ DEFAULT_DATA_ROOT = Path("datasets")
 
 def _from_env(name: str) -> Path | None:
     value = os.environ.get(name, "").strip()
-    return Path(value).expanduser() if value else None
+    if not value:
+        return None
+    try:
+        return Path(value).expanduser()
+    except RuntimeError:  # ~user of no such user
+        raise UserError(
+            f"{name}={value}: cannot expand {value.split('/')[0]} (no such user)"
+        ) from None
 
 
 def cache_root() -> Path:
@@ -45,13 +53,40 @@ def cache_root() -> Path:
         root = (xdg or Path.home() / ".cache") / "autoint"
     where = f"{CACHE_ENV}={os.environ[CACHE_ENV]}" if os.environ.get(CACHE_ENV) else str(root)
     for folder in (root, *root.parents):
-        if folder.exists():
-            if not folder.is_dir():
-                raise UserError(f"{where}: {folder} is a file, not a folder (cache root)")
-            break
+        try:
+            folder.stat()
+        except FileNotFoundError:
+            if folder.is_symlink():
+                raise UserError(
+                    f"{where}: {folder} is a dangling symbolic link (cache root)"
+                ) from None
+            continue
+        except NotADirectoryError:
+            continue  # a file above it: named when the walk reaches it
+        except OSError as e:  # a symlink loop, a name too long
+            raise UserError(f"{where}: {folder}: {e.strerror} (cache root)") from None
+        if not folder.is_dir():
+            raise UserError(f"{where}: {folder} is a file, not a folder (cache root)")
+        break
     return root
 
 
 def data_root() -> Path:
     """The data root (see the module doc): ``$AUTOINT_DATA``, else ``datasets``."""
     return _from_env(DATA_ENV) or DEFAULT_DATA_ROOT
+
+
+def data_path(path: str) -> str:
+    """A config's ``data.path`` as a folder to read: a relative path in ``datasets/`` (the
+    presets' defaults) is in the data root, so ``$AUTOINT_DATA`` moves it; any other path is
+    itself.
+
+    >>> from unittest import mock
+    >>> with mock.patch.dict(os.environ, {"AUTOINT_DATA": "/data/nerf"}):
+    ...     data_path("datasets/nerf_synthetic/lego"), data_path("scenes/lego")
+    ('/data/nerf/nerf_synthetic/lego', 'scenes/lego')
+    """
+    parts = Path(path).parts
+    if not parts or parts[0] != DEFAULT_DATA_ROOT.name or len(parts) < 2:
+        return path
+    return str(data_root().joinpath(*parts[1:]))

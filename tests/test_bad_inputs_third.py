@@ -301,3 +301,72 @@ def test_refused_resume_keeps_config_yaml(change, names, scene, run, capsys):  #
     assert rc == 2
     assert_one_error(capsys.readouterr().err, "step-", *names)
     assert snapshot(run) == before
+
+
+# -- the environment: one line naming the variable, never a traceback ------------------------
+
+TRAIN_BUILTIN = ["train", "builtin", "--run-dir", "r", "--set", "train.steps=1"]
+
+ENV_CASES = [  # (id, environment, argv, names in the line)
+    ("cache ~user", {"AUTOINT_CACHE": "~nosuchuser/x"}, TRAIN_BUILTIN, ["AUTOINT_CACHE", "user"]),
+    ("data ~user", {"AUTOINT_DATA": "~nosuchuser/x"}, ["download", "blender"], ["AUTOINT_DATA"]),
+    ("cache loop", {"AUTOINT_CACHE": "{tmp}/loop/x"}, TRAIN_BUILTIN, ["AUTOINT_CACHE", "loop"]),
+    ("cache dangling", {"AUTOINT_CACHE": "{tmp}/dangling"}, TRAIN_BUILTIN, ["dangling"]),
+    ("cache a file", {"AUTOINT_CACHE": "{tmp}/f/x"}, TRAIN_BUILTIN, ["AUTOINT_CACHE", "file"]),
+    ("WORLD_SIZE abc", {"WORLD_SIZE": "abc"}, TRAIN_BUILTIN, ["WORLD_SIZE=abc"]),
+    ("WORLD_SIZE without RANK", {"WORLD_SIZE": "2"}, TRAIN_BUILTIN, ["RANK", "torchrun"]),
+    (
+        "RANK too high",
+        {"WORLD_SIZE": "2", "RANK": "5", "MASTER_ADDR": "localhost", "MASTER_PORT": "29999"},
+        TRAIN_BUILTIN,
+        ["RANK=5"],
+    ),
+    (
+        "MASTER_PORT",
+        {"WORLD_SIZE": "2", "RANK": "0", "MASTER_ADDR": "localhost", "MASTER_PORT": "x"},
+        TRAIN_BUILTIN,
+        ["MASTER_PORT"],
+    ),
+]
+
+
+def hostile_folder(tmp):
+    (tmp / "f").write_text("a file\n")
+    (tmp / "loop").symlink_to(tmp / "loop2")
+    (tmp / "loop2").symlink_to(tmp / "loop")
+    (tmp / "dangling").symlink_to(tmp / "gone")
+
+
+@pytest.mark.parametrize(
+    "env,argv,names", [c[1:] for c in ENV_CASES], ids=[c[0] for c in ENV_CASES]
+)
+def test_bad_environment_is_one_line(env, argv, names, tmp_path):
+    hostile_folder(tmp_path)
+    env = {k: v.format(tmp=tmp_path) for k, v in env.items()}
+    before = snapshot(tmp_path)
+    version = subprocess.run(
+        [*CLI, "--version"], capture_output=True, text=True, env={**ENV, **env}, cwd=tmp_path
+    )
+    assert version.returncode == 0 and "autoint" in version.stdout, version.stderr
+    done = subprocess.run(
+        [*CLI, *argv], capture_output=True, text=True, env={**ENV, **env}, cwd=tmp_path, timeout=300
+    )
+    assert done.returncode == 2, done.stderr
+    assert_one_error(done.stderr, *names)
+    assert snapshot(tmp_path) == before and not (tmp_path / "r").exists()
+
+
+def test_presets_read_the_data_root(scene, tmp_path):  # noqa: F811
+    """`train blender/cpu` reads its default scene from $AUTOINT_DATA: missing, the error names
+    that folder (not datasets/); there, it trains on it."""
+    env = {**ENV, "AUTOINT_DATA": str(tmp_path / "data")}
+    tiny = tiny_args(scene, "train.steps=1")[2:]  # without data.path
+    argv = [*CLI, "train", "blender/cpu", "--run-dir", "r", *tiny]
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    line = assert_one_error(done.stderr, str(tmp_path / "data" / "nerf_synthetic" / "lego"))
+    assert "--data-root datasets" not in line and not (tmp_path / "r").exists()
+    scene_root(scene, tmp_path)
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "trained r to step 1" in flat(done.stderr)

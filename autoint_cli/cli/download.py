@@ -30,7 +30,10 @@ def register(sub) -> None:
     )
     p.add_argument("dataset", choices=sorted(ARCHIVES), help="which dataset")
     p.add_argument("--scenes", help="comma-separated scenes to unpack (default: all 8)")
-    p.add_argument("--data-root", default=str(data_root()), help="where nerf_synthetic/ etc. go")
+    p.add_argument(
+        "--data-root",
+        help="where nerf_synthetic/ etc. go (default: $AUTOINT_DATA, else datasets)",
+    )
     p.add_argument(
         "--base-url",
         help=f"fetch BASE/<archive> from a mirror (or set {BASE_URL_ENV}; default: the NeRF "
@@ -81,6 +84,7 @@ def run(args) -> int:
     scenes = (
         [s.strip().lower() for s in args.scenes.split(",") if s.strip()] if args.scenes else None
     )
+    args.data_root = args.data_root or str(data_root())  # here: a bad $AUTOINT_DATA is one line
     root = Path(args.data_root)
     folders = download(args.dataset, scenes, root, args.base_url, say, meter, args.forget_checksum)
     for folder in folders:

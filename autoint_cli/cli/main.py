@@ -109,8 +109,9 @@ WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACC
 def _says_errors() -> bool:
     """False on the ranks > 0 of a torchrun launch: every rank meets the same bad input, and
     rank 0 alone reports it (one line, not one per process); the exit status still says."""
-    launched = int(os.environ.get("WORLD_SIZE", "1") or 1) > 1
-    return not launched or os.environ.get("RANK", "0") in ("", "0")
+    size, rank = (os.environ.get(k, "").strip() for k in ("WORLD_SIZE", "RANK"))
+    # a bad WORLD_SIZE or RANK is itself the error to say
+    return not (size.isdigit() and rank.isdigit() and 0 < int(rank) < int(size))
 
 
 def error(text: str) -> None:

@@ -58,8 +58,8 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--data-root",
-        default=str(data_root()),
-        help="folder holding nerf_synthetic/ and nerf_llff_data/ (see `autoint download`)",
+        help="folder holding nerf_synthetic/ and nerf_llff_data/ (see `autoint download`; "
+        "default: $AUTOINT_DATA, else datasets)",
     )
     p.add_argument("--out", help="folder of the run folders (default: runs/reproduce-SCALE)")
     add_set_argument(p, "passed to every `autoint train`, e.g. --set train.steps=3")
@@ -104,6 +104,7 @@ def run(args) -> int:
     if args.parallel < 1:
         raise UserError(f"--parallel {args.parallel}: must be ≥ 1")
     out = Path(args.out or f"runs/reproduce-{args.scale}")
+    args.data_root = args.data_root or str(data_root())  # here: a bad $AUTOINT_DATA is one line
     runs = plan(
         args.scenes, args.methods, args.parts, args.scale, args.data_root, str(out), args.overrides
     )

@@ -30,8 +30,36 @@ T = TypeVar("T")
 
 def launched() -> bool:
     """True when started by ``torchrun`` (or any launcher setting ``WORLD_SIZE``) with > 1
-    processes."""
-    return int(os.environ.get("WORLD_SIZE", "1")) > 1
+    processes; a ``WORLD_SIZE`` that is not a whole number is a `UserError` naming it."""
+    return _env_int("WORLD_SIZE", 1) > 1
+
+
+def _env_int(name: str, default: int) -> int:
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    if not text.isdigit():
+        raise UserError(f"{name}={text}: not a whole number ≥ 0 (set by torchrun)")
+    return int(text)
+
+
+def check_launch_env() -> None:
+    """The variables a launcher sets, as `init_process_group` reads them: ``RANK`` in
+    0..``WORLD_SIZE``-1, ``LOCAL_RANK`` a number, ``MASTER_ADDR`` and ``MASTER_PORT`` set; one
+    `UserError` line naming the first one missing or wrong (not a ``ValueError`` traceback).
+    Launch with ``python -m autoint_cli.torchrun``, which sets them all."""
+    size = _env_int("WORLD_SIZE", 1)
+    for name in ("RANK", "MASTER_ADDR", "MASTER_PORT"):
+        if not os.environ.get(name, "").strip():
+            raise UserError(
+                f"{name}: not set, with WORLD_SIZE={size} (launch with python -m "
+                "autoint_cli.torchrun, or unset WORLD_SIZE)"
+            )
+    if not _env_int("RANK", 0) < size:
+        raise UserError(f"RANK={os.environ['RANK']}: must be below WORLD_SIZE={size}")
+    _env_int("LOCAL_RANK", 0)
+    if not 0 < _env_int("MASTER_PORT", 0) < 65536:
+        raise UserError(f"MASTER_PORT={os.environ['MASTER_PORT']}: not a port (1..65535)")
 
 
 def active() -> bool:
@@ -61,6 +89,7 @@ def session(timeout_minutes: float = 30.0) -> Iterator[None]:
     if not launched() or active():
         yield
         return
+    check_launch_env()
     backend = "gloo"
     if torch.cuda.is_available():
         torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))

@@ -22,6 +22,7 @@ from ..data.carve import estimate_box
 from ..device import pick_device
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_atomic, write_text
+from ..paths import data_path
 from ..rays import SceneRaySource
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
@@ -367,7 +368,7 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``; for
     ``training`` with ``train.random_background``, random backgrounds behind its pixels)."""
     d = cfg.data
-    path, fmt = d.path, d.format
+    path, fmt = data_path(d.path), d.format
     if (builtin := builtin_format(path, fmt)) is not None:
         fmt, path = builtin, builtin_path(builtin, size=d.builtin_size, views=d.builtin_views)
     folder = Path(path)
