@@ -169,6 +169,12 @@ def _content_range(response) -> tuple[int, int | None] | None:
     return (int(m[1]), int(m[2]) if m[2] != "*" else None) if m else None
 
 
+def _unsatisfiable_size(header: str) -> int | None:
+    """The full size a 416 reply states (``Content-Range: bytes */SIZE``), None if none."""
+    m = re.fullmatch(r"bytes \*/(\d+)", header.strip())
+    return int(m[1]) if m else None
+
+
 def fetch(url: str, part: Path, say=print, meter: Meter | None = None) -> None:
     """Download ``url`` into ``part``, continuing what ``part`` already holds with a Range
     request; a reply that starts anywhere else (a server that ignores Range, or resumes at
@@ -178,6 +184,7 @@ def fetch(url: str, part: Path, say=print, meter: Meter | None = None) -> None:
     meter = meter or (lambda *a: LineMeter(say, *a))
     if part.is_symlink():
         raise UserError(f"{part}: is a symlink; refusing to write through it (remove it)")
+    total = None  # the full size an earlier reply of this call announced
     for attempt in range(RETRIES + 1):
         have = part.stat().st_size if part.exists() else 0
         request = urllib.request.Request(url, headers={"Range": f"bytes={have}-"} if have else {})
@@ -221,8 +228,17 @@ def fetch(url: str, part: Path, say=print, meter: Meter | None = None) -> None:
                 raise UserError(f"{url}: got {size} bytes of a {total}-byte file; removed {part}")
             raise ConnectionError(f"connection closed at {size} of {total} bytes")
         except urllib.error.HTTPError as e:
-            if e.code == 416 and have:  # nothing left to send: the part file is complete
-                return
+            if e.code == 416 and have:  # "nothing left to send": trusted only if it says so
+                size = _unsatisfiable_size(e.headers.get("Content-Range", ""))
+                if size == have and total in (None, have):
+                    return  # the part file is complete
+                part.unlink()
+                said = f"{total}-byte file" if total else "file of unknown size"
+                raise UserError(
+                    f"{url}: the server refused the rest of a {said} after {have} bytes (HTTP "
+                    f"416{f', size {size}' if size is not None else ''}); removed {part}; run "
+                    "again to download it anew, or try --base-url"
+                ) from None
             raise UserError(f"{url}: HTTP {e.code} {e.reason}") from None
         except ValueError as e:  # urllib's word for a URL it cannot use
             raise UserError(f"{url}: not a usable URL ({e})") from None
