@@ -370,3 +370,145 @@ def test_presets_read_the_data_root(scene, tmp_path):  # noqa: F811
     done = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "trained r to step 1" in flat(done.stderr)
+
+
+# -- a download is complete only when the server says so --------------------------------------
+
+
+@pytest.mark.parametrize("range_header", [None, "bytes */{double}"], ids=["bare 416", "416 size"])
+def test_lying_content_length_then_416_is_not_complete(range_header, tmp_path, capsys):
+    """A server announcing twice the body's length, then answering the resume with 416: the
+    short file is not accepted, no checksum is recorded, nothing is unpacked."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    from autoint_cli.cli.main import main
+
+    from .test_download import build_zip
+
+    body = build_zip()
+
+    class Liar(BaseHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+        def do_GET(self):
+            if self.headers.get("Range"):
+                self.send_response(416)
+                if range_header:
+                    self.send_header("Content-Range", range_header.format(double=2 * len(body)))
+                self.send_header("Content-Length", "0")
+                self.end_headers()
+                return
+            self.send_response(200)
+            self.send_header("Content-Length", str(2 * len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+            self.close_connection = True
+
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Liar)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    root = tmp_path / "data"
+    try:
+        url = f"http://127.0.0.1:{httpd.server_port}"
+        rc = main(
+            ["download", "blender", "--scenes", "lego", "--data-root", str(root), "--base-url", url]
+        )
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, "416", f"{2 * len(body)}-byte file")
+    assert snapshot(tmp_path) == {}  # no archive, part file, manifest or scene
+
+
+# -- camera paths: rigid poses, a frame size and frame rate that can be rendered ---------------
+
+EYE = [1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4, 0, 0, 0, 1]  # 4 units back along +z
+
+
+def frame(pose=EYE):
+    return {"camera_to_world": pose, "fov": 50}
+
+
+def scaled(s):
+    return [s, 0, 0, 0, 0, s, 0, 0, 0, 0, s, 4, 0, 0, 0, 1]
+
+
+SHEAR = [1.0, 0.5, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4, 0, 0, 0, 1]
+MIRROR = [1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, -1, 4, 0, 0, 0, 1]
+
+CAMERA_PATH_CASES = [  # (id, file contents, extra flags, names in the line)
+    (
+        "scaled pose",
+        {"camera_path": [frame(), frame(scaled(2.0))]},
+        [],
+        ["camera_path[1]", "not a rotation"],
+    ),
+    ("sheared pose", {"camera_path": [frame(SHEAR)]}, [], ["camera_path[0]", "not a rotation"]),
+    ("mirrored pose", {"camera_path": [frame(MIRROR)]}, [], ["camera_path[0]", "reflection"]),
+    ("bottom row 5", {"camera_path": [frame([*EYE[:15], 5])]}, [], ["bottom row"]),
+    (
+        "NaN height",
+        {"camera_path": [frame()], "render_height": float("nan")},
+        [],
+        ["render_height"],
+    ),
+    ("inf width", {"camera_path": [frame()], "render_width": float("inf")}, [], ["render_width"]),
+    (
+        "huge frame",
+        {"camera_path": [frame()], "render_height": 100000, "render_width": 100000},
+        [],
+        ["render_height/width", "needs about"],
+    ),
+    (
+        "huge --resolution",
+        {"camera_path": [frame()]},
+        ["--resolution", "200000x200000"],
+        ["--resolution"],
+    ),
+    ("inf fps", {"camera_path": [frame()], "fps": float("inf")}, [], ["fps"]),
+    ("fps 1e9", {"camera_path": [frame()], "fps": 1e9}, [], ["fps", "frames/s"]),
+    ("tiny seconds", {"camera_path": [frame()], "seconds": 1e-12}, [], ["seconds", "frames/s"]),
+    ("--fps inf", {"camera_path": [frame()]}, ["--fps", "inf"], ["--fps"]),
+    ("--fps nan", {"camera_path": [frame()]}, ["--fps", "nan"], ["--fps"]),
+    ("--fps 1e6", {"camera_path": [frame()]}, ["--fps", "1e6"], ["--fps"]),
+    ("--factor inf", {"camera_path": [frame()]}, ["--factor", "inf"], ["--factor"]),
+]
+
+
+@pytest.mark.parametrize(
+    "data,extra,names", [c[1:] for c in CAMERA_PATH_CASES], ids=[c[0] for c in CAMERA_PATH_CASES]
+)
+def test_bad_camera_path_renders_nothing(data, extra, names, run, tmp_path, capsys):  # noqa: F811
+    import json
+
+    from autoint_cli.cli.main import main
+
+    path = tmp_path / "path.json"
+    path.write_text(json.dumps(data))
+    before = snapshot(run)
+    out = tmp_path / "frames"
+    rc = main(["render", str(run), "--camera-path", str(path), "--out", str(out), *extra])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert snapshot(run) == before and not out.exists()
+
+
+def test_rigid_camera_path_still_renders(run, tmp_path):  # noqa: F811
+    """A rotated pose written with float32 rounding is a rotation: it renders, one frame."""
+    import json
+
+    import numpy as np
+
+    from autoint_cli.cli.main import main
+
+    c, s = np.cos(0.3), np.sin(0.3)
+    pose = np.array([[c, 0, s, 4 * s], [0, 1, 0, 0], [-s, 0, c, 4 * c], [0, 0, 0, 1]], np.float32)
+    path = tmp_path / "path.json"
+    path.write_text(
+        json.dumps({"camera_path": [frame([float(x) for x in pose.reshape(-1)])], "fps": 0.5})
+    )
+    out = tmp_path / "frames"
+    assert main(["render", str(run), "--camera-path", str(path), "--out", str(out)]) == 0
+    assert (out / "video.mp4").stat().st_size > 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from pathlib import Path
 
 from rich.console import Console
@@ -11,7 +12,7 @@ from rich.console import Console
 from ..errors import UserError
 from ..evaluation.views import SPLITS, render_split, split_views
 from ..progress import Progress
-from ..rays.camera_path import parse_resolution, read_camera_path
+from ..rays.camera_path import check_fps, parse_resolution, read_camera_path
 from ..runs import open_run
 from ..training import distributed
 
@@ -137,6 +138,22 @@ def render_run(args) -> int:
     return 0
 
 
+def check_frames_fit(path, height: int, width: int, args) -> None:
+    """Every frame is kept for the video (float colours, depth, the encoder's bytes): refuse a
+    frame size whose frames cannot fit in this machine's memory, naming where the size came
+    from, before anything renders."""
+    from ..budget import human, machine_bytes
+
+    frames = len(range(0, len(path), args.every or 1)[: args.limit or None])
+    nbytes = frames * height * width * (3 * 4 + 4 + 3)
+    if nbytes > machine_bytes():
+        where = "--resolution" if args.resolution else f"{path.source}: render_height/width"
+        raise UserError(
+            f"{where}: {width}x{height} × {frames} frame(s) needs about {human(nbytes)}; this "
+            f"machine has {human(machine_bytes())} (give a smaller --resolution or --factor)"
+        )
+
+
 def render_camera_path(args) -> int:
     """``--camera-path FILE``: the file's frames rendered as the run's render path is (frames,
     depth, MP4, stats.json), with the file's pose and intrinsics per frame instead."""
@@ -144,17 +161,18 @@ def render_camera_path(args) -> int:
     check_range("--sections", args.sections, 1, MAX_SECTIONS)
     check_range("--every", args.every, 1)
     check_range("--limit", args.limit, 1)
-    if args.fps is not None and not args.fps > 0:
-        raise UserError(f"--fps {args.fps:g}: must be > 0")
+    if args.fps is not None:
+        check_fps("--fps", args.fps)
     check_out(args.out)
     if args.resolution is not None:
         parse_resolution(args.resolution)
-    if args.factor is not None and not args.factor > 0:
+    if args.factor is not None and not (args.factor > 0 and math.isfinite(args.factor)):
         raise UserError(f"--factor {args.factor:g}: must be > 0")
     path = read_camera_path(args.camera_path)  # bad input fails before the run loads
     run_ = open_run(args.run, args.device)
     scene = run_.source.scene
     height, width = path.size((scene.height, scene.width), args.resolution, args.factor)
+    check_frames_fit(path, height, width, args)
     # The path split of a copy of the run's rays: its render poses are the file's, its view 0
     # has the file's intrinsics (near/far, NDC and box stay the scene's).
     source = copy.copy(run_.source)

@@ -33,6 +33,10 @@ from ..data.scene import Intrinsics
 from ..errors import UserError
 from ..fileio import read_user_text
 
+RIGID_TOLERANCE = 1e-3  # |RᵀR − I| allowed: float rounding in an exported file, not a scale
+MAX_FPS = 240  # as render.fps: frame rates video encoders (libx264 in MP4) accept
+MIN_FPS = 0.01
+
 
 @dataclass(frozen=True)
 class CameraPath:
@@ -72,6 +76,12 @@ class CameraPath:
         """The frames' pinhole intrinsics at ``height`` × ``width`` (nerfstudio's)."""
         focal = (height / 2.0) / math.tan(math.radians(self.fov) / 2.0)
         return Intrinsics(focal, focal, width / 2.0, height / 2.0, height, width)
+
+
+def check_fps(key: str, fps: float, where: str = "") -> None:
+    """A `UserError` naming ``key`` unless ``fps`` is a frame rate the MP4 encoder takes."""
+    if not MIN_FPS <= fps <= MAX_FPS:  # NaN too
+        raise UserError(f"{where}{key}: {fps:g} frames/s: must be in {MIN_FPS:g}..{MAX_FPS}")
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -161,7 +171,9 @@ def read_camera_path(path: str | Path) -> CameraPath:
     for key in ("render_height", "render_width"):
         if data.get(key) is not None:
             value = data[key]
-            if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                fail(key, f"expected a whole number of pixels, got {_kind(value)}")
+            if not math.isfinite(value) or value != int(value):
                 fail(key, f"expected a whole number of pixels, got {_kind(value)}")
             if value < 1:
                 fail(key, f"must be ≥ 1, got {value}")
@@ -174,6 +186,7 @@ def read_camera_path(path: str | Path) -> CameraPath:
                 fail(key, f"must be > 0, got {value:g}")
             if fps is None:
                 fps = value if key == "fps" else len(frames) / value
+                check_fps(key, fps, f"{path}: ")
     return CameraPath(
         source=path,
         poses=np.stack(poses).astype(np.float32),
@@ -200,8 +213,14 @@ def _pose(value, key: str, fail) -> np.ndarray:
     if not np.allclose(pose[3], [0, 0, 0, 1], atol=1e-6):
         row = ", ".join(f"{x:g}" for x in pose[3])
         fail(key, f"bottom row is [{row}], not [0, 0, 0, 1] (expected row-major, as nerfstudio)")
-    if abs(np.linalg.det(pose[:3, :3])) < 1e-9:
+    rotation = pose[:3, :3]
+    if abs(np.linalg.det(rotation)) < 1e-9:
         fail(key, "rotation part is singular (not a camera pose)")
+    off = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    if off > RIGID_TOLERANCE:  # a scale or shear would stretch the rays: not a rigid pose
+        fail(key, f"rotation part is not a rotation (|RᵀR − I| up to {off:.3g}; a rigid pose)")
+    if np.linalg.det(rotation) < 0:
+        fail(key, "rotation part is a reflection (determinant < 0), not a rotation")
     return pose
 
 
