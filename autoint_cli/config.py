@@ -338,6 +338,8 @@ def _read_yaml(path) -> dict:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except RecursionError:  # PyYAML composes nested collections recursively
         raise UserError(f"{path}: invalid YAML: nested too deeply") from None
+    except ValueError as e:  # an integer of more digits than Python converts (4300)
+        raise UserError(f"{path}: a number too long to read ({str(e).split(';')[0]})") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
@@ -359,6 +361,10 @@ def _parse_override(item: str) -> tuple[str, Any]:
         value = yaml.safe_load(text) if text.strip() else text
     except RecursionError:
         raise UserError(f"--set {key}: value nested too deeply") from None
+    except ValueError as e:  # an integer of more digits than Python converts (4300)
+        raise UserError(
+            f"--set {key}: a number too long to read ({str(e).split(';')[0]})"
+        ) from None
     except yaml.YAMLError:
         value = text  # not YAML: keep the raw string, the schema check decides
     return key, value

@@ -59,12 +59,19 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     write_atomic(path, text)
 
 
+MAX_USER_TEXT = 64 << 20  # bytes: a config, camera path or JSON file is far smaller
+
+
 def read_user_text(path: str | os.PathLike, what: str = "file") -> str:
-    """The UTF-8 text of the file at ``path``; a missing file, a folder, other bytes than UTF-8
-    and read errors each raise a one-line `UserError` naming ``path`` and ``what`` it should
-    be (e.g. ``"config file"``)."""
+    """The UTF-8 text of the file at ``path``; a missing file, a folder, other bytes than UTF-8,
+    more than `MAX_USER_TEXT` bytes and read errors each raise a one-line `UserError` naming
+    ``path`` and ``what`` it should be (e.g. ``"config file"``)."""
     try:
-        return Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(MAX_USER_TEXT + 1)  # /dev/zero or a huge file: not read whole
+        if len(data) > MAX_USER_TEXT:
+            raise UserError(f"{path}: larger than {MAX_USER_TEXT >> 20} MiB, not a {what}")
+        return data.decode("utf-8")
     except FileNotFoundError:
         raise UserError(f"{path}: {what} not found") from None
     except IsADirectoryError:

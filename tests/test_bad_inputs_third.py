@@ -512,3 +512,99 @@ def test_rigid_camera_path_still_renders(run, tmp_path):  # noqa: F811
     out = tmp_path / "frames"
     assert main(["render", str(run), "--camera-path", str(path), "--out", str(out)]) == 0
     assert (out / "video.mp4").stat().st_size > 0
+
+
+# -- values without bounds or with the wrong blame --------------------------------------------
+
+LONG = "1" * 5000  # beyond Python's int-string limit (4300 digits)
+
+
+def fresh(*items):
+    return lambda scene, tmp: ["train", "--run-dir", str(tmp / "new"), *tiny_args(scene, *items)]
+
+
+def config_file(text):
+    def build(scene, tmp):
+        (tmp / "bad.yaml").write_text(text)
+        return ["train", str(tmp / "bad.yaml"), "--run-dir", str(tmp / "new"), *tiny_args(scene)]
+
+    return build
+
+
+def blender_copy(change):
+    """A copy of the scene with ``change(folder)`` applied, trained into tmp/new."""
+
+    def build(scene, tmp):
+        import shutil
+
+        copy = tmp / "scene"
+        shutil.copytree(scene, copy)
+        change(copy)
+        return ["train", "--run-dir", str(tmp / "new"), *tiny_args(scene, f"data.path={copy}")]
+
+    return build
+
+
+def long_file_path(folder):
+    import json
+
+    js = folder / "transforms_train.json"
+    data = json.loads(js.read_text())
+    data["frames"][0]["file_path"] = "./" + "x" * 5000
+    js.write_text(json.dumps(data))
+
+
+def no_train_views(folder):
+    import json
+
+    js = folder / "transforms_train.json"
+    data = json.loads(js.read_text())
+    data["frames"] = []
+    js.write_text(json.dumps(data))
+
+
+VALUE_CASES = [  # (id, argv builder(scene, tmp), names in the line)
+    ("long int in YAML", config_file(f"train:\n  steps: {LONG}\n"), ["bad.yaml", "too long"]),
+    ("long int in --set", fresh(f"train.steps={LONG}"), ["train.steps", "too long"]),
+    ("lr 1e38", fresh("train.lr=1e38"), ["train.lr", "Adam"]),
+    ("empty data.path", fresh("data.path="), ["data.path", "empty"]),
+    (
+        "/dev/zero config",
+        lambda s, t: ["train", "/dev/zero", "--run-dir", str(t / "new")],
+        ["/dev/zero"],
+    ),
+    ("huge data.factor", fresh("data.factor=100000"), ["data.factor", "larger than"]),
+    ("data.factor not dividing", fresh("data.factor=5"), ["data.factor", "divide"]),
+    ("over-long file_path", blender_copy(long_file_path), ["file_path", "too long"]),
+    ("no training views", blender_copy(no_train_views), ["train"]),
+    (
+        "negative_penalty huge",
+        fresh("field.negative_penalty=1e300", "train.steps=3"),
+        ["diverged", "field.negative_penalty"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "build,names", [c[1:] for c in VALUE_CASES], ids=[c[0] for c in VALUE_CASES]
+)
+def test_bad_value_names_its_key(build, names, scene, tmp_path, capsys):  # noqa: F811
+    from autoint_cli.cli.main import main
+
+    argv = build(scene, tmp_path)
+    rc = main(argv)
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert not (tmp_path / "new").exists()
+
+
+def test_lock_that_is_a_folder_is_named(scene, run, capsys):  # noqa: F811
+    from autoint_cli.cli.main import main
+
+    (run / ".lock").unlink()
+    (run / ".lock").mkdir()
+    before = snapshot(run)
+    rc = main(["train", "--run-dir", str(run), *tiny_args(scene, "train.steps=8")])
+    assert rc == 2
+    assert_one_error(capsys.readouterr().err, str(run / ".lock"), "a folder")
+    assert snapshot(run) == before

@@ -36,10 +36,14 @@ def _frame_image(root: Path, js: Path, i: int, frame: dict) -> Path:
             f"{js}: frame {i} 'file_path' {fp!r} points outside the scene folder {root}"
         )
     p = root / fp
-    # NeRF appends ".png"; datasets written by other tools often store the extension already.
-    if not (p.suffix.lower() in imgs.IMAGE_EXTENSIONS and p.is_file()):
-        p = p.with_name(p.name + ".png")
-    if not p.is_file():
+    try:
+        # NeRF appends ".png"; datasets written by other tools often store the extension.
+        if not (p.suffix.lower() in imgs.IMAGE_EXTENSIONS and p.is_file()):
+            p = p.with_name(p.name + ".png")
+        found = p.is_file()
+    except OSError as e:  # a name too long for the filesystem, a permission on the way
+        raise UserError(f"{js}: frame {i} 'file_path': {e.strerror}") from None
+    if not found:
         raise UserError(f"{p}: image file not found (frame {i} of {js.name})")
     return p
 

@@ -66,9 +66,11 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
     if not isinstance(factor, int) or isinstance(factor, bool) or factor < 1:
         raise UserError(f"{path}: downscale factor must be a positive integer, got {factor!r}")
     h, w = hw
+    if factor > min(h, w):
+        raise UserError(f"data.factor: {factor} is larger than the images ({path}: {w}x{h}, W x H)")
     if h % factor or w % factor:
         raise UserError(
-            f"{path}: downscale factor {factor} does not divide the image size {w}x{h} (W x H)"
+            f"data.factor: {factor} does not divide the image size ({path}: {w}x{h}, W x H)"
         )
     return h // factor, w // factor
 

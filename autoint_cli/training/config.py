@@ -16,6 +16,7 @@ from ..render.field import STOP_GROUP
 from ..render.registry import ModelSpec, model_names, model_spec, model_specs
 
 MAX_THREADS_PER_CORE = 4  # more CPU threads than this per core only adds overhead
+MAX_LR = 1e37  # 10 × lr (Adam's first step) within float32's range
 MAX_FPS = 240  # frame rates video encoders (libx264 in MP4) accept
 ZERO_MEANS = {"threads": "torch's default", "val_every": "never", "lr_decay_steps": "the whole run"}
 AABB_MODES = ("scene", "estimate")
@@ -43,6 +44,8 @@ class DataConfig:
     holdout_every: int = 8  # LLFF / transforms.json: every k-th view is a test view (0: none)
 
     def validate(self) -> None:
+        if not str(self.path).strip():
+            raise ConfigValueError("path", "empty: give the scene folder, or builtin")
         if self.format != "auto" and self.format not in format_names():
             raise ConfigValueError("format", f"must be auto or one of {', '.join(format_names())}")
         if self.factor < 1:
@@ -116,6 +119,8 @@ class TrainConfig:
         if self.lr <= 0:
             raise ConfigValueError("lr", "must be > 0")
         require_float32("lr", self.lr)
+        if self.lr > MAX_LR:  # Adam's first step is lr / (1 − β1) = 10 lr: it must stay finite
+            raise ConfigValueError("lr", f"{self.lr:g} overflows Adam's first step (≤ {MAX_LR:g})")
         if self.threads > MAX_THREADS_PER_CORE * (os.cpu_count() or 1):
             raise ConfigValueError(
                 "threads",

@@ -80,9 +80,13 @@ class RunLock:
         self.folder, self.fd, self.pid_file = Path(folder), None, None
 
     def __enter__(self) -> RunLock:
+        lock = self.folder / LOCK_NAME
+        if lock.is_dir() or lock.is_symlink():  # never follow or clobber: not ours to fix
+            what = "a folder" if lock.is_dir() and not lock.is_symlink() else "a symbolic link"
+            raise UserError(f"{lock}: is {what}, not the run's lock file (remove it)")
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:
             raise UserError(f"{self.folder}: cannot write the run folder ({e.strerror})") from None
         try:
@@ -378,6 +382,8 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
+    if training and not len(scene.splits.get("train", ())):
+        raise UserError(f"{scene.source}: no training views (its train split is empty)")
     box = scene_box(cfg, scene)
     masks = scene.extra.pop("alpha", None)  # only the training images keep them
     if random_bg and masks is None:  # after loading: a missing folder gets the loader's error

@@ -250,6 +250,9 @@ class Trainer:
         advice = f"try a lower train.lr (now {lr:g})"
         if self.cfg.train.precision == "fp16":
             advice = f"try train.precision=bf16 or fp32, or a lower train.lr (now {lr:g})"
+        penalty = getattr(getattr(self.cfg, "field", None), "negative_penalty", 0.0)
+        if penalty > 1.0:  # a loss term weighted far above the colour loss: blame it first
+            advice = f"try a lower field.negative_penalty (now {penalty:g}) or train.lr ({lr:g})"
         return UserError(
             f"{self.run_dir}: training diverged at step {self.step} ({what}); not saved, "
             f"kept {kept.name if kept else 'no checkpoint'}; {advice}"
