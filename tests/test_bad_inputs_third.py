@@ -184,7 +184,7 @@ ORCHESTRATOR_CASES = [
     (
         "compare out under a file",
         lambda s, t: [*COMPARE, str(s), "--out", str(t / "f" / "x")],
-        ["--out", "is a file"],
+        ["--out", "lies below the file"],
     ),
     (
         "compare out dangling",
@@ -608,3 +608,81 @@ def test_lock_that_is_a_folder_is_named(scene, run, capsys):  # noqa: F811
     assert rc == 2
     assert_one_error(capsys.readouterr().err, str(run / ".lock"), "a folder")
     assert snapshot(run) == before
+
+
+# -- eval: every output folder checked before anything renders --------------------------------
+
+
+def images_file(tmp):
+    (tmp / "o" / "images").parent.mkdir(parents=True, exist_ok=True)
+    (tmp / "o" / "images").write_text("a file\n")
+
+
+def images_run_dangling(tmp):
+    (tmp / "o" / "images").mkdir(parents=True, exist_ok=True)
+    (tmp / "o" / "images" / "run").symlink_to(tmp / "gone")
+
+
+EVAL_CASES = [  # (id, setup(tmp), extra flags, names in the line)
+    ("--out dangling", None, ["--out", "{tmp}/dangling"], ["--out", "dangling"]),
+    ("--out in a loop", None, ["--out", "{tmp}/loop/x"], ["--out", "symbolic links"]),
+    ("--out below a file", None, ["--out", "{tmp}/f/x"], ["--out", "lies below the file"]),
+    ("images a file", images_file, ["--out", "{tmp}/o", "--save-images"], ["--save-images"]),
+    (
+        "images/run dangling",
+        images_run_dangling,
+        ["--out", "{tmp}/o", "--save-images"],
+        ["--save-images", "dangling"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "setup,extra,names", [c[1:] for c in EVAL_CASES], ids=[c[0] for c in EVAL_CASES]
+)
+def test_eval_checks_its_outputs_first(setup, extra, names, run, tmp_path, capsys):  # noqa: F811
+    from autoint_cli.cli.main import main
+
+    hostile_folder(tmp_path)
+    if setup:
+        setup(tmp_path)
+    before, around = snapshot(run), snapshot(tmp_path)
+    argv = ["eval", str(run), "--lpips", "none", *(a.format(tmp=tmp_path) for a in extra)]
+    assert main(argv) == 2
+    assert_one_error(capsys.readouterr().err, *names)
+    assert snapshot(run) == before and snapshot(tmp_path) == around
+
+
+def test_eval_renders_folder_a_file_is_named(run, tmp_path, capsys):  # noqa: F811
+    from autoint_cli.cli.main import main
+
+    (run / "renders").write_text("a file\n")
+    before = snapshot(run)
+    assert main(["eval", str(run), "--lpips", "none", "--out", str(tmp_path / "o")]) == 2
+    assert_one_error(capsys.readouterr().err, str(run), "is a file")
+    assert snapshot(run) == before and not (tmp_path / "o").exists()
+
+
+def test_eval_images_of_two_runs_of_one_name_both_kept(trained, tmp_path, capsys):  # noqa: F811
+    import shutil
+
+    from autoint_cli.cli.main import main
+
+    a, b = tmp_path / "a" / "run", tmp_path / "b" / "run"
+    shutil.copytree(trained, a)
+    shutil.copytree(trained, b)
+    argv = [
+        "eval",
+        str(a),
+        str(b),
+        "--lpips",
+        "none",
+        "--save-images",
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert main(argv) == 0
+    folders = sorted(p.name for p in (tmp_path / "o" / "images").iterdir())
+    assert folders == ["a-run", "b-run"]
+    for name in folders:
+        assert len(list((tmp_path / "o" / "images" / name).rglob("*.png"))) >= 2

@@ -30,6 +30,7 @@ from ..progress import Progress
 from ..runs import SPEED_SECTIONS, open_run
 from ..stamps import stamp_sentence, stamps
 from ..training import distributed
+from . import preflight
 from .render import MAX_SECTIONS, check_out, check_range
 
 
@@ -120,6 +121,8 @@ def eval_run(args) -> int:
     lpips_model, lpips_text = make_lpips(args.lpips, device)
     views, points, protocol, reports = [], [], None, {}
     opened = [open_run(f, device, v) for f, v in zip(args.runs, variants(args.runs), strict=True)]
+    image_folders = image_names(opened) if args.save_images else {}
+    check_writable(out, opened, image_folders, args.save_images)
     # views × settings; under torchrun this rank's share (each rank scores what it renders)
     total = sum(
         len(r.settings(sections, args.speed))
@@ -135,7 +138,7 @@ def eval_run(args) -> int:
                     "sections with ΔΦσ < 0, grad-mode vs integral render "
                     f"{report['grad_integral_psnr']:.2f} dB"
                 )
-            images = out / "images" / r.folder.resolve().name if args.save_images else None
+            images = out / "images" / image_folders[r.folder] if args.save_images else None
             for e in r.evaluate(
                 args.split, sections, args.speed, args.every, lpips_model,
                 not (args.no_reuse or args.speed),
@@ -185,6 +188,32 @@ def eval_run(args) -> int:
         + (f"; per-view images in {out}/images/" if args.save_images else "")
     )
     return 0
+
+
+def image_names(runs) -> dict[Path, str]:
+    """Run folder → its folder under OUT/images: the folder's name, made unique (two runs
+    named ``run`` in different places get ``a-run`` and ``b-run``, their parents' names, else
+    a number) so that no run's images overwrite another's."""
+    names = {r.folder: r.folder.resolve().name for r in runs}
+    taken = [n for n in names.values()]
+    for folder, name in names.items():
+        if taken.count(name) > 1:
+            names[folder] = f"{folder.resolve().parent.name}-{name}"
+    for i, (folder, name) in enumerate(names.items()):
+        if list(names.values()).count(name) > 1:
+            names[folder] = f"{name}-{i + 1}"
+    return names
+
+
+def check_writable(out: Path, runs, image_folders: dict[Path, str], save_images: bool) -> None:
+    """Before anything renders: OUT, each run's ``renders/`` (where a render is kept for
+    reuse) and, with --save-images, each ``OUT/images/<run>`` must be folders this process
+    can create or write (no file, dangling link or loop in the way)."""
+    preflight.check_out(out, "--out")
+    for r in runs:
+        preflight.check_out(r.folder / "renders", str(r.folder))
+        if save_images:
+            preflight.check_out(out / "images" / image_folders[r.folder], "--save-images")
 
 
 def _matmul_shape(r) -> tuple[int, int, int] | None:

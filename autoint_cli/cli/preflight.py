@@ -45,8 +45,8 @@ def check_out(out: Path, flag: str = "--out") -> None:
     import stat
 
     if not stat.S_ISDIR(st.st_mode):
-        what = "is a file, not a folder" if probe == path else f"{probe} is a file, not a folder"
-        raise UserError(f"{flag} {out}: {what}")
+        what = "is a file" if probe == path else f"lies below the file {probe}"
+        raise UserError(f"{flag} {out}: {what}, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise UserError(f"{flag} {out}: {probe} is not writable ({os.strerror(errno.EACCES)})")
 

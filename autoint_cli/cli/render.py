@@ -15,6 +15,7 @@ from ..progress import Progress
 from ..rays.camera_path import check_fps, parse_resolution, read_camera_path
 from ..runs import open_run
 from ..training import distributed
+from . import preflight
 
 
 def register(sub) -> None:
@@ -83,16 +84,11 @@ def check_range(flag: str, value: int | None, low: int, high: int | None = None)
         raise UserError(f"{flag} {value}: must be {bound}")
 
 
-def check_out(out: str | None) -> None:
-    """``--out`` must be a folder or creatable as one: neither it nor a folder above it a file."""
-    if out is None:
-        return
-    for place in (Path(out), *Path(out).parents):
-        if place.exists():
-            if not place.is_dir():
-                what = "is a file" if place == Path(out) else f"lies below the file {place}"
-                raise UserError(f"--out {out}: {what}, not a folder")
-            return
+def check_out(out: str | None, flag: str = "--out") -> None:
+    """``--out`` must be a folder or creatable as one (`preflight.check_out`: no file, dangling
+    link or loop where a folder goes, the nearest existing folder writable)."""
+    if out is not None:
+        preflight.check_out(Path(out), flag)
 
 
 def run(args) -> int:
