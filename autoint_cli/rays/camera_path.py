@@ -81,7 +81,10 @@ class CameraPath:
 def check_fps(key: str, fps: float, where: str = "") -> None:
     """A `UserError` naming ``key`` unless ``fps`` is a frame rate the MP4 encoder takes."""
     if not MIN_FPS <= fps <= MAX_FPS:  # NaN too
-        raise UserError(f"{where}{key}: {fps:g} frames/s: must be in {MIN_FPS:g}..{MAX_FPS}")
+        bound = f"must be in {MIN_FPS:g}..{MAX_FPS} frames/s"
+        if key.startswith("--"):
+            raise UserError(f"{key} {fps:g}: {bound}")
+        raise UserError(f"{where}{key}: {bound}, got {fps:g}")
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
