@@ -6,6 +6,7 @@ files around them are byte for byte as before the command."""
 
 from __future__ import annotations
 
+import shutil
 import signal
 import subprocess
 import sys
@@ -686,3 +687,32 @@ def test_eval_images_of_two_runs_of_one_name_both_kept(trained, tmp_path, capsys
     assert folders == ["a-run", "b-run"]
     for name in folders:
         assert len(list((tmp_path / "o" / "images" / name).rglob("*.png"))) >= 2
+
+
+@pytest.mark.parametrize("kind", ["file", "dangling link"])
+def test_render_into_a_renders_that_is_not_a_folder(kind, run, tmp_path, capsys):  # noqa: F811
+    from autoint_cli.cli.main import main
+
+    shutil.rmtree(run / "renders", ignore_errors=True)
+    if kind == "file":
+        (run / "renders").write_text("a file\n")
+    else:
+        (run / "renders").symlink_to(tmp_path / "gone")
+    before = snapshot(run)
+    assert main(["render", str(run), "--limit", "1"]) == 2
+    assert_one_error(capsys.readouterr().err, str(run / "renders"))
+    assert snapshot(run) == before and not (tmp_path / "gone").exists()
+
+
+def test_eval_on_a_nearly_full_disk_writes_nothing(run, tmp_path, monkeypatch, capsys):  # noqa: F811
+    """Too little free space for the renders (here: 1 KiB free) is refused before RUN/renders
+    or OUT is written, naming the folder and the free space."""
+    from autoint_cli.cli import preflight
+    from autoint_cli.cli.main import main
+
+    monkeypatch.setattr(preflight, "free_bytes", lambda folder: 1024)
+    before = snapshot(run)
+    out = tmp_path / "o"
+    assert main(["eval", str(run), "--lpips", "none", "--out", str(out), "--save-float"]) == 2
+    assert_one_error(capsys.readouterr().err, str(run / "renders"), "1.0 KiB free")
+    assert snapshot(run) == before and not out.exists()

@@ -129,6 +129,7 @@ def eval_run(args) -> int:
         * len(distributed.shard(split_views(r.source, args.split, args.every)))
         for r in opened
     )
+    check_space(opened, sections, args)
     with Progress("eval", total, "views", console, enabled=distributed.is_main()) as bar:
         for folder, r in zip(args.runs, opened, strict=True):
             if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
@@ -211,9 +212,23 @@ def check_writable(out: Path, runs, image_folders: dict[Path, str], save_images:
     can create or write (no file, dangling link or loop in the way)."""
     preflight.check_out(out, "--out")
     for r in runs:
-        preflight.check_out(r.folder / "renders", str(r.folder))
+        preflight.check_out(r.folder / "renders", "")
         if save_images:
             preflight.check_out(out / "images" / image_folders[r.folder], "--save-images")
+
+
+def check_space(runs, sections, args) -> None:
+    """With --save-float, refuse a disk without room for the float colours (12 bytes a pixel,
+    per view and setting, exactly what the ``.npy`` files take) before anything renders.
+    The PNGs compress by an amount not known before: a disk that fills while they are written
+    stops with one line, the files already written whole."""
+    if not args.save_float:
+        return
+    for r in runs:
+        scene = r.source.scene
+        views = len(split_views(r.source, args.split, args.every))
+        pixels = views * len(r.settings(sections, args.speed)) * scene.height * scene.width
+        preflight.check_free_space(r.folder / "renders", 12 * pixels, "the float colours")
 
 
 def _matmul_shape(r) -> tuple[int, int, int] | None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import stat
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -24,31 +25,55 @@ from ..errors import UserError
 
 
 def check_out(out: Path, flag: str = "--out") -> None:
-    """A `UserError` naming ``flag`` unless ``out`` is a folder (or can be created as one:
-    every existing part of its path a folder, the nearest one writable). Nothing is made."""
+    """A `UserError` naming ``flag`` (empty: the folder alone) unless ``out`` is a folder (or
+    can be created as one: every existing part of its path a folder, the nearest one
+    writable). Nothing is made."""
     path = Path(os.path.abspath(out))
+    flag = f"{flag} {out}" if flag else str(out)
     probe = path
     while True:
         try:
             st = probe.stat()
         except FileNotFoundError:
             if probe.is_symlink():
-                raise UserError(f"{flag} {out}: {probe} is a dangling symbolic link") from None
+                raise UserError(f"{flag}: {probe} is a dangling symbolic link") from None
             probe = probe.parent
             continue
         except NotADirectoryError:
             probe = probe.parent  # a file above it: named when the walk reaches it
             continue
         except OSError as e:  # a symlink loop, a name too long, no permission to look
-            raise UserError(f"{flag} {out}: {e.strerror}") from None
+            raise UserError(f"{flag}: {e.strerror}") from None
         break
-    import stat
-
     if not stat.S_ISDIR(st.st_mode):
         what = "is a file" if probe == path else f"lies below the file {probe}"
-        raise UserError(f"{flag} {out}: {what}, not a folder")
+        raise UserError(f"{flag}: {what}, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise UserError(f"{flag} {out}: {probe} is not writable ({os.strerror(errno.EACCES)})")
+        raise UserError(f"{flag}: {probe} is not writable ({os.strerror(errno.EACCES)})")
+
+
+def free_bytes(folder: Path) -> int:
+    """Bytes an unprivileged write may still take on the filesystem of ``folder`` (or of the
+    nearest folder above it that exists)."""
+    folder = Path(os.path.abspath(folder))
+    while not folder.is_dir():
+        folder = folder.parent
+    st = os.statvfs(folder)
+    return st.f_bavail * st.f_frsize
+
+
+def check_free_space(folder: Path, nbytes: int, what: str) -> None:
+    """A `UserError` naming ``folder`` when its filesystem has less than ``nbytes`` free."""
+    if nbytes <= 0 or not hasattr(os, "statvfs"):
+        return
+    free = free_bytes(folder)
+    if free < nbytes:
+        from ..budget import human
+
+        raise UserError(
+            f"{folder}: {what} need at least {human(nbytes)}, the disk has {human(free)} free "
+            f"({os.strerror(errno.ENOSPC)})"
+        )
 
 
 def train_argv(command: list[str]) -> list[str]:

@@ -109,6 +109,8 @@ def render_run(args) -> int:
     check_out(args.out)
     run_ = open_run(args.run, args.device)
     views = split_views(run_.source, args.split, args.every, args.limit)
+    if args.out is None:  # RUN/renders/<split>: a file or dangling link there is one line
+        check_out(str(run_.render_folder(args.split, args.sections)), "")
     label = f"render {args.split}"
     with Progress(
         label, len(distributed.shard(views)), "views", console, distributed.is_main()
@@ -182,6 +184,7 @@ def render_camera_path(args) -> int:
     folder = (
         Path(args.out) if args.out else run_.folder / "renders" / f"camera-path-{path.source.stem}"
     )
+    check_out(str(folder), "--out" if args.out else "")
     views = split_views(source, "path", args.every, args.limit)
     with Progress(
         "render camera path",
