@@ -564,7 +564,21 @@ def no_train_views(folder):
     js.write_text(json.dumps(data))
 
 
+def infinite_far(scene, tmp):
+    """The Blender scene's training views as one transforms.json whose far is Infinity."""
+    import json
+
+    js = json.loads((scene / "transforms_train.json").read_text())
+    frames = [dict(f, camera_angle_x=js["camera_angle_x"]) for f in js["frames"]]
+    folder = tmp / "t"
+    shutil.copytree(scene / "train", folder / "train")
+    data = {"frames": frames, "near": 2.0, "far": float("inf"), "w": 32, "h": 32}
+    (folder / "transforms.json").write_text(json.dumps(data))
+    return ["train", "--run-dir", str(tmp / "new"), *tiny_args(scene, f"data.path={folder}")]
+
+
 VALUE_CASES = [  # (id, argv builder(scene, tmp), names in the line)
+    ("far Infinity in transforms.json", infinite_far, ["/t: far inf", "data.far"]),
     ("long int in YAML", config_file(f"train:\n  steps: {LONG}\n"), ["bad.yaml", "too long"]),
     ("long int in --set", fresh(f"train.steps={LONG}"), ["train.steps", "too long"]),
     ("lr 1e38", fresh("train.lr=1e38"), ["train.lr", "Adam"]),

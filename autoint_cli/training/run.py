@@ -382,6 +382,13 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
+    for key in ("near", "far"):  # from the scene's files, unless data.near/far override them
+        value = np.asarray(getattr(scene, key), np.float64)
+        bad = value[~(np.isfinite(value) & (value >= 0))]
+        if bad.size:
+            raise UserError(
+                f"{scene.source}: {key} {bad.flat[0]:g} is not a finite depth ≥ 0 (set data.{key})"
+            )
     if training and not len(scene.splits.get("train", ())):
         raise UserError(f"{scene.source}: no training views (its train split is empty)")
     box = scene_box(cfg, scene)
