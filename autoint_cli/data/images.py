@@ -67,10 +67,14 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
         raise UserError(f"{path}: downscale factor must be a positive integer, got {factor!r}")
     h, w = hw
     if factor > min(h, w):
-        raise UserError(f"data.factor: {factor} is larger than the images ({path}: {w}x{h}, W x H)")
+        raise UserError(
+            f"data.factor: downscale factor {factor} is larger than the image size {w}x{h} "
+            f"(W x H) of {path}"
+        )
     if h % factor or w % factor:
         raise UserError(
-            f"data.factor: {factor} does not divide the image size ({path}: {w}x{h}, W x H)"
+            f"data.factor: downscale factor {factor} does not divide the image size {w}x{h} "
+            f"(W x H) of {path}"
         )
     return h // factor, w // factor
 
