@@ -143,7 +143,9 @@ def check_frames_fit(path, height: int, width: int, args) -> None:
     from ..budget import human, machine_bytes
 
     frames = len(range(0, len(path), args.every or 1)[: args.limit or None])
-    nbytes = frames * height * width * (3 * 4 + 4 + 3)
+    # kept per frame: float colours, depth, the encoder's bytes; for the frame being
+    # rendered: its rays (origins, directions, bounds) and outputs, about 48 bytes a pixel
+    nbytes = height * width * (frames * (3 * 4 + 4 + 3) + 48)
     if nbytes > machine_bytes():
         where = "--resolution" if args.resolution else f"{path.source}: render_height/width"
         raise UserError(
