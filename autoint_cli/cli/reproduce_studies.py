@@ -190,6 +190,10 @@ def run_samplers(args) -> int:
         for r in samplers.plan(args):
             print(" ".join(samplers.train_command(args, *r)))
         return 0
+    for setting in args.settings:  # the study's own words for a scene not downloaded
+        scene = samplers.SCENES[setting][1]
+        if scene != "builtin" and not (args.data_root / scene).is_dir():
+            raise UserError(f"{args.data_root / scene}: not found (see `autoint download`)")
     check_out(args.out)
     if not args.eval_only:
         commands = {f"{r[0]}/{samplers.run_name(*r[1:])}": samplers.train_command(args, *r)

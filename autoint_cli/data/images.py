@@ -68,13 +68,13 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
     h, w = hw
     if factor > min(h, w):
         raise UserError(
-            f"data.factor: downscale factor {factor} is larger than the image size {w}x{h} "
-            f"(W x H) of {path}"
+            f"{path}: downscale factor {factor} is larger than the image size {w}x{h} "
+            "(W x H): lower data.factor"
         )
     if h % factor or w % factor:
         raise UserError(
-            f"data.factor: downscale factor {factor} does not divide the image size {w}x{h} "
-            f"(W x H) of {path}"
+            f"{path}: downscale factor {factor} does not divide the image size {w}x{h} "
+            "(W x H): set data.factor to a divisor of both"
         )
     return h // factor, w // factor
 
