@@ -30,6 +30,7 @@ from ..fileio import write_json, write_text
 from ..progress import Progress
 from ..runs import SPEED_SECTIONS, open_run, variants
 from ..stamps import stamp_sentence, stamps
+from . import preflight
 from .render import MAX_SECTIONS, check_out, check_range
 
 
@@ -120,12 +121,15 @@ def eval_run(args) -> int:
     tools = scoring_tools(args.lpips, device)
     views, points, protocol, reports = [], [], None, {}
     opened = [open_run(f, device, v) for f, v in zip(args.runs, variants(args.runs), strict=True)]
+    image_folders = image_names(opened) if args.save_images else {}
+    check_writable(out, opened, image_folders, args.save_images)
     # views × settings; under torchrun this rank's share (each rank scores what it renders)
     total = sum(
         len(r.settings(sections, args.speed))
         * len(distributed.shard(split_views(r.source, args.split, args.every)))
         for r in opened
     )
+    check_space(opened, sections, args)
     with Progress("eval", total, "views", console, enabled=distributed.is_main()) as bar:
         for folder, r in zip(args.runs, opened, strict=True):
             if args.consistency and (report := run_consistency(r, args.split, args.every, device)):
@@ -135,7 +139,7 @@ def eval_run(args) -> int:
                     "sections with ΔΦσ < 0, grad-mode vs integral render "
                     f"{report['grad_integral_psnr']:.2f} dB"
                 )
-            images = out / "images" / r.folder.resolve().name if args.save_images else None
+            images = out / "images" / image_folders[r.folder] if args.save_images else None
             for e in r.evaluate(
                 args.split, sections, args.speed, args.every, tools,
                 not (args.no_reuse or args.speed),
@@ -185,6 +189,46 @@ def eval_run(args) -> int:
         + (f"; per-view images in {out}/images/" if args.save_images else "")
     )
     return 0
+
+
+def image_names(runs) -> dict[Path, str]:
+    """Run folder → its folder under OUT/images: the folder's name, made unique (two runs
+    named ``run`` in different places get ``a-run`` and ``b-run``, their parents' names, else
+    a number) so that no run's images overwrite another's."""
+    names = {r.folder: r.folder.resolve().name for r in runs}
+    taken = [n for n in names.values()]
+    for folder, name in names.items():
+        if taken.count(name) > 1:
+            names[folder] = f"{folder.resolve().parent.name}-{name}"
+    for i, (folder, name) in enumerate(names.items()):
+        if list(names.values()).count(name) > 1:
+            names[folder] = f"{name}-{i + 1}"
+    return names
+
+
+def check_writable(out: Path, runs, image_folders: dict[Path, str], save_images: bool) -> None:
+    """Before anything renders: OUT, each run's ``renders/`` (where a render is kept for
+    reuse) and, with --save-images, each ``OUT/images/<run>`` must be folders this process
+    can create or write (no file, dangling link or loop in the way)."""
+    preflight.check_out(out, "--out")
+    for r in runs:
+        preflight.check_out(r.folder / "renders", "")
+        if save_images:
+            preflight.check_out(out / "images" / image_folders[r.folder], "--save-images")
+
+
+def check_space(runs, sections, args) -> None:
+    """With --save-float, refuse a disk without room for the float colours (12 bytes a pixel,
+    per view and setting, exactly what the ``.npy`` files take) before anything renders.
+    The PNGs compress by an amount not known before: a disk that fills while they are written
+    stops with one line, the files already written whole."""
+    if not args.save_float:
+        return
+    for r in runs:
+        scene = r.source.scene
+        views = len(split_views(r.source, args.split, args.every))
+        pixels = views * len(r.settings(sections, args.speed)) * scene.height * scene.width
+        preflight.check_free_space(r.folder / "renders", 12 * pixels, "the float colours")
 
 
 def _matmul_shape(r) -> tuple[int, int, int] | None:

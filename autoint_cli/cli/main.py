@@ -109,8 +109,9 @@ WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACC
 def _says_errors() -> bool:
     """False on the ranks > 0 of a torchrun launch: every rank meets the same bad input, and
     rank 0 alone reports it (one line, not one per process); the exit status still says."""
-    launched = int(os.environ.get("WORLD_SIZE", "1") or 1) > 1
-    return not launched or os.environ.get("RANK", "0") in ("", "0")
+    size, rank = (os.environ.get(k, "").strip() for k in ("WORLD_SIZE", "RANK"))
+    # a bad WORLD_SIZE or RANK is itself the error to say
+    return not (size.isdigit() and rank.isdigit() and 0 < int(rank) < int(size))
 
 
 def error(text: str) -> None:
@@ -119,15 +120,15 @@ def error(text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    set_command(["autoint", *(sys.argv[1:] if argv is None else argv)])
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
-    if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    try:
+    try:  # the parser imports every subcommand (torch too): a Ctrl-C there is a stop as well
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        set_command(["autoint", *(sys.argv[1:] if argv is None else argv)])
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 0
+        if hasattr(signal, "SIGXFSZ"):  # over `ulimit -f`: a failing write (EFBIG), not a kill
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         return int(args.func(args) or 0)
     except UserError as e:
         error(str(e))

@@ -66,9 +66,15 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
     if not isinstance(factor, int) or isinstance(factor, bool) or factor < 1:
         raise UserError(f"{path}: downscale factor must be a positive integer, got {factor!r}")
     h, w = hw
+    if factor > min(h, w):
+        raise UserError(
+            f"{path}: downscale factor {factor} is larger than the image size {w}x{h} "
+            "(W x H): lower data.factor"
+        )
     if h % factor or w % factor:
         raise UserError(
-            f"{path}: downscale factor {factor} does not divide the image size {w}x{h} (W x H)"
+            f"{path}: downscale factor {factor} does not divide the image size {w}x{h} "
+            "(W x H): set data.factor to a divisor of both"
         )
     return h // factor, w // factor
 

@@ -22,11 +22,13 @@ from ..data.carve import estimate_box
 from ..device import pick_device
 from ..errors import UserError
 from ..fileio import TEMP_PREFIX, write_atomic, write_text
+from ..paths import data_path
 from ..rays import SceneRaySource
 from ..render.registry import model_spec
 from ..stamps import stamp_lines, stamps
 from .checkpoint import (
     checkpoint_dir,
+    checkpoint_step,
     config_differences,
     describe,
     list_checkpoints,
@@ -79,9 +81,13 @@ class RunLock:
         self.folder, self.fd, self.pid_file = Path(folder), None, None
 
     def __enter__(self) -> RunLock:
+        lock = self.folder / LOCK_NAME
+        if lock.is_dir() or lock.is_symlink():  # never follow or clobber: not ours to fix
+            what = "a folder" if lock.is_dir() and not lock.is_symlink() else "a symbolic link"
+            raise UserError(f"{lock}: is {what}, not the run's lock file (remove it)")
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:
             raise UserError(f"{self.folder}: cannot write the run folder ({e.strerror})") from None
         try:
@@ -267,7 +273,9 @@ def training_run(
                 "use another --run-dir"
             )
         path, state, _ = load_latest(folder)
-        validate_checkpoint(path, state, to_dict(cfg), device)  # before config.yaml changes
+        validate_checkpoint(
+            path, state, to_dict(cfg), device, resume=True
+        )  # before config.yaml changes
         del state
     for probe, size, what in (
         (folder, 0, "the run folder"),
@@ -304,10 +312,13 @@ def training_run(
                     header = stamp_lines(stamps(device, cfg.train.seed))
                     write_text(folder / CONFIG_NAME, dump_config(cfg, header=header))
                 yield cfg, folder, resuming
-        except BaseException:
-            if not list_checkpoints(folder):
+        except BaseException as e:
+            kept = list_checkpoints(folder)
+            if not kept:
                 with contextlib.suppress(OSError):
                     undo()
+            elif isinstance(e, Interrupted) and e.step is None:  # stopped after the loop
+                e.step = checkpoint_step(kept[-1])  # (closing the logs): say what is kept
             raise
 
 
@@ -360,7 +371,7 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     """Load the run's scene and wrap it as a ray source (rays clipped to ``data.aabb``; for
     ``training`` with ``train.random_background``, random backgrounds behind its pixels)."""
     d = cfg.data
-    path, fmt = d.path, d.format
+    path, fmt = data_path(d.path), d.format
     if (builtin := builtin_format(path, fmt)) is not None:
         fmt, path = builtin, builtin_path(builtin, size=d.builtin_size, views=d.builtin_views)
     folder = Path(path)
@@ -370,6 +381,15 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
+    for key in ("near", "far"):  # from the scene's files, unless data.near/far override them
+        value = np.asarray(getattr(scene, key), np.float64)
+        bad = value[~(np.isfinite(value) & (value >= 0))]
+        if bad.size:
+            raise UserError(
+                f"{scene.source}: {key} {bad.flat[0]:g} is not a finite depth ≥ 0 (set data.{key})"
+            )
+    if training and not len(scene.splits.get("train", ())):
+        raise UserError(f"{scene.source}: no training views (its train split is empty)")
     box = scene_box(cfg, scene)
     masks = scene.extra.pop("alpha", None)  # only the training images keep them
     if random_bg and masks is None:  # after loading: a missing folder gets the loader's error
