@@ -119,3 +119,16 @@ def test_an_old_run_folder_resumes_renders_and_evaluates(written, tmp_path, caps
     assert main(["eval", str(run), "--lpips", "none", "--out", str(out)]) == 0
     views, scenes, _ = read_metrics_json(out / "metrics.json")
     assert math.isfinite(scenes[0].psnr) and scenes[0].psnr > 5
+
+
+def test_the_presets_use_the_new_spelling():
+    from autoint_cli.config import read_config
+    from autoint_cli.presets import find_preset, list_presets
+
+    runs = [n for n in list_presets() if not n.startswith("experiments/")]
+    assert "blender/cpu" in runs and "builtin" in runs
+    for name in runs:
+        data, _ = read_config(find_preset(name))
+        for model in ("autoint", "nerf"):
+            mapping = {**data, "model": model}
+            assert translate(mapping) is mapping, name  # no old key for either model

@@ -11,8 +11,13 @@ from autoint_cli.errors import UserError
 from autoint_cli.evaluation.views import render_split
 from autoint_cli.rays import Rays
 from autoint_cli.rays.container import NdcCamera
+from autoint_cli.render.model import RenderOptions
 from autoint_cli.render.nerf import Nerf, NerfConfig
 from autoint_cli.render.samplers.coarse_fine import CoarseFineConfig, sample_pdf
+from autoint_cli.render.samplers.grid import GridConfig
+from autoint_cli.render.samplers.hierarchical import HierarchicalConfig
+from autoint_cli.render.samplers.network import PaperConfig, QuantileConfig
+from autoint_cli.render.samplers.uniform import UniformConfig
 from autoint_cli.render.samplers.uniform import jittered_linspace as coarse_samples
 from autoint_cli.training.config import RunConfig
 from autoint_cli.training.run import scene_source
@@ -278,3 +283,36 @@ def test_bad_nerf_config_names_the_key():
         load_config(RunConfig, None, ["model=nerf", "nerf.raw_noise_std=-1"])
     with pytest.raises(UserError, match="key 'model'"):
         load_config(RunConfig, None, ["model=mipnerf"])
+
+
+SAMPLERS = {  # kind → (settings, networks NeRF builds, extra evaluations per ray at N + 1 = 8)
+    "uniform": (UniformConfig(jitter=True), 1, 0),
+    "paper": (PaperConfig(width=16, layers=2), 1, 1),
+    "quantile": (QuantileConfig(width=16, layers=2, bins=8), 1, 1),
+    "hierarchical": (HierarchicalConfig(coarse=6), 2, 7),
+    "grid": (GridConfig(resolution=4, warmup=0), 1, 0),
+    "coarse-fine": (CoarseFineConfig(fine=4), 2, 8),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLERS))
+def test_nerf_trains_and_renders_with_every_sampler(kind):
+    """Any sampler's points: a probing sampler gets the coarse network as its probe (and its
+    render enters the loss), any other sampler's points are rendered by the one network."""
+    settings, nets, extra = SAMPLERS[kind]
+    torch.manual_seed(0)
+    model = Nerf(NerfConfig(**SMALL, samples=8, sampler=settings))
+    assert (model.fine is not None) == (nets == 2)
+    rays, g = make_rays(16), torch.Generator().manual_seed(0)
+    model.prepare_training(lambda n: rays)
+    out = model.render_train(rays, torch.ones(3), g)
+    assert ("rgb_coarse" in out.colors) == (nets == 2)
+    sum(c.sum() for c in out.colors.values()).backward()
+    assert all(p.grad is not None for p in model.coarse.parameters() if p.dim() > 1)
+    model.after_step()
+    with torch.no_grad():
+        got = model.render(rays, torch.ones(3), RenderOptions(keep_samples=True))
+    points = 8 + (4 if kind == "coarse-fine" else 0)
+    assert got.evals_per_ray == points + extra and got.samples.shape == (16, points)
+    assert (got.samples.diff(dim=-1) >= 0).all() and got.weights.shape == (16, points)
+    assert torch.isfinite(got.rgb).all() and got.rgb.shape == (16, 3)
