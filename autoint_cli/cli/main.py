@@ -26,6 +26,7 @@ COMMANDS = [
     "train",
     "configs",
     "render",
+    "view",
     "eval",
     "experiment",
     "make_scene",
