@@ -99,7 +99,7 @@ if [[ "${AUTOINT_KEEP_TORCH:-0}" == 1 ]]; then
     .venv/bin/pip install -q --no-deps -e ".[dev]"
     .venv/bin/pip install -q "OpenImageIO>=3.0" \
         || say "warning: OpenImageIO not installed: no depth EXRs (depth PNGs are still written)"
-    .venv/bin/pip install -q "${PURE_DEPS[@]}" "pytest>=8" "ruff>=0.6"
+    .venv/bin/pip install -q "${PURE_DEPS[@]}" "pytest>=8" "ruff>=0.6" "viser>=1.0" "selenium>=4.20"
 else
     "$PY" -m venv .venv
     spec="${TORCH_SPEC:-$TORCH_PIN}"

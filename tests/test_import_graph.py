@@ -6,7 +6,7 @@ Layers, low → high (peers in one layer may import each other, without a cycle)
     base utilities (errors, fileio, paths, config, stamps, device, presets, jobs, threads,
     progress)
     < engine < data < rays < render < {training, evaluation, experiments}
-    < runs < reproduce < download < cli
+    < runs < {reproduce, viewer} < download < cli
 
 An import of ``a.b.c`` also runs the packages ``a.b`` and ``a`` (their ``__init__``), so the
 graph has an edge to each of them too, except to the importing module's own packages (those
@@ -42,7 +42,7 @@ LAYERS = [
     {"render"},
     {"training", "evaluation", "experiments"},
     {"runs"},
-    {"reproduce"},
+    {"reproduce", "viewer"},
     {"download"},
     {"cli", "__main__", "torchrun"},
 ]

@@ -53,7 +53,10 @@ def run(args) -> int:
         raise UserError(f"--port {port}: already in use on {args.host}")
     console = Console(stderr=True)
     viewer.start()
-    console.print(f"viewing {run_.folder} (step {run_.step}) at {viewer.url} — Ctrl-C to stop")
+    console.print(
+        f"viewing {run_.folder} (step {run_.step}) at {viewer.url} — Ctrl-C to stop",
+        soft_wrap=True,
+    )
     try:
         viewer.wait()
     except KeyboardInterrupt:
