@@ -58,6 +58,15 @@ def register(sub) -> None:
         help="override the config's device: auto, cpu, cuda, cuda:k or mps (default: the "
         "config's device)",
     )
+    p.add_argument(
+        "--viewer",
+        metavar="PORT",
+        type=int,
+        nargs="?",
+        const=7007,
+        help="serve `autoint view`'s web viewer of the run while it trains, on 127.0.0.1:PORT "
+        "(default port 7007; needs the viewer extra)",
+    )
     p.set_defaults(func=run)
 
 
@@ -65,10 +74,30 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = data_overrides(args.data) + list(args.overrides)
     overrides += [f"device={args.device}"] if args.device else []
-    with distributed.session():  # under torchrun: join the process group for the command
-        run_ = open_run(args.run_dir)
-        train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
+    live = None if args.viewer is None else live_viewer(args.viewer, console)
+    try:
+        with distributed.session():  # under torchrun: join the process group for the command
+            run_ = open_run(args.run_dir)
+            train_with_progress(
+                run_, console, resolve_config(args.config), overrides, args.restart,
+                None if live is None else live.attach,
+            )  # fmt: skip
+    finally:
+        if live is not None:
+            live.stop()
     return 0
+
+
+def live_viewer(port: int, console: Console):
+    """The `LiveViewer` of ``--viewer PORT`` (checked before training starts)."""
+    from ..errors import UserError
+    from ..viewer import require_viser
+    from ..viewer.live import LiveViewer
+
+    if distributed.launched():
+        raise UserError("--viewer: not under torchrun (view the run with autoint view)")
+    require_viser()
+    return LiveViewer("127.0.0.1", port, console)
 
 
 def data_overrides(path: str | None) -> list[str]:
@@ -79,9 +108,10 @@ def data_overrides(path: str | None) -> list[str]:
 
 
 def train_with_progress(
-    run_: Run, console: Console, config=None, overrides=(), restart: bool = False
+    run_: Run, console: Console, config=None, overrides=(), restart: bool = False, also_start=None
 ) -> Trainer:
-    """`Run.train` with a progress bar (or plain log lines when not on a terminal)."""
+    """`Run.train` with a progress bar (or plain log lines when not on a terminal);
+    ``also_start(trainer, resuming)`` runs before the first step too."""
     bar = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -105,6 +135,8 @@ def train_with_progress(
         )
         bar.start()
         task = bar.add_task("train", total=steps, completed=trainer.step, info="")
+        if also_start is not None:
+            also_start(trainer, resuming)
 
     def on_log(log) -> None:
         info = (

@@ -139,6 +139,7 @@ class Viewer:
         self.stopping = threading.Event()
         self._worker: threading.Thread | None = None
         self.live: dict[str, str] = {}  # training's latest numbers (live viewer)
+        self.click = None  # a ray-inspector click waiting for the renderer
         self.server = viser.ViserServer(host=host, port=port, label=target.title, verbose=False)
         self.server.scene.set_up_direction(tuple(scene_up(scene.poses)))
         self._build_gui()
@@ -177,8 +178,12 @@ class Viewer:
                 self.wake.clear()
 
     def render_pending(self) -> bool:
-        """Render one frame for each browser that needs one; False where none did."""
-        did = False
+        """Answer a waiting ray-inspector click, then render one frame for each browser that
+        needs one; False where there was nothing to do."""
+        click, self.click = self.click, None
+        did = click is not None
+        if click is not None:
+            self._inspect(click)
         for view in list(self.clients.values()):
             if self.stopping.is_set():
                 break
@@ -415,8 +420,12 @@ class Viewer:
 
     # -- ray inspector --------------------------------------------------------------------------
     def _clicked(self, event) -> None:
-        if not self.inspect_cb.value or not probes(self.target.model):
-            return
+        """A click in the scene: the renderer answers it (`render_pending`), between frames."""
+        if self.inspect_cb.value and probes(self.target.model):
+            self.click = event
+            self.wake.set()
+
+    def _inspect(self, event) -> None:
         from ..rays import Rays
 
         o = torch.tensor([event.ray_origin], dtype=torch.float32)
