@@ -45,7 +45,7 @@ from .inspector import plot_probe, probe_ray, probes
 
 PREVIEW_SECONDS = 0.07  # a moving camera's frame budget: ≥ 10 frames per second with overhead
 SETTLE_SECONDS = 0.15  # a camera still for this long gets its full-size frame
-PREVIEW_MIN = 32  # pixels on the short side of the smallest preview
+PREVIEW_MIN = 64  # pixels on the short side of the smallest preview (or full size, if smaller)
 MAX_SECTIONS = 64  # the N slider's range is 1 … this
 
 
