@@ -85,11 +85,11 @@ def render_frame(
     start = time.perf_counter()
     rays = camera_rays(source, c2w, k).to(device)
     bg = None if source.background is None else source.background.to(device)
-    per_call = k.width if evals_map else chunk
+    step = k.width if evals_map else len(rays)  # one call per row, or one for the frame
     outs, counts = [], []
     with torch.no_grad():
-        for i in range(0, len(rays), per_call if evals_map else len(rays)):
-            part = rays[i : i + per_call] if evals_map else rays
+        for i in range(0, len(rays), step):
+            part = rays[i : i + step]
             out = render_rays(model, part, bg, chunk, options)
             outs.append(out)
             if evals_map:
@@ -97,7 +97,7 @@ def render_frame(
     rgb = torch.cat([o.rgb for o in outs]).clamp(0, 1).float().cpu().numpy()
     depth = torch.cat([o.depth for o in outs]).float().cpu().numpy()
     acc = torch.cat([o.acc for o in outs]).float().cpu().numpy()
-    actual = sum(float(o.evals_per_ray_actual) * n for o, n in zip(outs, _sizes(outs)))
+    actual = sum(float(o.evals_per_ray_actual) * len(o.rgb) for o in outs)
     shape = (k.height, k.width)
     return Frame(
         rgb.reshape(*shape, 3),
@@ -110,10 +110,6 @@ def render_frame(
         outs[0].n_sections,
         outs[0].sampler,
     )
-
-
-def _sizes(outs) -> list[int]:
-    return [len(o.rgb) for o in outs]
 
 
 def _spread(total: float, rays: Rays) -> np.ndarray:

@@ -173,7 +173,12 @@ class Viewer:
 
     def _work(self) -> None:
         while not self.stopping.is_set():
-            if not self.render_pending():
+            try:
+                busy = self.render_pending()
+            except Exception as e:  # shown on the page; the viewer keeps serving
+                self.stats_md.content = f"render failed: {type(e).__name__}: {e}"
+                busy = False
+            if not busy:
                 self.wake.wait(SETTLE_SECONDS / 3)
                 self.wake.clear()
 
