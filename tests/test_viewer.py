@@ -232,3 +232,16 @@ def test_live_viewer_leaves_training_exact_and_off_the_clock(written, tmp_path, 
     # the frames' CPU time (≥ 6 × 0.3 s) is not on the training clocks
     assert watched.cpu_seconds < plain.cpu_seconds + len(frames) * spent / 2
     assert watched.train_seconds < plain.train_seconds + len(frames) * spent / 2
+
+
+def test_train_with_viewer_from_the_cli(written, tmp_path, capsys):
+    argv = ["train", "--run-dir", str(tmp_path / "run"), *overrides(written, "train.steps=3")]
+    assert main([*argv, "--viewer", "--viewer-port", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "viewer at http://127.0.0.1:" in err and "trained" in err
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main([*argv, "--viewer", "--viewer-port", str(port)]) == 2
+    assert f"--viewer-port {port}: already in use" in capsys.readouterr().err

@@ -60,13 +60,11 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--viewer",
-        metavar="PORT",
-        type=int,
-        nargs="?",
-        const=7007,
-        help="serve `autoint view`'s web viewer of the run while it trains, on 127.0.0.1:PORT "
-        "(default port 7007; needs the viewer extra)",
+        action="store_true",
+        help="serve `autoint view`'s web viewer of the run while it trains, on 127.0.0.1 "
+        "(needs the viewer extra)",
     )
+    p.add_argument("--viewer-port", type=int, default=7007, help="the viewer's port (0: any)")
     p.set_defaults(func=run)
 
 
@@ -74,7 +72,7 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = data_overrides(args.data) + list(args.overrides)
     overrides += [f"device={args.device}"] if args.device else []
-    live = None if args.viewer is None else live_viewer(args.viewer, console)
+    live = live_viewer(args.viewer_port, console) if args.viewer else None
     try:
         with distributed.session():  # under torchrun: join the process group for the command
             run_ = open_run(args.run_dir)

@@ -33,7 +33,7 @@ class LiveViewer:
     """
 
     def __init__(self, host: str, port: int, console: Console | None = None):
-        self.host, self.port = host, free_port(host, port)
+        self.host, self.port = host, free_port(host, port, "--viewer-port")
         self.console = console or Console(stderr=True)
         self.viewer: Viewer | None = None
         self.last_frame = 0.0

@@ -10,16 +10,16 @@ from ..errors import UserError
 DEFAULT_PORT = 7007  # nerfstudio's viewer port
 
 
-def free_port(host: str, port: int) -> int:
+def free_port(host: str, port: int, flag: str = "--port") -> int:
     """``port`` (0: any free one) once it is checked that ``host`` can listen on it; a
-    `UserError` naming ``--host`` or ``--port`` otherwise.
+    `UserError` naming ``--host`` or ``flag`` (the port's option) otherwise.
 
     Example::
 
         free_port("127.0.0.1", 0)  # 43817
     """
     if not 0 <= port <= 65535:
-        raise UserError(f"--port {port}: must be in 0..65535")
+        raise UserError(f"{flag} {port}: must be in 0..65535")
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as e:
@@ -31,6 +31,6 @@ def free_port(host: str, port: int) -> int:
             s.bind(address)
         except OSError as e:
             if e.errno == 98:  # EADDRINUSE
-                raise UserError(f"--port {port}: already in use on {host}") from None
+                raise UserError(f"{flag} {port}: already in use on {host}") from None
             raise UserError(f"--host {host}: cannot listen there ({e.strerror})") from None
         return s.getsockname()[1]
