@@ -30,7 +30,7 @@ DRIVER = shutil.which("chromedriver")
 CHROME_FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--window-size=1100,800",
+    "--window-size=800,800",  # a square canvas: a square frame fills it however it is fitted
 ]  # fmt: skip
 
 pytest.importorskip("viser", reason="the viewer extra is not installed (pip install viser)")
@@ -126,6 +126,18 @@ def wait_for(driver, check, timeout: float = 60.0, what: str = ""):
     )
 
 
+def square_canvas(driver) -> None:
+    """Resize the window until the 3D canvas is square (a square frame then fills it however
+    the page fits the image to it)."""
+    for _ in range(3):
+        r = driver.find_element(By.TAG_NAME, "canvas").rect
+        if abs(r["width"] - r["height"]) <= 1:
+            return
+        size = driver.get_window_size()
+        driver.set_window_size(size["width"], size["height"] + int(r["width"] - r["height"]))
+        time.sleep(0.5)
+
+
 def canvas_image(driver, tmp_path: Path, name: str) -> np.ndarray:
     """The 3D canvas as seen on screen [H, W, 3] float in [0, 1] (from a screenshot)."""
     import imageio.v3 as iio
@@ -136,6 +148,7 @@ def canvas_image(driver, tmp_path: Path, name: str) -> np.ndarray:
     canvas = driver.find_element(By.TAG_NAME, "canvas")
     r = canvas.rect
     x, y, w, h = (int(round(r[k])) for k in ("x", "y", "width", "height"))
+    assert abs(w - h) <= 2, f"the canvas is {w}×{h}, not square"
     return shot[y : y + h, x : x + w]
 
 
@@ -157,6 +170,7 @@ def test_viewer_in_headless_chromium(tiny_run, browser, tmp_path):
     proc, url = start_viewer(tiny_run)
     try:
         browser.get(url)
+        square_canvas(browser)
         first = wait_for(browser, lambda: stats(browser), 90, "the first frame")
         # the first camera is test view 0: wait for its full-size (32×32) frame
         wait_for(browser, lambda: (s := stats(browser)) and s[2:4] == (32, 32), 30, "32×32")
