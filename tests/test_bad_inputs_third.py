@@ -76,7 +76,7 @@ def test_stop_during_final_validation_keeps_the_run(scene, tmp_path, sig, ckpt_e
             break
     err = flat("".join(seen) + proc.stderr.read())
     assert proc.wait(120) == 128 + sig, err
-    assert "step 6/6" in err, err
+    assert "6/6 steps" in err, err
     assert "Traceback" not in err, err
     name = signal.Signals(sig).name
     assert f"{name}: saved checkpoint at step 6 in {run}; run the same command to resume" in err

@@ -8,10 +8,11 @@ Layers, low → high; a layer's packages each import only themselves and the lay
     budget, catalog, progress, distributed, plot_style)
     < metrics < engine < data < rays < render
     < training | evaluation | experiments
-    < runs < reproduce < download < cli
+    < runs < reproduce viewer < download < cli
 
 ``training | evaluation | experiments``: three layers side by side, none of which imports
-another (training validates with `metrics`, below it, not with evaluation).
+another (training validates with `metrics`, below it, not with evaluation). ``reproduce
+viewer``: one layer (peers).
 
 An import of ``a.b.c`` also runs the packages ``a.b`` and ``a`` (their ``__init__``), so the
 graph has an edge to each of them too, except to the importing module's own packages (those
@@ -49,7 +50,7 @@ LAYERS = [
     {"render"},
     ({"training"}, {"evaluation"}, {"experiments"}),  # side by side: no import between them
     {"runs"},
-    {"reproduce"},
+    {"reproduce", "viewer"},
     {"download"},
     {"cli", "__main__", "torchrun"},
 ]

@@ -58,6 +58,13 @@ def register(sub) -> None:
         help="override the config's device: auto, cpu, cuda, cuda:k or mps (default: the "
         "config's device)",
     )
+    p.add_argument(
+        "--viewer",
+        action="store_true",
+        help="serve `autoint view`'s web viewer of the run while it trains, on 127.0.0.1 "
+        "(needs the viewer extra)",
+    )
+    p.add_argument("--viewer-port", type=int, default=7007, help="the viewer's port (0: any)")
     p.set_defaults(func=run)
 
 
@@ -65,9 +72,17 @@ def run(args) -> int:
     console = Console(stderr=True)
     overrides = data_overrides(args.data) + list(args.overrides)
     overrides += [f"device={args.device}"] if args.device else []
-    with distributed.session():  # under torchrun: join the process group for the command
-        run_ = open_run(args.run_dir)
-        train_with_progress(run_, console, resolve_config(args.config), overrides, args.restart)
+    live = live_viewer(args.viewer_port, console) if args.viewer else None
+    try:
+        with distributed.session():  # under torchrun: join the process group for the command
+            run_ = open_run(args.run_dir)
+            train_with_progress(
+                run_, console, resolve_config(args.config), overrides, args.restart,
+                None if live is None else live.attach,
+            )  # fmt: skip
+    finally:
+        if live is not None:
+            live.stop()
     return 0
 
 
@@ -81,6 +96,18 @@ def training_progress(trainer: Trainer, console: Console) -> Progress:
     return Progress("train", tc.steps, "steps", console, start=trainer.step)
 
 
+def live_viewer(port: int, console: Console):
+    """The `LiveViewer` of ``--viewer PORT`` (checked before training starts)."""
+    from ..errors import UserError
+    from ..viewer import require_viser
+    from ..viewer.live import LiveViewer
+
+    if distributed.launched():
+        raise UserError("--viewer: not under torchrun (view the run with autoint view)")
+    require_viser()
+    return LiveViewer("127.0.0.1", port, console)
+
+
 def data_overrides(path: str | None) -> list[str]:
     """The ``--set`` items ``--data PATH`` stands for (before the user's own, which win)."""
     if path is None:
@@ -89,12 +116,13 @@ def data_overrides(path: str | None) -> list[str]:
 
 
 def train_with_progress(
-    run_: Run, console: Console, config=None, overrides=(), restart: bool = False
+    run_: Run, console: Console, config=None, overrides=(), restart: bool = False, also_start=None
 ) -> Trainer:
     """`Run.train` with the one progress display (`autoint_cli.progress`): steps done of
     ``train.steps``, or with a time budget (``train.max_minutes``) the minutes spent of it, on
     the budget's clock, with the time left at the rate it is being spent. Off a terminal, a
-    plain line per logged step."""
+    plain line per logged step. ``also_start(trainer, resuming)`` runs before the first step
+    too."""
     bar, training = None, None
 
     def on_start(trainer: Trainer, resuming: bool) -> None:
@@ -110,6 +138,8 @@ def train_with_progress(
             + (f", {distributed.world_size()} processes" if distributed.active() else "")
         )
         bar = training_progress(trainer, console)
+        if also_start is not None:
+            also_start(trainer, resuming)
 
     def on_log(log) -> None:
         info = (
