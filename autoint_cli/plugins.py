@@ -33,21 +33,52 @@ def load_plugins(group: str, kind: type, register: Callable[[Any], Any]) -> list
     """``register`` the object of every installed entry point of ``group`` that is a ``kind``;
     returns the names registered.
 
+    An entry point whose module is still being imported (a plugin module that imports a
+    registry which loads that same plugin, e.g. one module offering a format and a sampler)
+    waits, and registers as soon as a later `load_plugins` call finds its module complete: at
+    the latest when the import that loads the plugin module returns.
+
     Example::
 
         load_plugins("autoint.samplers", SamplerSpec, register)  # ['log']
     """
     names = []
     for point in entry_points(group=group):
-        try:
-            obj = point.load()
-            if not isinstance(obj, kind):
-                raise TypeError(f"{point.value} is a {type(obj).__name__}, not a {kind.__name__}")
-            register(obj)
-        except Exception as e:  # noqa: BLE001 — a broken plugin must not break autoint
-            reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
-            print(f"autoint: warning: plugin {point.name!r} ({group}) left out: {reason}",
-                  file=sys.stderr)  # fmt: skip
+        if _initializing(point.module):
+            _PENDING.append((group, point, kind, register))
             continue
-        names.append(point.name)
+        if _load(group, point, kind, register):
+            names.append(point.name)
+    _retry_pending()
     return names
+
+
+_PENDING: list[tuple] = []  # (group, entry point, kind, register) of modules mid-import
+
+
+def _initializing(module: str) -> bool:
+    """Whether ``module`` is being imported right now (in `sys.modules`, not yet complete)."""
+    found = sys.modules.get(module)
+    return found is not None and bool(getattr(found.__spec__, "_initializing", False))
+
+
+def _retry_pending() -> None:
+    for item in list(_PENDING):
+        if not _initializing(item[1].module):
+            _PENDING.remove(item)
+            _load(*item)
+
+
+def _load(group: str, point, kind: type, register: Callable[[Any], Any]) -> bool:
+    """Load and register one entry point; a warning line and False when it fails."""
+    try:
+        obj = point.load()
+        if not isinstance(obj, kind):
+            raise TypeError(f"{point.value} is a {type(obj).__name__}, not a {kind.__name__}")
+        register(obj)
+    except Exception as e:  # noqa: BLE001 — a broken plugin must not break autoint
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        print(f"autoint: warning: plugin {point.name!r} ({group}) left out: {reason}",
+              file=sys.stderr)  # fmt: skip
+        return False
+    return True
