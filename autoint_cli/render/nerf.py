@@ -43,6 +43,7 @@ from .sampling import encode
 from .spec import ModelSpec
 
 POINTS_PER_PASS = 1 << 17  # MLP points per pass when rendering without gradients (memory cap)
+STOP_GROUP = 16  # points per ray evaluated together between early-termination checks
 LAST_DELTA = 1e10  # NeRF's length of the last sample's interval (it takes what is left)
 
 
@@ -164,33 +165,75 @@ class Nerf(nn.Module):
             return self._shade(self.coarse, rays, t, None, None, False)["tau"][:, :-1]
 
     def _shade(
-        self, net: NerfMLP, rays: Rays, t: Tensor, background, generator, train: bool
+        self,
+        net: NerfMLP,
+        rays: Rays,
+        t: Tensor,
+        background,
+        generator,
+        train: bool,
+        valid: Tensor | None = None,
+        stop: float = 0.0,
     ) -> dict[str, Tensor]:
-        """Quadrature at sorted samples t [n_rays, S] → rgb [n, 3], acc [n], depth [n]."""
-        x = rays.origins.unsqueeze(1) + t.unsqueeze(-1) * rays.directions.unsqueeze(1)
-        d = rays.view_directions().unsqueeze(1).expand_as(x)
-        x, d = x.reshape(-1, 3), d.reshape(-1, 3)
-        if torch.is_grad_enabled():
-            raw = net(x, d)
-        else:
-            parts = [
-                net(x[i : i + POINTS_PER_PASS], d[i : i + POINTS_PER_PASS])
-                for i in range(0, len(x), POINTS_PER_PASS)
-            ]
-            raw = torch.cat(parts) if parts else net(x, d)
-        raw = raw.view(*t.shape, 4)
+        """Quadrature at sorted samples t [n_rays, S] → rgb [n, 3], acc [n], depth [n]; with
+        ``valid`` [n_rays, S] only those points are evaluated (σ = 0 elsewhere), and with
+        ``stop`` > 0 a ray's later points are skipped once its transmittance is below it.
+        ``evals``: the points evaluated (0-dim)."""
         delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], LAST_DELTA)], -1)
         delta = delta.clamp_min(0.0) * rays.directions.norm(dim=-1, keepdim=True)
+        if valid is None:
+            raw = self._raw(net, rays, t).view(*t.shape, 4)
+            evaluated, evals = None, torch.tensor(float(t.numel()))
+        else:
+            raw, evaluated = self._raw_valid(net, rays, t, valid, delta, stop)
+            evals = evaluated.sum().to(t.dtype)
         sigma = raw[..., 0]
         if train and self.cfg.raw_noise_std > 0:
             dev = generator.device if generator is not None else t.device
             noise = torch.randn(t.shape, generator=generator, dtype=t.dtype, device=dev)
             sigma = sigma + self.cfg.raw_noise_std * noise.to(t.device)
+        if evaluated is not None:
+            sigma = torch.where(evaluated, sigma, 0.0)  # skipped points: empty space
         tau = torch.relu(sigma) * delta
         w, t_end = weights_from_optical_depth(tau)
         out = composite(w, torch.sigmoid(raw[..., 1:]), t_end, background, t)
-        out["weights"], out["tau"], out["samples"] = w, tau, t
+        out["weights"], out["tau"], out["samples"], out["evals"] = w, tau, t, evals
         return out
+
+    def _raw(self, net: NerfMLP, rays: Rays, t: Tensor) -> Tensor:
+        """Raw outputs [n_rays·S, 4] at every point (in passes of `POINTS_PER_PASS` without
+        autograd)."""
+        x = rays.origins.unsqueeze(1) + t.unsqueeze(-1) * rays.directions.unsqueeze(1)
+        d = rays.view_directions().unsqueeze(1).expand_as(x)
+        return _net_points(net, x.reshape(-1, 3), d.reshape(-1, 3))
+
+    def _raw_valid(
+        self, net: NerfMLP, rays: Rays, t: Tensor, valid: Tensor, delta: Tensor, stop: float
+    ) -> tuple[Tensor, Tensor]:
+        """Raw outputs [n_rays, S, 4] at the valid points only (zeros elsewhere), in groups of
+        `STOP_GROUP` points per ray, skipping the rays whose transmittance fell below ``stop``;
+        and the mask of the points evaluated [n_rays, S]."""
+        n, s = t.shape
+        raw = t.new_zeros(n, s, 4)
+        done = torch.zeros_like(valid)
+        depth = t.new_zeros(n)  # optical depth so far (no autograd: it only decides)
+        views = rays.view_directions()
+        group = STOP_GROUP if stop > 0 else s
+        for c in range(0, s, max(group, 1)):
+            cols = slice(c, c + group)
+            live = valid[:, cols]
+            if stop > 0:
+                live = live & (torch.exp(-depth) >= stop)[:, None]
+            rows, j = live.nonzero(as_tuple=True)
+            if len(rows):
+                j = j + c
+                x = rays.origins[rows] + t[rows, j, None] * rays.directions[rows]
+                raw = raw.index_put((rows, j), _net_points(net, x, views[rows]).to(raw.dtype))
+                done = done.index_put((rows, j), torch.ones_like(rows, dtype=torch.bool))
+            if stop > 0:
+                tau = torch.relu(raw[:, cols, 0].detach()) * delta[:, cols]
+                depth = depth + torch.where(done[:, cols], tau, 0.0).sum(-1)
+        return raw, done
 
     def _render(self, rays: Rays, background, generator, train: bool) -> dict[str, Tensor]:
         coarse: dict[str, Tensor] = {}
@@ -201,7 +244,9 @@ class Nerf(nn.Module):
 
         samples = self.sampler.sample(rays, None, probe, generator, train)
         net = self.fine if self.fine is not None else self.coarse
-        out = self._shade(net, rays, samples.t, background, generator, train)
+        out = self._shade(
+            net, rays, samples.t, background, generator, train, samples.valid, samples.stop
+        )
         if coarse:
             out["rgb_coarse"] = coarse["rgb"]
         return out
@@ -243,7 +288,8 @@ class Nerf(nn.Module):
 
         def run(r: Rays, bg) -> dict[str, Tensor]:
             out = self._render(r, bg, None, False)
-            out["evals_per_ray_actual"] = torch.tensor(float(self.nominal_evals))
+            placed = self.sampler.evals_per_ray() * len(r)  # e.g. the coarse pass
+            out["evals_per_ray_actual"] = (out.pop("evals") + placed) / max(len(r), 1)
             return out
 
         out = render_hits(run, self.sampler.narrow(rays), background)
@@ -264,6 +310,18 @@ class Nerf(nn.Module):
         net = self.fine if self.fine is not None else self.coarse
         points = linear_flops(net) * self.sampler.points()
         return float(points + self.sampler.flops_per_ray(None, linear_flops(self.coarse)))
+
+
+def _net_points(net: NerfMLP, x: Tensor, d: Tensor) -> Tensor:
+    """``net`` at points x [k, 3] with view directions d [k, 3] → raw [k, 4], in passes of
+    `POINTS_PER_PASS` points without autograd (memory)."""
+    if torch.is_grad_enabled() or len(x) <= POINTS_PER_PASS:
+        return net(x, d)
+    parts = [
+        net(x[i : i + POINTS_PER_PASS], d[i : i + POINTS_PER_PASS])
+        for i in range(0, len(x), POINTS_PER_PASS)
+    ]
+    return torch.cat(parts)
 
 
 NERF = ModelSpec(

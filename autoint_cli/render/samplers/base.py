@@ -18,8 +18,11 @@ interval starts and ends:
 **Variable spans** (a ray with fewer samples, or none): `Sampler.narrow` may shrink each ray's
 [near, far] (far = near: an empty ray, rendered as background with no network call); a sampler
 whose rays need different sample counts pads each ray by repeating its last distance (zero-length
-intervals add nothing in either reading) and marks the real ones in ``RaySamples.valid``. A model
-may skip the padded ones; ignoring ``valid`` gives the same image at the padded cost.
+intervals add nothing in either reading) and marks the real ones in ``RaySamples.valid``. A
+point-reading model (NeRF) evaluates the valid points only and takes σ = 0 at the others, so a
+sampler may also mark points in empty space invalid (the occupancy grid: a step whose cell is
+empty); with ``RaySamples.stop`` > 0 it also stops each ray once its transmittance is below
+``stop`` (early termination). The posts of AutoInt are all valid.
 
 **The probe** (`Probe`): a sampler that looks at the field first (hierarchical, grid, NeRF's
 coarse/fine) calls ``probe(rays, t)`` → τ [n_rays, P−1], the model's optical depth of each
@@ -57,6 +60,7 @@ class RaySamples:
     t: Tensor  # [n_rays, P] sorted, in [near, far]
     valid: Tensor | None  # [n_rays, P] bool, the real distances (None: all; padding repeats
     #                       the ray's last distance)
+    stop: float  # > 0: the model stops each ray once its transmittance is below it
 
     Example::
 
@@ -66,6 +70,7 @@ class RaySamples:
 
     t: Tensor
     valid: Tensor | None = None
+    stop: float = 0.0  # early termination the sampler asks of the model: T < stop ends a ray
 
     @property
     def deltas(self) -> Tensor:

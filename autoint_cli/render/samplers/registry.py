@@ -17,6 +17,7 @@ from .coarse_fine import CoarseFineConfig, CoarseFineSampler
 from .grid import GridConfig, GridSampler
 from .hierarchical import HierarchicalConfig, HierarchicalSampler
 from .network import PaperConfig, QuantileConfig, QuantileNetwork, SamplingNetwork
+from .occupancy import OccupancyConfig, OccupancySampler
 from .uniform import UniformConfig, UniformSampler
 
 
@@ -73,6 +74,7 @@ for _spec in (
     SamplerSpec("hierarchical", HierarchicalConfig, HierarchicalSampler, "the probe's quantiles"),
     SamplerSpec("grid", GridConfig, GridSampler, "a density grid fed by the probe"),
     SamplerSpec("coarse-fine", CoarseFineConfig, CoarseFineSampler, "NeRF's coarse + fine"),
+    SamplerSpec("occupancy", OccupancyConfig, OccupancySampler, "an occupancy grid, marched"),
 ):
     register(_spec)
 

@@ -1,5 +1,6 @@
-"""Occupancy grid: a binary grid of the cells where the field has density, kept from the
-field's own density, and rays marched at a fixed step through the occupied cells only.
+"""The occupancy grid's state and its ray marching (the sampler: `samplers.occupancy`): a binary
+grid of the cells where the field has density, kept from the field's own density, and rays
+marched at a fixed step through the occupied cells only.
 
 The semantics of nerfacc's ``OccGridEstimator`` (Li et al. 2023), written for this toolkit:
 
@@ -18,7 +19,8 @@ The semantics of nerfacc's ``OccGridEstimator`` (Li et al. 2023), written for th
   when the cell of its midpoint is occupied. The kept steps are the ray's *samples*: intervals
   [t_start, t_end] with the field evaluated at the midpoint (nerfacc's ``t_starts``,
   ``t_ends``). A ray that meets no occupied cell gets no sample.
-- **early termination**: a ray stops once its transmittance falls below ``stop`` (1e-4).
+- **early termination**: a ray stops once its transmittance falls below ``stop`` (1e-4); the
+  model does it while it evaluates (`samplers.occupancy`).
 
 Vocabulary: ``t_starts``, ``t_ends`` [n_rays, S] padded per ray (``valid`` [n_rays, S] marks
 the real samples; padding has zero length, so it composites to nothing).
@@ -26,61 +28,31 @@ the real samples; padding has zero length, so it composites to nothing).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
-from ..rays import ray_box
-from .compositing import composite, weights_from_optical_depth
+from ...rays import ray_box
 
 MARCH_CHUNK = 1 << 20  # ray × step candidates looked up per pass (memory cap)
 
 
-@dataclass
-class OccupancySettings:
-    """The occupancy grid's settings (nerfacc's defaults, scaled by ``steps``)."""
-
-    resolution: int = 64  # R: cells per axis of the box
-    steps: int = 256  # marching steps along the box's diagonal (step = diagonal / steps)
-    threshold: float = 0.01  # a cell is occupied where its opacity per step exceeds this
-    decay: float = 0.95  # the EMA's decay per update
-    every: int = 16  # an update every this many optimiser steps
-    warmup: int = 256  # the first steps update every cell, later ones a share
-    stop: float = 1e-4  # early termination: a ray stops when its transmittance is below this
-
-    def validate(self, key: Callable[[str], Exception]) -> None:
-        """Raise ``key(name)`` (the caller's error naming the setting) for a bad value."""
-        if self.resolution < 1 or self.resolution > 512:
-            raise key("resolution: must be in 1..512")
-        if self.steps < 1:
-            raise key("steps: must be ≥ 1")
-        if not 0 <= self.threshold < 1:
-            raise key("threshold: must be in [0, 1)")
-        if not 0 <= self.decay <= 1:
-            raise key("decay: must be in [0, 1]")
-        if self.every < 1 or self.warmup < 0:
-            raise key("every: must be ≥ 1" if self.every < 1 else "warmup: must be ≥ 0")
-        if not 0 <= self.stop < 1:
-            raise key("stop: must be in [0, 1)")
-
-
 class OccupancyGrid(nn.Module):
     """The grid's state (buffers: they travel in checkpoints): the EMA [R³], the binary grid
-    [R³], the box [2, 3] and the update count.
+    [R³], the box [2, 3] and the update count. ``settings``: an `OccupancyConfig`.
 
     Example::
 
-        >>> grid = OccupancyGrid(OccupancySettings(resolution=4))
+        >>> from autoint_cli.render.samplers.occupancy import OccupancyConfig
+        >>> grid = OccupancyGrid(OccupancyConfig(resolution=4))
         >>> grid.set_bounds(torch.tensor([[-1.0] * 3, [1.0] * 3]))
         >>> grid.update(lambda x: (x.abs().amax(-1) < 0.5).float() * 100, torch.Generator())
         >>> int(grid.occupied.sum())  # the 8 cells around the centre
         8
     """
 
-    def __init__(self, settings: OccupancySettings):
+    def __init__(self, settings):
         super().__init__()
         self.settings = settings
         n = settings.resolution**3
@@ -88,6 +60,7 @@ class OccupancyGrid(nn.Module):
         self.register_buffer("occupied", torch.ones(n, dtype=torch.bool))
         self.register_buffer("bounds", torch.tensor([[-1.0] * 3, [1.0] * 3]))
         self.register_buffer("updates", torch.zeros((), dtype=torch.int64))
+        self.pending: Tensor | None = None  # [R³] this update's opacities, −1: not measured
 
     @property
     def step(self) -> float:
@@ -131,18 +104,43 @@ class OccupancyGrid(nn.Module):
             uniform = torch.cat([uniform.to(occupied.device), occupied[pick.to(occupied.device)]])
         return uniform.to(self.ema.device)
 
-    @torch.no_grad()
-    def update(self, density: Callable[[Tensor], Tensor], generator: torch.Generator) -> None:
-        """One update: ``density`` maps points [k, 3] to σ [k] (≥ 0, the field's own); the
-        chosen cells' EMA becomes max(decay·EMA, σ·step), then the grid is thresholded."""
+    def propose(self, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+        """The cells of the next update [k] (`cells_to_update`) and a jittered point in each
+        [k, 3], where the caller measures the field's opacity per step."""
         cells = self.cells_to_update(generator)
-        x = self.cell_points(cells, generator)
-        opacity = density(x).reshape(-1).to(self.ema.dtype).clamp_min(0) * self.step
-        decayed = self.ema[cells] * self.settings.decay
-        self.ema.index_put_((cells,), torch.maximum(decayed, opacity))
+        return cells, self.cell_points(cells, generator)
+
+    @torch.no_grad()
+    def record(self, cells: Tensor, opacity: Tensor) -> None:
+        """Keep the opacity per step [k] measured in ``cells`` [k] for `apply_update`."""
+        if self.pending is None:
+            self.pending = torch.full_like(self.ema, -1.0)
+        self.pending.scatter_reduce_(0, cells, opacity.to(self.ema.dtype).clamp_min(0), "amax")
+
+    @torch.no_grad()
+    def apply_update(self, all_max: Callable[[Tensor], None] | None = None) -> None:
+        """The measured cells' EMA becomes max(decay·EMA, opacity), then the grid is
+        thresholded; ``all_max`` maximises the measurements over the ranks of a data-parallel
+        run first, in place, so every rank's grid stays the same. Nothing without a
+        measurement."""
+        if self.pending is None:
+            return
+        if all_max is not None:
+            all_max(self.pending)
+        new, self.pending = self.pending, None
+        decayed = self.ema * self.settings.decay
+        self.ema.copy_(torch.where(new >= 0, torch.maximum(decayed, new), self.ema))
         level = min(float(self.ema.mean()), self.settings.threshold)
         self.occupied.copy_(self.ema > level)
         self.updates += 1
+
+    def update(self, density: Callable[[Tensor], Tensor], generator: torch.Generator) -> None:
+        """One whole update from ``density``: points [k, 3] → σ [k] (the opacity per step is
+        σ·step)."""
+        cells, x = self.propose(generator)
+        with torch.no_grad():
+            self.record(cells, density(x).reshape(-1) * self.step)
+        self.apply_update()
 
     @torch.no_grad()
     def march(self, rays) -> tuple[Tensor, Tensor, Tensor]:
@@ -155,7 +153,8 @@ class OccupancyGrid(nn.Module):
 
         Example::
 
-            >>> grid = OccupancyGrid(OccupancySettings(resolution=2, steps=4))
+            >>> from autoint_cli.render.samplers.occupancy import OccupancyConfig
+            >>> grid = OccupancyGrid(OccupancyConfig(resolution=2, steps=4))
             >>> from autoint_cli.rays import Rays
             >>> o, d = torch.tensor([[-3.0, 0, 0]]), torch.tensor([[1.0, 0, 0]])
             >>> rays = Rays(o, d, torch.tensor([0.0]), torch.tensor([9.0]), torch.zeros(1, 6))
@@ -217,128 +216,6 @@ def _pad_columns(x: Tensor, width: int) -> Tensor:
     if x.dtype == torch.bool:
         fill = torch.zeros_like(fill)
     return torch.cat([x, fill.expand(len(x), width - x.shape[1])], 1)
-
-
-def transmittance_before(tau: Tensor) -> Tensor:
-    """Light reaching each sample, exp(−Σ_{k<i} τ_k) [n_rays, S], from optical depths τ [n_rays,
-    S] (≥ 0)."""
-    return torch.exp(-(torch.cumsum(tau, -1) - tau))
-
-
-def keep_visible(t0: Tensor, t1: Tensor, valid: Tensor, sigma: Tensor, stop: float, norm: Tensor):
-    """Early termination: drops the samples after a ray's transmittance fell below ``stop``.
-
-    sigma: Tensor  # [n_rays, S] density at the samples' midpoints (0 at padding)
-    norm: Tensor  # [n_rays] ‖d‖, so that τ = σ·(t_end − t_start)·‖d‖
-    Returns t_starts, t_ends, valid, compacted as `compact` does.
-    """
-    tau = sigma.clamp_min(0) * (t1 - t0) * norm[:, None]
-    keep = valid & (transmittance_before(tau) >= stop)
-    return compact(t0, t1, keep)
-
-
-def box_diagonal_steps(bounds: Tensor, step: float) -> int:
-    """How many steps of length ``step`` cross the box ``bounds`` [2, 3] along its diagonal."""
-    return math.ceil(float((bounds[1] - bounds[0]).norm()) / step)
-
-
-def evaluate_in_groups(
-    field: Callable[[Tensor, Tensor], tuple[Tensor, Tensor | None]],
-    rays,
-    t0: Tensor,
-    t1: Tensor,
-    valid: Tensor,
-    stop: float,
-    group: int = 32,
-) -> tuple[Tensor, Tensor | None, Tensor, int]:
-    """The field at the samples' midpoints, ``group`` samples of each ray at a time, skipping a
-    ray once its transmittance is below ``stop`` (early termination).
-
-    field: (x [k, 3], unit view directions [k, 3]) → (σ [k], rgb [k, 3] or None)
-    t0, t1, valid: Tensor  # [n_rays, S] from `OccupancyGrid.march`
-    Returns σ [n_rays, S] (0 where not evaluated), rgb [n_rays, S, 3] (or None), the mask of
-    evaluated samples [n_rays, S] and their count.
-    """
-    n, s = valid.shape
-    norm = rays.directions.norm(dim=-1)
-    views = rays.view_directions()
-    sigma = t0.new_zeros(n, s)
-    rgb = None
-    done = torch.zeros_like(valid)
-    depth = t0.new_zeros(n)  # optical depth so far
-    for c in range(0, s, group):
-        cols = slice(c, c + group)
-        live = valid[:, cols] & (torch.exp(-depth) >= stop)[:, None]
-        rows, j = live.nonzero(as_tuple=True)
-        if len(rows):
-            j = j + c
-            mid = 0.5 * (t0[rows, j] + t1[rows, j])
-            x = rays.origins[rows] + mid[:, None] * rays.directions[rows]
-            sig, col = field(x, views[rows])
-            sigma = sigma.index_put((rows, j), sig.to(sigma.dtype))
-            if col is not None:
-                if rgb is None:
-                    rgb = t0.new_zeros(n, s, 3)
-                rgb = rgb.index_put((rows, j), col.to(rgb.dtype))
-            done = done.index_put((rows, j), torch.ones_like(rows, dtype=torch.bool))
-        tau = sigma[:, cols].clamp_min(0) * (t1[:, cols] - t0[:, cols]) * norm[:, None]
-        depth = depth + tau.sum(-1).detach()
-    return sigma, rgb, done, int(done.sum())
-
-
-def composite_samples(sigma, rgb, t0, t1, norm, background):
-    """Quadrature over the samples: α_i = 1 − exp(−relu(σ_i)·(t_end − t_start)·‖d‖).
-
-    sigma: Tensor  # [n_rays, S]; rgb: Tensor  # [n_rays, S, 3]; t0, t1 [n_rays, S]
-    Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays] (`compositing.composite`).
-    """
-    tau = torch.relu(sigma) * (t1 - t0) * norm[:, None]
-    w, t_end = weights_from_optical_depth(tau)
-    return composite(w, rgb, t_end, background, 0.5 * (t0 + t1))
-
-
-def render_marched(
-    grid: OccupancyGrid,
-    rays,
-    field: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]],
-    background,
-    density: Callable[[Tensor], Tensor] | None = None,
-) -> dict[str, Tensor]:
-    """Render ``rays`` by marching the occupancy grid (see the module).
-
-    field: (x [k, 3], unit view directions [k, 3]) → (σ [k], rgb [k, 3]), the model's network
-    density: x [k, 3] → σ [k]; when given (training), a pass without gradients finds where each
-    ray terminates first, and ``field`` then runs with gradients on the visible samples only
-    (nerfacc's ``sigma_fn``); without it the samples are evaluated in groups, stopping each ray
-    early, in one pass (rendering).
-    Returns rgb [n_rays, 3], acc [n_rays], depth [n_rays] and ``evals_per_ray_actual`` (0-dim:
-    network evaluations per ray, the pass without gradients included).
-    """
-    t0, t1, valid = grid.march(rays)
-    norm = rays.directions.norm(dim=-1)
-    stop = grid.settings.stop
-    extra = 0
-    if density is not None:
-        with torch.no_grad():
-            sigma, _, _, extra = evaluate_in_groups(
-                lambda x, _d: (density(x), None), rays, t0, t1, valid, stop
-            )
-        t0, t1, valid = keep_visible(t0, t1, valid, sigma, stop, norm)
-        rows, j = valid.nonzero(as_tuple=True)
-        mid = 0.5 * (t0[rows, j] + t1[rows, j])
-        x = rays.origins[rows] + mid[:, None] * rays.directions[rows]
-        sig, col = field(x, rays.view_directions()[rows])
-        sigma = t0.new_zeros(valid.shape).index_put((rows, j), sig)
-        rgb = t0.new_zeros(*valid.shape, 3).index_put((rows, j), col)
-        count = len(rows)
-    else:
-        sigma, rgb, done, count = evaluate_in_groups(field, rays, t0, t1, valid, stop)
-        if rgb is None:
-            rgb = t0.new_zeros(*valid.shape, 3)
-        t1 = torch.where(done, t1, t0)  # unevaluated samples: past the ray's end
-    out = composite_samples(sigma, rgb, t0, t1, norm, background)
-    out["evals_per_ray_actual"] = torch.tensor((count + extra) / max(len(rays), 1))
-    return out
 
 
 def occupied_posts(t0: Tensor, t1: Tensor, valid: Tensor, n_sections: int):
