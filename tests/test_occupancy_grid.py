@@ -99,7 +99,7 @@ def test_a_ray_through_empty_space_gets_no_samples():
     assert x0.min().item() >= -0.25 - grid.step and x1.max().item() <= 0.25 + grid.step
     assert torch.allclose(t1[1][valid[1]] - t0[1][valid[1]], torch.tensor(grid.step))
     # the sampler empties that ray (no network call) and keeps the other across the cube
-    sampler = OccupancySampler(OccupancyConfig(resolution=8, steps=64), 63)
+    sampler = OccupancySampler(OccupancyConfig(points="march", resolution=8, steps=64), 63)
     sampler.grid.load_state_dict(grid.state_dict())
     narrowed = sampler.narrow(rays)
     assert narrowed.far[0] == narrowed.near[0]
@@ -218,7 +218,7 @@ def test_autoint_sections_lie_across_the_occupied_length():
     widths = posts[0].diff()
     assert torch.allclose(widths, widths.mean(), atol=1e-5)  # one occupied run: equal sections
     assert bool((posts[1] == posts[1, 0]).all())  # a miss: an empty interval
-    sampler = OccupancySampler(OccupancyConfig(points="sections", resolution=8, steps=128), 8)
+    sampler = OccupancySampler(OccupancyConfig(resolution=8, steps=128), 8)  # auto: AutoInt
     sampler.grid.load_state_dict(grid.state_dict())
     torch.testing.assert_close(sampler.sample(rays[:1]).t, posts[:1])
 
@@ -239,7 +239,7 @@ def sets(*items):
 
 @pytest.mark.parametrize(
     "section, tiny, points",
-    [("nerf", NERF_TINY, "march"), ("field", TINY, "sections")],
+    [("nerf", NERF_TINY, "auto"), ("field", TINY, "auto")],
     ids=["nerf", "autoint"],
 )
 def test_both_models_train_resume_render_and_evaluate_with_the_grid(

@@ -140,6 +140,7 @@ class Nerf(nn.Module):
         self.cfg = cfg
         self.coarse = NerfMLP(cfg)  # the probe where the sampler probes, else the renderer
         built: Sampler = build_sampler(cfg.sampler, cfg.samples - 1)
+        built.reads = "points"
         self.fine = NerfMLP(cfg) if built.probes else None
         self.sampler = built
 

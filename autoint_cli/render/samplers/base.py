@@ -125,6 +125,8 @@ class Sampler(nn.Module):
     places: bool = True
     #: whether it serves every N (else only the N it was built with)
     any_n: bool = True
+    #: how the model reads the distances: "posts" (AutoInt) or "points" (NeRF sets it)
+    reads: str = "posts"
 
     def __init__(self, settings: SamplerConfig, n: int):
         super().__init__()

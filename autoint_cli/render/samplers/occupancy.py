@@ -4,11 +4,11 @@ marched at a fixed step through its occupied cells only (nerfacc's ``OccGridEsti
 The grid and the marching are `occupancy_grid`. This module makes them a sampler for both
 models:
 
-- ``points: march`` (NeRF's reading, nerfacc's recipe): the points are the midpoints of every
+- ``points: march`` (NeRF's reading, nerfacc's recipe; ``auto``, the default, for NeRF): the points are the midpoints of every
   marching step between the ray's first and last occupied step, ``valid`` where the step's cell
   is occupied; the model evaluates the valid points only and stops a ray once its
   transmittance is below ``stop`` (`RaySamples.stop`). One network instead of coarse + fine.
-- ``points: sections`` (AutoInt's reading): N sections at the quantiles of each ray's occupied
+- ``points: sections`` (AutoInt's reading; ``auto`` for AutoInt): N sections at the quantiles of each ray's occupied
   length (`occupancy_grid.occupied_posts`), so every post lies where the grid has density.
 
 Either way a ray that meets no occupied cell is emptied (`narrow`: far = near) and costs no
@@ -40,9 +40,9 @@ SEED = 0x0CC  # the update generator's seed: SEED + the update count
 @dataclass
 class OccupancyConfig(SamplerConfig):
     kind: str = "occupancy"
-    # march: every occupied step is a point (NeRF, nerfacc); sections: N sections across the
-    # occupied length (AutoInt)
-    points: Literal["march", "sections"] = "march"
+    # march: every occupied step is a point (nerfacc); sections: N sections across the occupied
+    # length; auto: march for NeRF, sections for AutoInt
+    points: Literal["auto", "march", "sections"] = "auto"
     resolution: int = 32  # R: cells per axis of the training rays' box
     steps: int = 128  # marching steps along the box's diagonal (the step: diagonal / steps)
     threshold: float = 0.01  # a cell is occupied where its opacity per step exceeds this
@@ -87,7 +87,9 @@ class OccupancySampler(Sampler):
 
     @property
     def march(self) -> bool:
-        return self.settings.points == "march"
+        """Whether the points are the marched steps (else N sections across them)."""
+        points = self.settings.points
+        return points == "march" or (points == "auto" and self.reads == "points")
 
     def points(self, n: int | None = None) -> int:
         """At most ``steps`` + 1 points (march; the steps of the box's diagonal), else N + 1."""
