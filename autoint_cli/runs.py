@@ -43,6 +43,7 @@ from .progress import Progress
 from .rays import SceneRaySource
 from .render.model import RenderOptions, flops_per_ray
 from .render.registry import ModelSpec, model_spec
+from .training.checkpoint import load_checkpoint
 from .training.config import RunConfig
 from .training.logs import TrainLog, check_logger
 from .training.run import CONFIG_NAME, load_run, note, scene_source, training_run
@@ -113,6 +114,14 @@ class Run:
                 raise ValueError("Run: no folder (train it first)")
             self._loaded = load_run(str(self.folder))
         return self._loaded
+
+    def at_checkpoint(self, path: str | Path) -> Run:
+        """This run with the weights of the checkpoint or snapshot at ``path`` instead of the
+        latest (e.g. a `train.snapshots` snapshot, for a time-to-quality curve)."""
+        cfg, *rest = self._load()
+        self._loaded = (cfg, load_checkpoint(path), *rest[1:])
+        self._model = None
+        return self
 
     @property
     def cfg(self):

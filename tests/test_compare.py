@@ -30,13 +30,14 @@ def test_table_timing_and_targets():
     ms = {"autoint8": [10.0, 12.0, 11.0], "autoint32": [40.0, 50.0, 40.0]}
     compare.add_timing(rows, {**ms, "nerf": [200.0, 180.0, 330.0]})
     assert rows["autoint8"]["ms_per_frame"] == 11.0  # the median over rounds
-    assert rows["autoint8"]["speedup"] == 20.0  # median of 20, 15, 30 (per-round ratios)
-    assert rows["autoint8"]["speedup_range"] == [15.0, 30.0]
+    assert rows["autoint8"]["speedup_nerf"] == 20.0  # median of 20, 15, 30 (per-round ratios)
+    assert rows["autoint8"]["speedup_nerf_range"] == [15.0, 30.0]
     lines = compare.table(rows)
     assert lines[2] == (
         "| AutoInt | 8 | 24.00 | 0.500 | 0.250 | 11.0 | 19 | 12.5 | 100 | 10.0 / 20.0 "
-        "| 20.0× [15.0–30.0] | -4.00 |"
+        "| 20.0× [15.0–30.0] | -4.00 | ★ |"
     )
+    assert lines[3].endswith("| 5.0× [3.6–8.2] | -0.50 | ★ |")  # between the other two
     assert lines[4].startswith("| NeRF | – | 28.00 | 0.500 | 0.250 | 200.0 | 256 | 180.0 |")
     assert compare.targets(rows) == [
         "PASS: autoint8 renders 20.0× faster than NeRF (target ≥ 15×)",
@@ -45,18 +46,55 @@ def test_table_timing_and_targets():
     ]
     rows["autoint32"]["psnr"] = 25.0
     assert compare.targets(rows)[2].startswith("MISS")
-    # the reproduce table's methods: the same names and --set items as `autoint reproduce`
+    # the reproduce table's methods: the same names and --set items as `autoint reproduce`,
+    # then NeRF with the occupancy grid
     assert compare.methods([8, 16], True) == {
         "autoint8": ("model=autoint", "field.n_sections=8"),
         "autoint16": ("model=autoint", "field.n_sections=16"),
         "nerf": ("model=nerf",),
+        "nerf-occ": ("model=nerf", "nerf.sampler.kind=occupancy"),
     }
+
+
+def test_the_frontier_against_both_nerf_rows():
+    rows = {
+        "autoint8_uniform": row("AutoInt (uniform posts)", 8, 24.0, 9, 9.0),
+        "autoint8_occupancy": row("AutoInt (occupancy posts)", 8, 25.0, 9, 4.0),
+        "nerf": row("NeRF (coarse + fine)", None, 24.5, 256, 256.0),
+        "nerf-occ": row("NeRF + occupancy grid", None, 24.8, 129, 40.0),
+    }
+    ms = {"autoint8_uniform": [10.0] * 3, "autoint8_occupancy": [6.0] * 3}
+    compare.add_timing(rows, {**ms, "nerf": [600.0] * 3, "nerf-occ": [30.0] * 3})
+    assert rows["autoint8_occupancy"]["speedup_nerf-occ"] == 5.0
+    lines = compare.table(rows)
+    assert "× vs NeRF [min–max] | ΔPSNR vs NeRF | × vs NeRF+occ [min–max] |" in lines[0]
+    assert lines[3] == (
+        "| AutoInt (occupancy posts) | 8 | 25.00 | 0.500 | 0.250 | 6.0 | 9 | 4.0 | 100 "
+        "| 10.0 / 20.0 | 100.0× [100.0–100.0] | +0.50 | 5.0× [5.0–5.0] | +0.20 | ★ |"
+    )
+    assert compare.front(rows) == ["autoint8_occupancy"]  # faster and better than the rest
+    assert compare.targets(rows)[-2:] == [
+        "PASS: NeRF + occupancy grid +0.30 dB vs NeRF with 0.16 of its actual evaluations per "
+        "ray (target ≥ +0, ≤ 0.25)",
+        "PASS: autoint8_occupancy (25.00 dB) renders 5.0× faster than NeRF + occupancy grid "
+        "(target ≥ 3×)",
+    ]
+    rows["autoint8_occupancy"]["psnr"] = 24.0
+    assert compare.targets(rows)[-1] == (
+        "MISS: no AutoInt row reaches NeRF + occupancy grid's 24.80 dB (best: "
+        "autoint8_uniform, -0.80 dB, 3.0× its speed)"
+    )
+    assert compare.method_label("nerf-occ", "NeRF") == "NeRF + occupancy grid"
+    assert compare.method_label("autoint8_uniform", "AutoInt") == "AutoInt (uniform posts)"
+    got = compare.methods([8], True, samplers=("paper", "occupancy"))
+    assert list(got) == ["autoint8_paper", "autoint8_occupancy", "nerf", "nerf-occ"]
+    assert compare.views_every(200) == 25 and compare.views_every(3) == 1
 
 
 def test_also_adds_autoint_with_another_sampler(capsys):
     """``--also grid@8``: AutoInt N=8 with the grid sampler beside the preset's N=8, before NeRF."""
     got = compare.methods([8, 16], True, (compare.parse_also("grid@8"),))
-    assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf"]
+    assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf", "nerf-occ"]
     assert got["autoint8_grid"] == (
         "model=autoint",
         "field.n_sections=8",
@@ -101,8 +139,10 @@ def test_bad_input_is_one_line(capsys):
     assert capsys.readouterr().err.strip().splitlines() == [
         "autoint: error: SCENE: give at least one scene folder, or builtin"
     ]
-    assert main(["compare", "builtin", "--every", "0"]) == 2
-    assert capsys.readouterr().err.strip() == "autoint: error: --every 0: must be > 0"
+    assert main(["compare", "builtin", "--every", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "autoint: error: --every -1: must be ≥ 0 (0: at least 8 views)"
+    )
 
 
 @pytest.mark.skipif(not os.environ.get("AUTOINT_SLOW"), reason="slow: set AUTOINT_SLOW=1")
@@ -112,10 +152,12 @@ def test_command_end_to_end_on_the_builtin_scene(tmp_path, capsys):
     args += ["--parallel", "2", "--rounds", "2", "--lpips", "none", "--out", str(tmp_path)]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "| AutoInt | 8 |" in out and "| NeRF | – |" in out
-    assert "| AutoInt (uniform posts) | 8 |" in out
-    assert "0.05 cpu min of training per method" in out
+    assert "| AutoInt | 8 |" in out and "| NeRF (coarse + fine) | – |" in out
+    assert "| AutoInt (uniform posts) | 8 |" in out and "| NeRF + occupancy grid | – |" in out
+    assert "0.05 cpu min of training per method" in out and "Time to quality" in out
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"autoint8", "autoint8_uniform", "nerf"}
+    assert set(results) == {"autoint8", "autoint8_uniform", "nerf", "nerf-occ"}
     assert results["nerf"]["ms_per_frame"] > 0
+    assert len(results["nerf"]["curve"]) >= 2  # snapshots, then the end
+    assert (tmp_path / "frontier.png").is_file() and (tmp_path / "curves.png").is_file()
     assert (tmp_path / "table.md").read_text().startswith("Comparison: builtin (blender, 48x48")

@@ -23,22 +23,37 @@ from . import add_set_argument
 def register(sub) -> None:
     p = sub.add_parser(
         "compare",
-        help="AutoInt N=8/16/32 against NeRF on scenes, the same training budget each",
-        description="Train AutoInt at each --sections N and the NeRF baseline for the same "
-        "budget (--minutes of --clock) on each scene, render every --every-th test view "
-        "(PSNR, SSIM, LPIPS, evaluations per ray) and time one frame per method in --rounds "
-        "interleaved rounds. Writes OUT/results.json and OUT/table.md and prints the table "
-        "with the targets (N=8 ≥ 15× faster per frame than NeRF, N=32 ≥ 4×, N=32 within 2 dB). "
+        help="AutoInt N=8/16/32 against NeRF and NeRF + occupancy grid, the same budget each",
+        description="Train AutoInt at each --sections N (with each of --samplers), vanilla NeRF "
+        "and NeRF with an occupancy grid for the same budget (--minutes of --clock) on each "
+        "scene, render a subset of the test views (PSNR, SSIM, LPIPS, evaluations per ray), "
+        "score snapshots at every tenth of the budget (time to quality) and time one frame per "
+        "method in --rounds interleaved rounds. Writes OUT/results.json, OUT/table.md (the "
+        "Pareto front of speed against PSNR starred), OUT/frontier.png and OUT/curves.png and "
+        "prints the table with the targets. "
         "Finished run folders are reused. Plumbing smoke: autoint compare builtin --minutes 0.1",
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="Blender or LLFF folders, or builtin")
     p.add_argument("--minutes", type=float, default=30.0, help="training budget per method")
-    p.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="what --minutes counts")
+    p.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        help="what --minutes counts (default: cpu; wall on a GPU, whose time is the wall time)",
+    )
+    p.add_argument("--device", default="cpu", help="cpu or cuda: where methods train and render")
     p.add_argument(
         "--config",
         help="preset name or YAML (default: blender/cpu, llff/cpu; builtin: blender/builtin_cpu)",
     )
     p.add_argument("--sections", type=int, nargs="+", default=[8, 16, 32], help="AutoInt N")
+    p.add_argument(
+        "--samplers",
+        nargs="+",
+        default=[],
+        metavar="SAMPLER",
+        help="AutoInt at each N with each of these samplers, e.g. --samplers paper uniform "
+        "occupancy (default: the preset's sampler only)",
+    )
     p.add_argument(
         "--also",
         action="append",
@@ -48,7 +63,12 @@ def register(sub) -> None:
         "hierarchical), e.g. --also grid@8 (repeatable; default: none)",
     )
     p.add_argument("--no-nerf", action="store_true", help="skip the NeRF baseline")
-    p.add_argument("--every", type=int, default=8, help="render every k-th test view")
+    p.add_argument(
+        "--every",
+        type=int,
+        default=0,
+        help="render every k-th test view (0: the k giving at least 8 views, or all there are)",
+    )
     p.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds")
     p.add_argument("--parallel", type=int, default=4, help="processes at a time (train, render)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process (0: all)")
@@ -65,23 +85,29 @@ def register(sub) -> None:
 
 def run(args) -> int:
     if args.worker:
-        row = evaluate(args.worker, args.every, args.threads, args.lpips)
+        row = evaluate(args.worker, args.every, args.threads, args.lpips, args.device)
         write_json(args.worker / "compare_row.json", row)
         return 0
     if args.timing:
-        print(json.dumps(time_frames(args.timing, args.rounds, args.threads)))
+        print(json.dumps(time_frames(args.timing, args.rounds, args.threads, args.device)))
         return 0
     if not args.scenes:
         raise UserError("SCENE: give at least one scene folder, or builtin")
-    for flag in ("minutes", "every", "rounds", "parallel"):
+    for flag in ("minutes", "rounds", "parallel"):
         if getattr(args, flag) <= 0:
             raise UserError(f"--{flag} {getattr(args, flag)}: must be > 0")
+    if args.every < 0:
+        raise UserError(f"--every {args.every}: must be ≥ 0 (0: at least 8 views)")
+    for sampler in args.samplers:
+        parse_also(f"{sampler}@1")  # the one check of a sampler's name
     if min(args.sections) < 1:
         raise UserError(f"--sections {min(args.sections)}: must be ≥ 1")
+    clock = args.clock or ("wall" if args.device.startswith("cuda") else "cpu")
     s = Settings(
-        args.minutes, args.clock, args.config, tuple(args.sections), not args.no_nerf,
+        args.minutes, clock, args.config, tuple(args.sections), not args.no_nerf,
         args.every, args.rounds, args.parallel, args.threads, args.lpips, args.overrides,
-        args.eval_only, tuple(parse_also(a) for a in args.also),
+        args.eval_only, tuple(parse_also(a) for a in args.also), tuple(args.samplers),
+        args.device,
     )  # fmt: skip
     for scene in args.scenes:
         name = scene_name(scene)

@@ -2,7 +2,8 @@
 scene, the same training budget each.
 
 Vocabulary: a *method* is a name and its ``--set`` items — the `reproduce` table methods
-(``autoint8`` … from `plan.autoint`, ``nerf`` from the model registry). A *row* is one
+(``autoint8`` … from `plan.autoint`, ``nerf`` from the model registry, ``nerf-occ``: NeRF with
+the occupancy-grid sampler). A *row* is one
 method's results on one scene (PSNR, SSIM, LPIPS, evaluations per ray, steps, ms/frame).
 
 Three phases, each in processes of their own (`autoint_cli.jobs`, ``threads`` torch threads):
@@ -33,6 +34,8 @@ from pathlib import Path
 from ..data import detect_format
 from ..errors import UserError
 from ..evaluation.evaluate import scoring_tools
+from ..evaluation.quality_curves import plot_curves, time_to_quality_lines
+from ..evaluation.speed import SpeedPoint, pareto_front, plot_speed
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
 from ..metrics import metrics
@@ -45,6 +48,11 @@ from .samplers import POSTS_LABELS, SAMPLERS
 # (method, target kind, bound): N=8 ≥ 15× faster per frame than NeRF, N=32 ≥ 4×, within 2 dB.
 TARGETS = (("autoint8", "speed", 15.0), ("autoint32", "speed", 4.0), ("autoint32", "psnr", -2.0))
 CPU_PRESETS = {"blender": "blender/cpu", "llff": "llff/cpu", BUILTIN: "blender/builtin_cpu"}
+NERF_OCC = "nerf-occ"  # NeRF with the occupancy-grid sampler: the peer a user would pick today
+NERF_ROWS = {"nerf": "NeRF", NERF_OCC: "NeRF+occ"}  # the rows speed-ups are against
+CURVE_VIEWS = 3  # test views of the subset each snapshot is scored on (time to quality)
+SNAPSHOTS = 10  # snapshots per run: every tenth of the budget
+VIEWS_WANTED = 8  # the default view subset: at least this many test views where there are
 
 
 @dataclass
@@ -56,7 +64,7 @@ class Settings:
     config: str | None = None  # None: the format's CPU preset (`CPU_PRESETS`)
     sections: tuple[int, ...] = (8, 16, 32)
     nerf: bool = True
-    every: int = 8
+    every: int = 0  # 0: every k-th test view with k giving at least VIEWS_WANTED views
     rounds: int = 3
     parallel: int = 4
     threads: int = 1
@@ -64,6 +72,8 @@ class Settings:
     overrides: list[str] = field(default_factory=list)
     eval_only: bool = False
     also: tuple[tuple[str, int], ...] = ()  # (sampler, N): extra AutoInt methods (`also_method`)
+    samplers: tuple[str, ...] = ()  # AutoInt at each N with each of these (none: the preset's)
+    device: str = "cpu"  # where every method trains, renders and is timed
 
 
 def scene_format(scene: str) -> str:
@@ -77,12 +87,31 @@ def scene_format(scene: str) -> str:
     return fmt
 
 
-def methods(sections, nerf: bool, also=()) -> dict[str, tuple[str, ...]]:
-    """Method name → ``--set`` items: AutoInt at each N (with the preset's sampler), AutoInt
-    with each ``also`` (sampler, N), then NeRF."""
-    out = dict(autoint(n) for n in sections)
+def methods(sections, nerf: bool, also=(), samplers=()) -> dict[str, tuple[str, ...]]:
+    """Method name → ``--set`` items: AutoInt at each N (with the preset's sampler, or with
+    each of ``samplers``), AutoInt with each ``also`` (sampler, N), then vanilla NeRF and NeRF
+    with the occupancy grid."""
+    out = {}
+    for n in sections:
+        if samplers:
+            out.update(also_method(sampler, n) for sampler in samplers)
+        else:
+            out.update([autoint(n)])
     out.update(also_method(sampler, n) for sampler, n in also)
-    return {**out, **(model_spec("nerf").methods() if nerf else {})}
+    if nerf:
+        out.update(model_spec("nerf").methods())
+        out[NERF_OCC] = ("model=nerf", "nerf.sampler.kind=occupancy")
+    return out
+
+
+def method_label(name: str, row_method: str) -> str:
+    """The table's name of a method: AutoInt rows with their posts, NeRF with its sampling."""
+    if name == NERF_OCC:
+        return "NeRF + occupancy grid"
+    if name == "nerf":
+        return "NeRF (coarse + fine)"
+    sampler = name.partition("_")[2]
+    return also_label(row_method, sampler) if sampler else row_method
 
 
 def also_method(sampler: str, n: int) -> tuple[str, tuple[str, ...]]:
@@ -110,9 +139,22 @@ def parse_also(text: str) -> tuple[str, int]:
 def overrides(scene: str, s: Settings, extra) -> list[str]:
     """The ``--set`` items of one method's training: only ``data.path`` depends on the scene."""
     budget = [f"train.max_minutes={s.minutes}", f"train.clock={s.clock}"]
+    budget.append(f"train.snapshots={SNAPSHOTS}")  # time to quality: not charged to the budget
     return [f"data.path={scene}", *extra, *s.overrides, *budget, f"train.threads={s.threads}"] + [
-        "device=cpu"
+        f"device={s.device}"
     ]
+
+
+def views_every(n_views: int, wanted: int = VIEWS_WANTED) -> int:
+    """The stride k of the default view subset: every k-th of ``n_views`` test views gives at
+    least ``wanted`` views where the split has that many (else all of them).
+
+    Example::
+
+        >>> views_every(200), views_every(3)  # NeRF-synthetic's test split; LLFF's fern
+        (25, 1)
+    """
+    return max(1, n_views // wanted)
 
 
 def _run_all(jobs: list[Job], parallel: int) -> None:
@@ -124,15 +166,17 @@ def _autoint(*args: str) -> list[str]:
     return [sys.executable, "-m", "autoint_cli", *args]
 
 
-def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
+def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = "cpu") -> dict:
     """Render the test split of one trained run → its row of the table (no timing): the
-    scene's value of every registered metric (`Run.evaluate`, the one evaluation path)."""
+    scene's value of every registered metric (`Run.evaluate`, the one evaluation path), and
+    its time-to-quality curve (`quality_curve`). ``every`` 0: `views_every`."""
     import torch
 
     if threads:
         torch.set_num_threads(threads)
-    device = torch.device("cpu")
+    device = torch.device(device)
     run = open_run(run_dir, device)
+    every = every or views_every(run.source.num_views("test"))
     tools = scoring_tools(lpips, device)
     with torch.no_grad():
         (e,) = run.evaluate("test", every=every, tools=tools, save_float=True)  # as trained
@@ -148,25 +192,56 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str) -> dict:
         "train_cpu_minutes": float(state.get("train_cpu_seconds", 0.0)) / 60.0,
         "steps": run.step,
         "views": stats["views"],
+        "every": every,
         "size": f"{stats['width']}x{stats['height']}",
+        "curve": quality_curve(run_dir, every, device),
     }
 
 
-def time_frames(run_dirs: list[Path], rounds: int, threads: int) -> dict[str, list[float]]:
-    """Wall-clock ms of one frame (test view 0) per method and round, interleaved: round r
-    renders the methods starting from the r-th, so none always runs first or last."""
+def quality_curve(run_dir: Path, every: int, device) -> list[list[float]]:
+    """Test PSNR on the first `CURVE_VIEWS` views of the subset at each snapshot of the run
+    (`train.snapshots`) and at its end: ``[[training seconds on its clock, PSNR], …]``."""
+    import numpy as np
     import torch
+
+    from ..metrics import psnr
+    from ..training.checkpoint import latest_checkpoint, list_snapshots
+
+    points = []
+    for path in [*list_snapshots(run_dir), latest_checkpoint(run_dir)]:
+        run = open_run(run_dir, device).at_checkpoint(path)
+        with torch.no_grad():
+            res = run.render("test", every=every, limit=CURVE_VIEWS, write=False)
+        score = float(np.mean([psnr(p, g) for p, g in zip(res.rgb, res.gt, strict=True)]))
+        key = "train_cpu_seconds" if run.cfg.train.clock == "cpu" else "train_seconds"
+        points.append([float(run.state.get(key, 0.0)), score])
+    return points
+
+
+def time_frames(
+    run_dirs: list[Path], rounds: int, threads: int, device: str = "cpu"
+) -> dict[str, list[float]]:
+    """Wall-clock ms of one frame (test view 0) per method and round, interleaved: round r
+    renders the methods starting from the r-th, so none always runs first or last (the device
+    synchronised around each frame)."""
+    import torch
+
+    from ..device import synchronize
 
     if threads:
         torch.set_num_threads(threads)
-    runs = [open_run(d, torch.device("cpu")) for d in run_dirs]
+    dev = torch.device(device)
+    runs = [open_run(d, dev) for d in run_dirs]
     rays = [r.source.view("test", 0)[0] for r in runs]
     bgs = [r.source.background for r in runs]
 
     def frame(i: int, n_rays: int | None = None) -> float:
         run = runs[i]
+        r, bg = rays[i][:n_rays].to(dev), None if bgs[i] is None else bgs[i].to(dev)
+        synchronize(dev)
         t0 = time.perf_counter()
-        render_rays(run.model, rays[i][:n_rays], bgs[i], run.cfg.render.chunk, run.options())
+        render_rays(run.model, r, bg, run.cfg.render.chunk, run.options())
+        synchronize(dev)
         return 1e3 * (time.perf_counter() - t0)
 
     for i, run in enumerate(runs):  # warm-up: one chunk each
@@ -180,31 +255,49 @@ def time_frames(run_dirs: list[Path], rounds: int, threads: int) -> dict[str, li
 
 
 def add_timing(rows: dict[str, dict], ms: dict[str, list[float]]) -> None:
-    """ms/frame (median) and the speed-up over NeRF (median and min–max of per-round ratios)."""
-    nerf = ms.get("nerf")
+    """ms/frame (median) and the speed-up over each NeRF row (`NERF_ROWS`: median and min–max
+    of the per-round ratios)."""
     for name, row in rows.items():
         row["ms_per_frame"] = statistics.median(ms[name])
         row["ms_per_frame_rounds"] = [round(t, 1) for t in ms[name]]
-        if nerf:
-            ratios = [a / b for a, b in zip(nerf, ms[name], strict=True)]
-            row["speedup"] = statistics.median(ratios)
-            row["speedup_range"] = [min(ratios), max(ratios)]
+        for ref in NERF_ROWS:
+            if ref in ms:
+                ratios = [a / b for a, b in zip(ms[ref], ms[name], strict=True)]
+                row[f"speedup_{ref}"] = statistics.median(ratios)
+                row[f"speedup_{ref}_range"] = [min(ratios), max(ratios)]
+
+
+def front(rows: dict[str, dict]) -> list[str]:
+    """The methods on the Pareto front of (ms/frame, PSNR), fastest first."""
+    names = list(rows)
+    points = [speed_point(r) for r in rows.values()]
+    return [names[i] for i in pareto_front(points)]
+
+
+def speed_point(row: dict) -> SpeedPoint:
+    return SpeedPoint(
+        row["method"], row["N"], None, row["psnr"], row["ms_per_frame"],
+        row["evals_per_ray_actual"], 0.0,
+    )  # fmt: skip
 
 
 def table(rows: dict[str, dict]) -> list[str]:
-    """The rows as a Markdown table, with the speed-up and PSNR gap against NeRF."""
-    nerf = rows.get("nerf")
+    """The rows as a Markdown table: the metrics, the cost, the speed-up and PSNR gap against
+    each NeRF row, and ★ on the Pareto front of speed against PSNR."""
+    refs = {ref: label for ref, label in NERF_ROWS.items() if ref in rows}
+    on_front = set(front(rows))
     shown = metrics()
     head = "| method | N | " + "".join(f"{m.header} | " for m in shown)
     head += "ms/frame | evals/ray nominal | evals/ray actual | steps | train CPU / wall min | "
-    head += "speed-up vs NeRF [min–max] | ΔPSNR vs NeRF |"
-    lines = [head, "|" + "---|" * (9 + len(shown))]
-    for r in rows.values():
-        speed = "–"
-        if "speedup" in r:
-            lo, hi = r["speedup_range"]
-            speed = f"{r['speedup']:.1f}× [{lo:.1f}–{hi:.1f}]"
-        gap = f"{r['psnr'] - nerf['psnr']:+.2f}" if nerf else "–"
+    head += "".join(f"× vs {label} [min–max] | ΔPSNR vs {label} | " for label in refs.values())
+    head += "front |"
+    lines = [head, "|" + "---|" * (9 + len(shown) + 2 * len(refs))]
+    for name, r in rows.items():
+        versus = ""
+        for ref in refs:
+            lo, hi = r[f"speedup_{ref}_range"]
+            versus += f"{r[f'speedup_{ref}']:.1f}× [{lo:.1f}–{hi:.1f}] "
+            versus += f"| {r['psnr'] - rows[ref]['psnr']:+.2f} | "
         values = "".join(
             "– | " if r.get(m.name) is None else f"{r[m.name]:.{m.digits}f} | " for m in shown
         )
@@ -212,13 +305,16 @@ def table(rows: dict[str, dict]) -> list[str]:
             f"| {r['method']} | {r['N'] or '–'} | {values}{r['ms_per_frame']:.1f} "
             f"| {r['evals_per_ray']} | {r['evals_per_ray_actual']:.1f} "
             f"| {r['steps']} | {r['train_cpu_minutes']:.1f} / {r['train_minutes']:.1f} "
-            f"| {speed} | {gap} |"
+            f"| {versus}{'★' if name in on_front else ''} |"
         )
     return lines
 
 
 def targets(rows: dict[str, dict]) -> list[str]:
-    """PASS/MISS per `TARGETS` entry whose method was run (none without NeRF)."""
+    """PASS/MISS per `TARGETS` entry whose method was run (none without NeRF), and the
+    frontier's: NeRF + occupancy grid at least vanilla NeRF's PSNR with at most a quarter of
+    its actual evaluations; some AutoInt row at NeRF + occupancy grid's PSNR or better at
+    least 3× faster."""
     nerf, out = rows.get("nerf"), []
     if nerf is None:
         return out
@@ -227,13 +323,42 @@ def targets(rows: dict[str, dict]) -> list[str]:
             continue
         r = rows[name]
         if kind == "speed":
-            v = r["speedup"]
+            v = r["speedup_nerf"]
             ok, what = v >= bound, f"{name} renders {v:.1f}× faster than NeRF (target ≥ {bound:g}×)"
         else:
             v = r["psnr"] - nerf["psnr"]
             ok, what = v >= bound, f"{name} PSNR {v:+.2f} dB vs NeRF (target ≥ {bound:+g} dB)"
         out.append(f"{'PASS' if ok else 'MISS'}: {what}")
+    occ = rows.get(NERF_OCC)
+    if occ is None:
+        return out
+    share = occ["evals_per_ray_actual"] / max(nerf["evals_per_ray_actual"], 1e-9)
+    ok = occ["psnr"] >= nerf["psnr"] and share <= 0.25
+    out.append(
+        f"{'PASS' if ok else 'MISS'}: NeRF + occupancy grid {occ['psnr'] - nerf['psnr']:+.2f} dB "
+        f"vs NeRF with {share:.2f} of its actual evaluations per ray (target ≥ +0, ≤ 0.25)"
+    )
+    autoint = {m: r for m, r in rows.items() if m not in NERF_ROWS}
+    good = {m: r for m, r in autoint.items() if r["psnr"] >= occ["psnr"]}
+    if good:
+        best = max(good, key=lambda m: good[m][f"speedup_{NERF_OCC}"])
+        v = good[best][f"speedup_{NERF_OCC}"]
+        what = f"{best} ({good[best]['psnr']:.2f} dB) renders {v:.1f}× faster than NeRF + "
+        out.append(f"{'PASS' if v >= 3 else 'MISS'}: {what}occupancy grid (target ≥ 3×)")
+    elif autoint:
+        best = max(autoint, key=lambda m: autoint[m]["psnr"])
+        gap = autoint[best]["psnr"] - occ["psnr"]
+        out.append(
+            f"MISS: no AutoInt row reaches NeRF + occupancy grid's {occ['psnr']:.2f} dB (best: "
+            f"{best}, {gap:+.2f} dB, {autoint[best][f'speedup_{NERF_OCC}']:.1f}× its speed)"
+        )
     return out
+
+
+def time_to_quality(rows: dict[str, dict]) -> list[str]:
+    """Per method, the training time it needs to reach each other method's final PSNR."""
+    curves = {r["method"]: r.get("curve") or [] for r in rows.values()}
+    return time_to_quality_lines(curves)
 
 
 def scene_name(scene: str) -> str:
@@ -246,7 +371,7 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     fmt = scene_format(scene)
     config = s.config or CPU_PRESETS[BUILTIN if scene == BUILTIN else fmt]
     out.mkdir(parents=True, exist_ok=True)
-    todo = methods(s.sections, s.nerf, s.also)
+    todo = methods(s.sections, s.nerf, s.also, s.samplers)
     if not s.eval_only:
         jobs = []
         for name, extra in todo.items():
@@ -255,18 +380,19 @@ def compare(scene: str, out: Path, s: Settings) -> str:
             jobs.append(Job(name, cmd, out / f"{name}.log", s.threads))
             print(f"training {name} ({s.minutes:g} {s.clock} min) → {out / name}", flush=True)
         _run_all(jobs, s.parallel)
-    print(f"rendering the test views (every {s.every}), {s.parallel} at a time", flush=True)
+    subset = f"every {s.every}" if s.every else f"at least {VIEWS_WANTED} where there are"
+    print(f"rendering the test views ({subset}), {s.parallel} at a time", flush=True)
     flags = ["--every", str(s.every), "--threads", str(s.threads), "--lpips", s.lpips]
+    flags += ["--device", s.device]
     worker = {m: _autoint("compare", "--worker", str(out / m), *flags) for m in todo}
     _run_all([Job(m, c, out / f"{m}.eval.log", s.threads) for m, c in worker.items()], s.parallel)
     rows = {m: read_json(out / m / "compare_row.json") for m in todo}
-    for sampler, n in s.also:  # the table tells the extra AutoInt rows apart by their posts
-        row = rows[also_method(sampler, n)[0]]
-        row["method"] = also_label(row["method"], sampler)
+    for name, row in rows.items():  # the table tells the rows apart by posts and sampling
+        row["method"] = method_label(name, row["method"])
     print(f"timing one frame per method, {s.rounds} interleaved rounds", flush=True)
     load = os.getloadavg()[0]
     cmd = _autoint("compare", "--timing", *(str(out / m) for m in todo))
-    cmd += ["--rounds", str(s.rounds), "--threads", str(s.threads)]
+    cmd += ["--rounds", str(s.rounds), "--threads", str(s.threads), "--device", s.device]
     done = subprocess.run(cmd, capture_output=True, text=True, env=thread_env(s.threads))
     if done.returncode:
         raise UserError(f"{out}: timing failed: {done.stderr.strip().splitlines()[-1:]}")
@@ -276,11 +402,21 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     sets = f" + {' '.join(s.overrides)}" if s.overrides else ""
     setting = (
         f"{scene_name(scene)} ({fmt}, {first['size']}, {config}{sets}), {s.minutes:g} {s.clock} "
-        f"min of training per method, --parallel {s.parallel} --threads {s.threads}; test views "
-        f"every {s.every} ({first['views']} views), {first['lpips_protocol']}; ms/frame: median "
-        f"of {s.rounds} interleaved rounds on {s.threads} thread(s), load average up to {load:.1f}"
+        f"min of training per method on {s.device}, --parallel {s.parallel} --threads "
+        f"{s.threads}; test views every {first['every']} ({first['views']} views), "
+        f"{first['lpips_protocol']}; ms/frame: median of {s.rounds} interleaved rounds on "
+        f"{s.threads} thread(s), load average up to {load:.1f}"
     )
-    text = "\n".join([f"Comparison: {setting}", "", *table(rows), "", *targets(rows)])
+    title = f"{scene_name(scene)}, {s.minutes:g} {s.clock} min per method"
+    plot_speed([speed_point(r) for r in rows.values()], out / "frontier.png", title)
+    plot_curves({r["method"]: r.get("curve") or [] for r in rows.values()}, out / "curves.png",
+                title)  # fmt: skip
+    quality = [
+        f"Time to quality (training {s.clock} time to reach each final PSNR, first "
+        f"{CURVE_VIEWS} views of the subset, snapshots every tenth of the budget):",
+        "", *time_to_quality(rows),
+    ]  # fmt: skip
+    text = "\n".join([f"Comparison: {setting}", "", *table(rows), "", *targets(rows), "", *quality])
     write_text(out / "table.md", text + "\n")
     write_json(out / "results.json", rows)
     return text

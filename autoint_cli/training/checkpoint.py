@@ -51,6 +51,25 @@ def save_checkpoint(run_dir, step: int, state: dict, keep: int = 3) -> Path:
     return path
 
 
+def save_snapshot(run_dir, index: int, step: int, state: dict) -> Path:
+    """Write ``snapshots/snapshot-<index>.pt`` (a checkpoint at a share of the time budget,
+    `train.snapshots`) atomically."""
+    path = Path(run_dir) / "snapshots" / f"snapshot-{index:03d}.pt"
+    buf = io.BytesIO()
+    torch.save({**state, "step": step}, buf)
+    try:
+        write_atomic(path, buf.getvalue())
+    except OSError as e:
+        raise UserError(f"{path}: cannot write snapshot ({e.strerror or e})") from None
+    return path
+
+
+def list_snapshots(run_dir) -> list[Path]:
+    """A run's snapshots (`save_snapshot`), in budget order."""
+    folder = Path(run_dir) / "snapshots"
+    return sorted(folder.glob("snapshot-[0-9][0-9][0-9].pt")) if folder.is_dir() else []
+
+
 def list_checkpoints(run_dir) -> list[Path]:
     """Checkpoint files of a run, oldest first."""
     folder = checkpoint_dir(run_dir)

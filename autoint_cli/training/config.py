@@ -101,6 +101,9 @@ class TrainConfig:
     max_minutes: float = 0.0  # stop (and checkpoint) after this much training time; 0: off
     # wall: elapsed time; cpu: this process's CPU time
     clock: Literal["wall", "cpu"] = "wall"  # what max_minutes counts
+    # with max_minutes: a snapshot of the weights at every 1/snapshots of the budget
+    # (snapshots/), for time-to-quality curves; writing one is not charged to the budget
+    snapshots: int = 0
     # Blender scenes (alpha masks): each training pixel over a random colour per ray instead
     # of data.background, so density that background hides is trained away (eval keeps it)
     random_background: bool = False
@@ -133,6 +136,8 @@ class TrainConfig:
             raise ConfigValueError("lr_decay_gamma", "must be in (0, 1]")
         if self.max_minutes < 0:
             raise ConfigValueError("max_minutes", "must be ≥ 0")
+        if not 0 <= self.snapshots <= 100:
+            raise ConfigValueError("snapshots", "must be in 0..100")
 
 
 @dataclass

@@ -59,6 +59,7 @@ RESUMABLE_KEYS = (
     "train.logger",
     "train.ckpt_every",
     "train.keep_checkpoints",
+    "train.snapshots",
     "device",
 )
 #: What ``--restart`` deletes: everything a run derives from its config.

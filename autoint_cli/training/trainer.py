@@ -27,10 +27,12 @@ from ..render.registry import model_spec
 from ..stamps import stamps
 from .checkpoint import (
     latest_checkpoint,
+    list_snapshots,
     load_latest,
     load_weights,
     non_finite,
     save_checkpoint,
+    save_snapshot,
     validate_checkpoint,
 )
 from .config import RunConfig
@@ -86,6 +88,7 @@ class Trainer:
 
     def __init__(self, cfg: RunConfig, run_dir, source: RaySource, device: torch.device):
         self.cfg, self.run_dir, self.source, self.device = cfg, run_dir, source.to(device), device
+        self._snapshots: int | None = None  # snapshots written (`train.snapshots`)
         torch.manual_seed(cfg.train.seed)
         configure_matmul(device)
         self.model = build_model(cfg).to(device)
@@ -308,6 +311,10 @@ class Trainer:
                 if self.step % tc.ckpt_every == 0 and not last:
                     tick()
                     self.save()
+                if self._snapshot_due() and not last:
+                    tick()
+                    self.save_snapshot()
+                    clock, cpu = time.perf_counter(), time.process_time()  # not charged
                 signum, late = self._agree_to_stop(stop)  # a signal during the above included
             tick()
             if signum:
@@ -320,6 +327,24 @@ class Trainer:
         if on_val and record:
             on_val(record)
         self.save()
+
+    def _snapshot_due(self) -> bool:
+        """Whether the budget's next share for a snapshot (`train.snapshots`) is spent; the
+        last share is the final checkpoint. The spent time is the same on every rank (each
+        rank's clock is maximised only for stopping), so rank 0 decides and writes alone."""
+        tc = self.cfg.train
+        if not (tc.snapshots and tc.max_minutes) or not distributed.is_main():
+            return False
+        if self._snapshots is None:  # a resumed run: those it wrote before
+            self._snapshots = len(list_snapshots(self.run_dir))
+        share = (self._snapshots + 1) / tc.snapshots
+        due = self.spent_seconds >= share * 60.0 * tc.max_minutes
+        return self._snapshots + 1 < tc.snapshots and due
+
+    def save_snapshot(self) -> None:
+        """The weights now as the next snapshot (rank 0; see `_snapshot_due`)."""
+        self._snapshots = (self._snapshots or 0) + 1
+        save_snapshot(self.run_dir, self._snapshots, self.step, self.state())
 
     def _agree_to_stop(self, stop: list[int]) -> tuple[int, bool]:
         """(signal number or 0, out of time): this rank's view, maximised over all ranks (a
