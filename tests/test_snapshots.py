@@ -31,4 +31,6 @@ def test_snapshots_split_the_budget_and_resume_is_unchanged(written, tmp_path):
     for k, t in enumerate(seconds[:3], start=1):  # each at (or just past) its share
         assert k / 4 * budget <= t < k / 4 * budget + 0.5 * budget
     assert set(states[0]["model"]) == set(final["model"])
-    assert all(torch.isfinite(v).all() for v in states[0]["model"].values() if v.is_floating_point())
+    assert all(
+        torch.isfinite(v).all() for v in states[0]["model"].values() if v.is_floating_point()
+    )

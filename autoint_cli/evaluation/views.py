@@ -215,7 +215,9 @@ class _Tally:
         self.negatives += int(out.totals.get("negative_sections", 0))
         self.actual.append(float(out.evals_per_ray_actual))
         self.meta = (
-            out.settings.get("n_sections"), out.settings.get("sampler", False), out.evals_per_ray
+            out.settings.get("n_sections"),
+            out.settings.get("sampler", False),
+            out.evals_per_ray,
         )
 
     def gathered(self) -> _Tally | None:

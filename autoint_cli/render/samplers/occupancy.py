@@ -4,12 +4,14 @@ marched at a fixed step through its occupied cells only (nerfacc's ``OccGridEsti
 The grid and the marching are `occupancy_grid`. This module makes them a sampler for both
 models:
 
-- ``points: march`` (NeRF's reading, nerfacc's recipe; ``auto``, the default, for NeRF): the points are the midpoints of every
-  marching step between the ray's first and last occupied step, ``valid`` where the step's cell
-  is occupied; the model evaluates the valid points only and stops a ray once its
-  transmittance is below ``stop`` (`RaySamples.stop`). One network instead of coarse + fine.
-- ``points: sections`` (AutoInt's reading; ``auto`` for AutoInt): N sections at the quantiles of each ray's occupied
-  length (`occupancy_grid.occupied_posts`), so every post lies where the grid has density.
+- ``points: march`` (NeRF's reading, nerfacc's recipe; ``auto``, the default, for NeRF): the
+  points are the midpoints of every marching step between the ray's first and last occupied
+  step, ``valid`` where the step's cell is occupied; the model evaluates the valid points only
+  and stops a ray once its transmittance is below ``stop`` (`RaySamples.stop`). One network
+  instead of coarse + fine.
+- ``points: sections`` (AutoInt's reading; ``auto`` for AutoInt): N sections at the quantiles
+  of each ray's occupied length (`occupancy_grid.occupied_posts`), so every post lies where the
+  grid has density.
 
 Either way a ray that meets no occupied cell is emptied (`narrow`: far = near) and costs no
 network evaluation. In training, every ``every`` steps the model's probe measures the opacity
