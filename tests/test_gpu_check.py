@@ -47,3 +47,27 @@ def test_summary_reads_a_run(tmp_path):
     out = subprocess.run([sys.executable, "scripts/gpu_check_summary.py", str(run)], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout  # fmt: skip
     assert "| autoint_n8 | 300 | 2.50 | 10240 | 42.0 | 21.50 |" in out
+
+
+def test_the_gpu_study_dry_run_prints_its_plan(tmp_path):
+    cmd = ["bash", "scripts/gpu_study.sh", "--dry-run", "--data-root", "/some/data"]
+    cmd += ["--out", str(tmp_path / "study")]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    cmds = [line[2:] for line in out.splitlines() if line.startswith("+ ")]
+    study = [c for c in cmds if " reproduce samplers " in c]
+    assert len(study) == 1 and "--device cuda" in study[0] and "--seeds 0 1" in study[0]
+    assert "--settings lego400 fern400" in study[0] and "occupancy" in study[0]
+    assert "--data-root /some/data" in study[0]
+    assert any("bench_engine.py --device cuda" in c for c in cmds)
+    assert not (tmp_path / "study").exists()  # nothing ran
+    # the study's commands themselves: on the GPU, with a wall-clock budget, at 400 px
+    argv = study[0].split()
+    argv = argv[argv.index("reproduce") :] + ["--dry-run"]
+    argv[argv.index("--data-root") + 1] = str(tmp_path)
+    done = subprocess.run([sys.executable, "-m", "autoint_cli", *argv], cwd=ROOT,
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    trains = done.stdout.strip().splitlines()
+    assert len(trains) == 2 * 3 * 2  # scenes × samplers × seeds
+    assert all("device=cuda" in t and "train.clock=wall" in t for t in trains)
+    assert sum("data.factor=2" in t for t in trains) == 6
+    assert sum("data.factor=8" in t for t in trains) == 6

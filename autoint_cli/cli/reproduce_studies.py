@@ -118,6 +118,11 @@ def register(sub) -> None:
     s.add_argument("--sections", type=int_in(1, 256), nargs="+", default=[4, 8, 16, 32])
     s.add_argument("--seeds", type=int_in(0), nargs="+", default=[0, 1], help="train.seed values")
     s.add_argument("--minutes", type=float, default=2.0, help="CPU-minutes of training per run")
+    s.add_argument(
+        "--device",
+        default="cpu",
+        help="cpu or cuda (on a GPU --minutes are wall-clock minutes of the GPU)",
+    )
     s.add_argument("--every", type=int_in(1), default=8, help="evaluate every k-th test view")
     s.add_argument("--parallel", type=int_in(1), default=2, help="runs trained at the same time")
     s.add_argument("--data-root", type=Path, help="where the scenes are (default: the data root)")
@@ -173,7 +178,8 @@ def run_consistency(args) -> int:
 
 def run_samplers(args) -> int:
     if args.worker:
-        write_json(args.worker / samplers.ROW_FILE, samplers.evaluate(args.worker, args.every))
+        row = samplers.evaluate(args.worker, args.every, args.device)
+        write_json(args.worker / samplers.ROW_FILE, row)
         return 0
     if args.minutes <= 0:
         raise UserError(f"--minutes {args.minutes}: must be > 0")

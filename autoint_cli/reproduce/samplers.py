@@ -58,6 +58,9 @@ SCENES = {
     "lego": ("blender/cpu", "nerf_synthetic/lego", []),
     "lego_nobox": ("blender/cpu", "nerf_synthetic/lego", ["data.aabb=null"]),
     "fern": ("llff/cpu", "nerf_llff_data/fern", []),
+    # the GPU study's scale (scripts/gpu_study.sh): lego at 400×400, fern at 504×378
+    "lego400": ("blender/cpu", "nerf_synthetic/lego", ["data.factor=2"]),
+    "fern400": ("llff/cpu", "nerf_llff_data/fern", ["data.factor=8"]),
     "builtin": ("builtin", "builtin", []),
 }
 ROW_FILE = "samplers_row.json"  # a worker's row, in the run folder
@@ -84,6 +87,12 @@ def folder(args, setting: str, n: int, sampler: str, seed: int) -> Path:
     return args.out / setting / run_name(n, sampler, seed)
 
 
+def clock(args) -> str:
+    """The budget's clock: the process's CPU time on the CPU (other users of a shared machine
+    do not shrink a run's budget), the wall clock on a GPU (its time is the wall time)."""
+    return "cpu" if getattr(args, "device", "cpu") == "cpu" else "wall"
+
+
 def train_command(args, setting: str, n: int, sampler: str, seed: int) -> list[str]:
     preset, scene, extra = SCENES[setting]
     data = "builtin" if scene == "builtin" else str(args.data_root / scene)
@@ -94,10 +103,10 @@ def train_command(args, setting: str, n: int, sampler: str, seed: int) -> list[s
         *args.overrides,
         f"train.seed={seed}",
         f"train.max_minutes={args.minutes:g}",
-        "train.clock=cpu",
+        f"train.clock={clock(args)}",
         "train.steps=1000000",
         "train.threads=1",
-        "device=cpu",
+        f"device={getattr(args, 'device', 'cpu')}",
     ]
     cmd = [sys.executable, "-m", "autoint_cli", "train", preset, "--data", data]
     cmd += ["--run-dir", str(folder(args, setting, n, sampler, seed))]
@@ -117,7 +126,7 @@ def trace_pixels(image, background, k: int = TRACE_RAYS) -> list[int]:
     return [int(keep[i]) for i in np.linspace(0, len(keep) - 1, k + 2)[1:-1].round().astype(int)]
 
 
-def evaluate(run_dir: Path, every: int) -> dict:
+def evaluate(run_dir: Path, every: int, device: str = "cpu") -> dict:
     """The row of one trained run (see the module)."""
     import numpy as np
     import torch
@@ -125,7 +134,7 @@ def evaluate(run_dir: Path, every: int) -> dict:
     from ..runs import open_run
 
     torch.set_num_threads(1)
-    run = open_run(run_dir, torch.device("cpu"))
+    run = open_run(run_dir, torch.device(device))
     model, source = run.model, run.source
     # the model contract: the render keeps each ray's posts and section weights
     options = dataclasses.replace(run.options(), keep_samples=True)
@@ -332,6 +341,8 @@ def study(args) -> str:
                 str(args.out / j.name),
                 "--every",
                 str(args.every),
+                "--device",
+                getattr(args, "device", "cpu"),
             ],  # fmt: skip
             (args.out / j.name).with_suffix(".eval.log"),
             1,
