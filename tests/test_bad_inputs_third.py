@@ -165,7 +165,7 @@ CONSISTENCY = ["reproduce", "consistency", "remedies", "--scene", "lego", "--min
 
 # (id, argv builder(scene, tmp) -> argv (OUT is tmp/out unless the case says), names in the line)
 ORCHESTRATOR_CASES = [
-    ("compare flag", lambda s, t: [*COMPARE, str(s), "--every", "0"], ["--every"]),
+    ("compare flag", lambda s, t: [*COMPARE, str(s), "--every", "-1"], ["--every"]),
     ("compare --also", lambda s, t: [*COMPARE, str(s), "--also", "grid@x"], ["--also grid@x"]),
     (
         "compare --also N",

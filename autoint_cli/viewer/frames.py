@@ -107,8 +107,8 @@ def render_frame(
         time.perf_counter() - start,
         outs[0].evals_per_ray,
         actual / len(rays),
-        outs[0].n_sections,
-        outs[0].sampler,
+        outs[0].settings.get("n_sections"),
+        bool(outs[0].settings.get("sampler", False)),
     )
 
 

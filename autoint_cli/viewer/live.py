@@ -57,9 +57,10 @@ class LiveViewer:
             self.between_steps(trainer, {"loss": f"{log.loss:.4f}", "PSNR": f"{log.psnr:.2f}"})
             return log
 
-        def validated() -> dict:
-            record = validate()
-            self.between_steps(trainer, {"validation PSNR": f"{record['val_psnr']:.2f} dB"})
+        def validated(stop=None) -> dict | None:
+            record = validate(stop)  # None: a stop request abandoned it
+            if record is not None:
+                self.between_steps(trainer, {"validation PSNR": f"{record['val_psnr']:.2f} dB"})
             return record
 
         trainer.train_step, trainer.validate = train_step, validated
