@@ -19,7 +19,9 @@ interrupted run leaves no ``OUT``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import math
 import os
 import secrets
@@ -43,15 +45,18 @@ OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])  # flips the camera's y and z
 
 def check_images(files: Sequence[Path], source: Path, progress: Progress = _quiet) -> tuple:
     """Decode every file once (a truncated JPEG fails here, not inside COLMAP); returns the
-    shared (width, height). ``UserError`` for fewer than 3 images, an unreadable file or mixed
-    sizes."""
+    shared (width, height). ``UserError`` for fewer than 3 images, an unreadable file, mixed
+    sizes or (``source`` a folder) a link leading out of ``source``."""
     from PIL import Image
 
     if len(files) < 3:
         raise UserError(f"{source}: {len(files)} image(s); structure from motion needs at least 3")
     size = None
+    root = source.resolve() if source.is_dir() else None
     for i, path in enumerate(files):
         progress("checking images", i, len(files))
+        if root is not None and not path.resolve().is_relative_to(root):
+            raise UserError(f"{path}: a link leading outside {source} (images must be in it)")
         try:
             with Image.open(path) as im:
                 im.load()
@@ -249,11 +254,42 @@ def transforms_json(cap: Capture) -> dict:
     return js
 
 
-def _check_out(out: Path) -> None:
+def _check_out(out: Path) -> list[Path]:
+    """Refuse an ``out`` that cannot become the scene folder, before any work: not a folder,
+    not empty, a dangling link, under a file or a dangling link, under a folder we cannot
+    write. Returns the missing parents of ``out`` (deepest first), created later and removed
+    again when the command fails."""
+    if out.is_symlink() and not out.exists():
+        raise UserError(f"{out}: a link to nothing ({os.readlink(out)}); choose a new folder")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         raise UserError(f"{out}: folder is not empty (choose a new output folder)")
+    missing, parent = [], out.absolute().parent
+    while not parent.exists():
+        if parent.is_symlink():
+            raise UserError(f"{parent}: a link to nothing ({os.readlink(parent)}), above {out}")
+        missing.append(parent)
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UserError(f"{parent}: a file, not a folder; {out} cannot be created under it")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"{parent}: folder is not writable; {out} cannot be created there")
+    return missing
+
+
+#: write failures that are the disk's state (full, over a quota or ``ulimit -f``)
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+#: ``--threads`` bound: COLMAP makes one thread per count, so 10**12 would not start
+MAX_THREADS = 1024
+
+
+def _given_model(folder: Path, image_dir: Path, size: tuple[int, int]):
+    """The ``--colmap-model`` reconstruction, checked against the images (names confined to
+    ``image_dir``, cameras of their ``size``)."""
+    rec = colmap.read_model(folder)
+    colmap.check_model(rec, Path(folder), image_dir, size)
+    return rec
 
 
 def process(
@@ -273,7 +309,9 @@ def process(
     """The whole of ``autoint process-data``: ``source`` (a folder of images or a video) →
     scene folder ``out``. Returns the capture written (names, OpenCV poses, intrinsics)."""
     source, out = Path(source), Path(out)
-    _check_out(out)
+    if threads != -1 and not 1 <= threads <= MAX_THREADS:
+        raise UserError(f"--threads {threads}: must be -1 (all cores) or 1 to {MAX_THREADS}")
+    missing = _check_out(out)
     if not source.exists():
         raise UserError(f"{source}: not found (a folder of images or a video file)")
     is_video = source.is_file()
@@ -283,24 +321,25 @@ def process(
         )
     if colmap_model is None:
         colmap.require_pycolmap()  # before decoding a long video
+    rec = None
+    if not is_video:  # every check that needs no work folder comes before one exists
+        files = imgs.list_images(source)
+        size = check_images(files, source, progress)
+        if colmap_model is not None:
+            rec = _given_model(colmap_model, source, size)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{secrets.token_hex(4)}"
-    tmp.mkdir()
     try:
+        tmp.mkdir()
         work = tmp / "work"
         work.mkdir()
         if is_video:
             files = video_frames(source, work / "frames", frames, sharpest, progress)
-        else:
-            files = imgs.list_images(source)
-        check_images(files, source, progress)
+            size = check_images(files, source, progress)
+            if colmap_model is not None:
+                rec = _given_model(colmap_model, files[0].parent, size)
         image_dir, names = files[0].parent, [p.name for p in files]
-        if colmap_model is not None:
-            rec = colmap.read_model(colmap_model)
-            for im in rec.images.values():
-                if im.has_pose and not (image_dir / im.name).is_file():
-                    raise UserError(f"{source / im.name}: image of {colmap_model} not found")
-        else:
+        if rec is None:
             if matcher == "auto":
                 matcher = "sequential" if is_video else "exhaustive"
             rec = colmap.run_sfm(
@@ -335,7 +374,14 @@ def process(
         if out.is_dir():
             out.rmdir()  # checked empty above
         os.replace(tmp, out)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        for folder in missing:  # the parents this command created, deepest first
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(e, OSError) and e.errno in DISK_FULL:
+            raise UserError(
+                f"{out}: cannot write the scene ({e.strerror}); nothing written"
+            ) from None
         raise
     return dataclasses.replace(cap, image_dir=out / "images")

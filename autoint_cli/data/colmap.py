@@ -15,6 +15,7 @@ callable and remarks (images left out, models dropped) to ``note(text)``.
 from __future__ import annotations
 
 import contextlib
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,10 +88,16 @@ def read_model(folder: Path):
             f"{folder}: not a COLMAP sparse model (needs cameras, images and points3D, "
             ".bin or .txt)"
         )
+    if ext == ".bin":
+        check_binary_model(folder)
     try:
         return pycolmap.Reconstruction(str(folder))
     except Exception as e:  # the bindings raise plain RuntimeError/ValueError with C++ text
-        raise UserError(f"{folder}: cannot read the COLMAP model ({_first_line(e)})") from None
+        text = _first_line(e)
+        # name the file the C++ check is about ("camera.VerifyParams()", "image_id" ...)
+        kind = next((k for k in (*MODEL_FILES, "frames", "rigs") if k[:5] in text.lower()), None)
+        where = folder / f"{kind}{ext}" if kind else folder
+        raise UserError(f"{where}: cannot read the COLMAP model ({text})") from None
 
 
 def _first_line(e: Exception) -> str:
@@ -282,3 +289,140 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     rot = u @ sign @ vt
     scale = np.trace(np.diag(d) @ sign) / xs.var(0).sum()
     return float(scale), rot, mu_d - scale * rot @ mu_s
+
+
+# ------------------------------------------------------------------------------- model checks
+# A model given with --colmap-model is user input like an archive: its binary files are checked
+# for their exact length (pycolmap reads past a truncated file's end as zeros), its image names
+# must be plain file names of INPUT, and its cameras and poses must describe those images.
+
+#: parameters per COLMAP camera model id (COLMAP's models.h order)
+NUM_PARAMS = {0: 3, 1: 4, 2: 4, 3: 5, 4: 8, 5: 8, 6: 12, 7: 5, 8: 4, 9: 5, 10: 12, 11: 16}
+
+
+class _Reader:
+    """Sequential reads from one binary model file; a short read is a ``UserError``."""
+
+    def __init__(self, path: Path):
+        self.path, self.data, self.pos = path, path.read_bytes(), 0
+
+    def take(self, fmt: str) -> tuple:
+        size = struct.calcsize(fmt)
+        if self.pos + size > len(self.data):
+            raise UserError(f"{self.path}: truncated COLMAP file ({len(self.data)} bytes)")
+        out = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += size
+        return out
+
+    def skip(self, n: int, item: int) -> None:
+        if n < 0 or self.pos + n * item > len(self.data):
+            raise UserError(f"{self.path}: truncated COLMAP file ({len(self.data)} bytes)")
+        self.pos += n * item
+
+    def name(self) -> None:
+        end = self.data.find(b"\0", self.pos)
+        if end < 0:
+            raise UserError(f"{self.path}: truncated COLMAP file (unterminated image name)")
+        self.pos = end + 1
+
+    def end(self) -> None:
+        if self.pos != len(self.data):
+            extra = len(self.data) - self.pos
+            raise UserError(f"{self.path}: {extra} bytes after the last record (not a COLMAP file)")
+
+
+def check_binary_model(folder: Path) -> None:
+    """Walk ``cameras.bin``, ``images.bin`` and ``points3D.bin`` record by record (COLMAP's
+    layout): each must end exactly at its last record. ``UserError`` naming the file if not."""
+    r = _Reader(folder / "cameras.bin")
+    for _ in range(r.take("<Q")[0]):
+        _, model, _, _ = r.take("<iiQQ")
+        if model not in NUM_PARAMS:
+            raise UserError(f"{r.path}: unknown camera model id {model}")
+        r.skip(NUM_PARAMS[model], 8)
+    r.end()
+    r = _Reader(folder / "images.bin")
+    for _ in range(r.take("<Q")[0]):
+        r.take("<i7di")
+        r.name()
+        r.skip(r.take("<Q")[0], 24)
+    r.end()
+    r = _Reader(folder / "points3D.bin")
+    for _ in range(r.take("<Q")[0]):
+        r.take("<Q3d3Bd")
+        r.skip(r.take("<Q")[0], 8)
+    r.end()
+
+
+def model_file(folder: Path, kind: str) -> Path:
+    """``folder/kind.bin`` or ``.txt``: the file of ``kind`` that :func:`read_model` read."""
+    binary = folder / f"{kind}.bin"
+    return binary if (folder / "cameras.bin").is_file() else folder / f"{kind}.txt"
+
+
+def image_path(name: str, image_dir: Path, where: Path) -> Path:
+    """``image_dir / name`` for a name read from a model (``where``): a plain file name of an
+    image in ``image_dir`` whose real path (links followed) stays inside it; else ``UserError``.
+    A crafted model must not make process-data read or write anything else."""
+    if not name or "/" in name or "\\" in name or "\0" in name or name in (".", ".."):
+        raise UserError(
+            f"{where}: image name {name!r} is not a plain file name of {image_dir} (no folders, "
+            "no '..', no absolute paths)"
+        )
+    path = image_dir / name
+    if not path.is_file():
+        raise UserError(f"{path}: image of {where} not found")
+    if not path.resolve().is_relative_to(image_dir.resolve()):
+        raise UserError(f"{path}: a link leading outside {image_dir} (image of {where})")
+    return path
+
+
+def check_model(rec, folder: Path, image_dir: Path, size: tuple[int, int]) -> None:
+    """A model read from ``folder`` against the images it describes (``size``: their (width,
+    height)): confined names (:func:`image_path`), supported cameras of that size with a
+    positive finite focal length and the principal point inside the image, unit quaternions,
+    finite translations and points. ``UserError`` naming the file and the record."""
+    cams, ims = model_file(folder, "cameras"), model_file(folder, "images")
+    used = set()
+    for im in rec.images.values():
+        if not im.has_pose:
+            continue
+        image_path(im.name, image_dir, ims)
+        pose = im.cam_from_world()
+        q, t = np.asarray(pose.rotation.quat, np.float64), np.asarray(pose.translation)
+        if not (np.isfinite(q).all() and abs(np.linalg.norm(q) - 1) < 1e-3):
+            raise UserError(
+                f"{ims}: image {im.name}: rotation quaternion {q.round(6).tolist()} is not of "
+                "unit length"
+            )
+        if not np.isfinite(t).all():
+            raise UserError(f"{ims}: image {im.name}: translation is not finite")
+        used.add(im.camera_id)
+    for cid in sorted(used):
+        if cid not in rec.cameras:
+            raise UserError(f"{ims}: an image uses camera {cid}, which {cams.name} lacks")
+        cam = rec.cameras[cid]
+        distortion_params(cam)  # a supported model
+        params = np.asarray(cam.params, np.float64)
+        fx, fy = cam.focal_length_x, cam.focal_length_y
+        cx, cy = cam.principal_point_x, cam.principal_point_y
+        if (cam.width, cam.height) != tuple(size):
+            raise UserError(
+                f"{cams}: camera {cid} is {cam.width}x{cam.height} but the images are "
+                f"{size[0]}x{size[1]}"
+            )
+        if not np.isfinite(params).all() or not (
+            0 < fx < 1e3 * max(size) and 0 < fy < 1e3 * max(size)
+        ):
+            raise UserError(
+                f"{cams}: camera {cid}: focal length {fx:g} x {fy:g} px is not a focal "
+                "length (positive, finite, under 1000 times the image size)"
+            )
+        if not (0 <= cx <= cam.width and 0 <= cy <= cam.height):
+            raise UserError(
+                f"{cams}: camera {cid}: principal point ({cx:g}, {cy:g}) lies outside the "
+                f"{cam.width}x{cam.height} image"
+            )
+    xyz = np.array([p.xyz for p in rec.points3D.values()], np.float64)
+    if len(xyz) and not np.isfinite(xyz).all():
+        raise UserError(f"{model_file(folder, 'points3D')}: a 3D point is not finite")

@@ -54,6 +54,23 @@ def _check_distortion(js: Path, meta: dict, i: int | None, frame: dict) -> None:
             )
 
 
+def _rigid(js: Path, i: int, m: np.ndarray) -> np.ndarray:
+    """``m`` [4, 4] if it is a camera pose: bottom row 0 0 0 1 and a rotation (orthonormal,
+    determinant +1, to 1e-4: files store a few decimals) on top; else ``UserError``. A scaled,
+    sheared or mirrored matrix would train, but no camera moves like that."""
+    where = f"{js}: frame {i} 'transform_matrix'"
+    if np.abs(m[3] - [0, 0, 0, 1]).max() > 1e-6:
+        row = ", ".join(f"{v:g}" for v in m[3])
+        raise UserError(f"{where}: bottom row is [{row}], not [0, 0, 0, 1]")
+    r = m[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-4 or np.linalg.det(r) < 0:
+        raise UserError(
+            f"{where}: its 3x3 part is not a rotation (orthonormal, determinant +1; got "
+            f"determinant {np.linalg.det(r):.3g}): not a camera-to-world pose"
+        )
+    return m
+
+
 def _number(js: Path, meta: dict, key: str) -> float | None:
     value = meta.get(key)
     if value is None:
@@ -138,7 +155,7 @@ def load_transforms(
         if not p.resolve().is_relative_to(root.resolve()):
             raise UserError(f"{js}: frame {i} 'file_path' resolves outside the folder {root}")
         files.append(p)
-        poses.append(_frame_pose(js, i, frame))
+        poses.append(_rigid(js, i, _frame_pose(js, i, frame)))
     if len(files) < 3:
         raise UserError(f"{js}: {len(files)} frame(s); at least 3 needed")
     small = _downscaled(root, files, factor)
