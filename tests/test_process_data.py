@@ -406,4 +406,127 @@ def test_sfm_that_registers_nothing_fails_cleanly(tmp_path, capsys):
     _images(tmp_path / "noise", 4)
     out = tmp_path / "out"
     assert run_cli(tmp_path / "noise", out, "--threads", "1") == 2
-    assert_failed(capsys, out, "COLMAP registered no images")
+    err = capsys.readouterr().err
+    # the whole schedule, one line per retry saying what changed, and no glog line
+    assert (
+        "note: retry 1 of 3 (registered 0 of 4): initial-pair triangulation angle 16° → 8°" in err
+    )
+    assert "note: retry 2 of 3 (registered 0 of 4): initial-pair triangulation angle 8° → 4°" in err
+    assert (
+        "retry 3 of 3 (registered 0 of 4): SIFT features 8192 → 16384, SIFT peak threshold" in err
+    )
+    assert "sfm.cc" not in err and "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("autoint: error: ") and "COLMAP built no model with any of 4" in line
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["noise"]
+
+
+def test_retry_schedule():
+    from autoint_cli.data.sfm import Settings, schedule
+
+    steps = schedule(Settings(), (504, 378))
+    assert [s.min_tri_angle for s in steps] == [16, 8, 4, 4]
+    assert [s.max_features for s in steps] == [8192, 8192, 8192, 16384]
+    assert steps[3].peak_threshold == pytest.approx(0.02 / 3 * 2 / 3)
+    assert [s.upsample for s in steps] == [1, 1, 1, 2]
+    assert schedule(Settings(), (4032, 3024))[3].upsample == 1  # large photos: not upsampled
+    assert [s.min_tri_angle for s in schedule(Settings(min_tri_angle=6), (64, 48))] == [6, 6]
+    assert steps[1].changes(steps[0]) == "initial-pair triangulation angle 16° → 8°"
+
+
+def test_suggested_factor_fits_the_cpu_preset():
+    from autoint_cli.data.capture import suggested_factor
+
+    assert suggested_factor(4032, 3024) == 24  # fern's photos: 168×126, the preset's size
+    assert suggested_factor(1008, 756) == 6
+    assert suggested_factor(496, 368) == 4  # 124×92
+    assert suggested_factor(64, 48) == 1  # already small
+    assert suggested_factor(168, 126) == 1
+
+
+@needs_pycolmap
+def test_sigterm_stops_cleanly(tmp_path):
+    """SIGTERM while COLMAP works (in its child process): exit 143, one line, no C++ stack,
+    nothing beside OUT — and the child is gone."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    _images(tmp_path / "noise", 10, size=(240, 320))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autoint_cli", "process-data", "noise", "out", "--threads", "1"],
+        cwd=tmp_path,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    lines = []
+    for line in proc.stderr:  # plain progress lines: wait until COLMAP's features run
+        lines.append(line)
+        if line.startswith("features: "):
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    lines += proc.stderr.readlines()
+    assert proc.wait(60) == 143, "".join(lines)
+    err = "".join(lines)
+    assert lines[-1] == "autoint: SIGTERM: process-data stopped; out not written\n", err
+    assert "Traceback" not in err and "*** SIGTERM" not in err and "@     0x" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["noise"]
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(tmp_path) not in ps  # no COLMAP child left working on it
+
+
+def _uneven(root: Path, written, tmp_path: Path):
+    """The rendered views cropped to 62×46 (no multiple of 8) with their COLMAP model."""
+    import dataclasses
+
+    (tmp_path / "uneven").mkdir()
+    for f in written.files:
+        iio.imwrite(tmp_path / "uneven" / f.name, iio.imread(f)[1:47, 1:63])
+    k = written.intrinsics
+    cropped = dataclasses.replace(k, cx=k.cx - 1, cy=k.cy - 1, width=62, height=46)
+    colmap_model(tmp_path / "sparse", dataclasses.replace(written, intrinsics=cropped))
+    return tmp_path / "uneven"
+
+
+@needs_pycolmap
+def test_saved_model_reprocesses_to_the_same_scene(rendered, tmp_path, capsys):
+    """OUT/colmap/sparse describes the written (cropped) images: process-data on OUT's own
+    images and model gives the same images and poses, and writes what it did."""
+    root, written = rendered
+    images = _uneven(root, written, tmp_path)
+    out, again = tmp_path / "out", tmp_path / "again"
+    assert run_cli(images, out, "--colmap-model", tmp_path / "sparse") == 0
+    first = capsys.readouterr().err
+    assert run_cli(out / "images", again, "--colmap-model", out / "colmap" / "sparse") == 0
+    second = capsys.readouterr().err
+    # the same poses (to a quaternion's round trip through the model files) and intrinsics
+    rows, rows2 = np.load(out / "poses_bounds.npy"), np.load(again / "poses_bounds.npy")
+    np.testing.assert_allclose(rows2, rows, rtol=0, atol=1e-12)
+    ja, jb = (json.loads((d / "transforms.json").read_text()) for d in (out, again))
+    assert (
+        (ja["cx"], ja["cy"], ja["w"], ja["h"]) == (jb["cx"], jb["cy"], 56, 40) == (28, 20, 56, 40)
+    )
+    np.testing.assert_allclose(
+        [f["transform_matrix"] for f in jb["frames"]],
+        [f["transform_matrix"] for f in ja["frames"]],
+        atol=1e-12,
+    )
+    for f in written.files:
+        assert (out / "images" / f.name).read_bytes() == (again / "images" / f.name).read_bytes()
+        assert iio.imread(out / "images" / f.name).shape == (40, 56, 3)  # 62×46 → 56×40
+    assert "56x40" in first and "56x40" in second
+    report = json.loads((out / "process_data.json").read_text())
+    assert report["crop"] == {"left": 3, "top": 3, "width": 56, "height": 40}
+    assert report["registered"] == [f.name for f in written.files] and report["left_out"] == []
+    cams = report["cameras"]
+    assert cams["structure_from_motion"][0]["params"][2:] == [31.0, 23.0]  # cx, cy of 62×46
+    assert cams["written"][0]["params"][2:] == [28.0, 20.0]
+    assert cams["written"][0]["width"] == 56 and report["settings"]["downscales"] == []
+    # the closing line: a command that trains on a CPU at a factor that divides the images
+    assert report["train"] == f"autoint train llff/cpu --data {out} --set data.factor=1"
+    assert first.strip().splitlines()[-1].endswith(report["train"])
+    assert load_scene(again, factor=8).images.shape == (12, 5, 7, 3)

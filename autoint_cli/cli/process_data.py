@@ -3,6 +3,8 @@ pycolmap), with progress as rich bars on a terminal and as plain lines in a log.
 
 from __future__ import annotations
 
+import signal
+import sys
 import time
 from pathlib import Path
 
@@ -16,6 +18,7 @@ FORMATS = {"llff": ("llff",), "transforms": ("transforms",), "both": ("llff", "t
 
 def register(sub) -> None:
     from ..data.colmap import CAMERA_MODELS
+    from ..data.sfm import Settings
 
     p = sub.add_parser(
         "process-data",
@@ -34,8 +37,7 @@ def register(sub) -> None:
         "--camera-model",
         choices=CAMERA_MODELS,
         default="SIMPLE_RADIAL",
-        help="COLMAP camera model shared by all images (default SIMPLE_RADIAL; OPENCV for wide "
-        "lenses)",
+        help="COLMAP camera model shared by all images (OPENCV for wide lenses)",
     )
     p.add_argument(
         "--matcher",
@@ -66,6 +68,36 @@ def register(sub) -> None:
         "images instead of running structure from motion (default: run it)",
     )
     p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (-1: all cores)")
+    first = Settings()
+    p.add_argument(
+        "--min-tri-angle",
+        type=float,
+        default=first.min_tri_angle,
+        metavar="DEG",
+        help="initial image pair's minimum triangulation angle, degrees (the first attempt)",
+    )
+    p.add_argument(
+        "--max-features",
+        type=int,
+        default=first.max_features,
+        metavar="N",
+        help="SIFT features per image (the first attempt)",
+    )
+    p.add_argument(
+        "--peak-threshold",
+        type=float,
+        default=round(first.peak_threshold, 5),
+        metavar="T",
+        help="SIFT peak threshold; lower finds fainter features (the first attempt)",
+    )
+    p.add_argument(
+        "--no-retry",
+        action="store_true",
+        help="one attempt only; by default a run that registers under 90%% of the images is "
+        "retried with the initial-pair angle halved down to 4°, then with twice the features, "
+        "a lower peak threshold and (images under 1000 px) an upsampled octave",
+    )
+    p.add_argument("--verbose", action="store_true", help="show COLMAP's own log")
     p.set_defaults(func=run)
 
 
@@ -105,8 +137,15 @@ class Reporter:
 
 
 def run(args) -> int:
-    from ..data.capture import process
+    from ..data.capture import Stopped, process, train_command
+    from ..data.sfm import Settings
 
+    if not 0 < args.min_tri_angle < 90:
+        raise UserError(f"--min-tri-angle {args.min_tri_angle:g}: must be between 0 and 90")
+    if not 100 <= args.max_features <= 1_000_000:
+        raise UserError(f"--max-features {args.max_features}: must be 100 to 1000000")
+    if not 0 < args.peak_threshold < 1:
+        raise UserError(f"--peak-threshold {args.peak_threshold:g}: must be between 0 and 1")
     if any(f < 2 for f in args.downscale):
         raise UserError(f"--downscale {' '.join(map(str, args.downscale))}: factors must be >= 2")
     if args.frames < 3:
@@ -129,16 +168,25 @@ def run(args) -> int:
             sharpest=args.sharpest,
             colmap_model=Path(args.colmap_model) if args.colmap_model else None,
             threads=args.threads,
+            settings=Settings(args.min_tri_angle, args.max_features, args.peak_threshold),
+            retry=not args.no_retry,
+            verbose=args.verbose,
             progress=report,
             note=report.note,
         )
+    except Stopped as e:
+        report.close()
+        name = signal.Signals(e.signum).name
+        print(f"autoint: {name}: process-data stopped; {args.out} not written", file=sys.stderr)
+        raise
     finally:
         report.close()
     k = cap.intrinsics[0]
     console.print(
         f"{args.out}: {len(cap.names)} views, {k.width}x{k.height}, focal {k.focal_x:.1f} px, "
-        f"{len(cap.points)} sparse points ({time.perf_counter() - start:.0f} s); train with "
-        f"autoint train --set data.path={args.out}",
+        f"{len(cap.points)} sparse points ({time.perf_counter() - start:.0f} s); details in "
+        f"{Path(args.out) / 'process_data.json'}; train on a CPU with: "
+        + train_command(Path(args.out), cap, FORMATS[args.format]),
         markup=False,
         highlight=False,
         soft_wrap=True,

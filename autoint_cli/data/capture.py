@@ -22,10 +22,15 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import functools
+import importlib
 import math
 import os
 import secrets
+import shlex
 import shutil
+import signal
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -34,7 +39,7 @@ import numpy as np
 from .. import __version__
 from ..errors import UserError
 from ..fileio import to_uint8, write_json, write_npy
-from . import colmap
+from . import colmap, sfm
 from . import images as imgs
 from .colmap import Capture, Note, Progress, _quiet
 from .scene import Intrinsics
@@ -149,7 +154,7 @@ def write_images(
     """``images/`` and ``images_<f>/`` (area-downscaled, same file names), all cropped to a
     multiple of every factor (of 8 when there is none: the LLFF loader's default). Returns
     the capture with the cropped intrinsics (the crop is centred: the principal point moves
-    by whole pixels, the focal length stays)."""
+    by whole pixels, the focal length stays) and the crop box (left, top, width, height)."""
     multiple = math.lcm(*downscales) if downscales else 8
     sizes = {(k.width, k.height) for k in cap.intrinsics}
     if len(sizes) > 1:
@@ -173,7 +178,7 @@ def write_images(
             _save(out / f"images_{f}" / name, imgs.downscale(np.ascontiguousarray(img), f))
     progress("writing images", len(cap.names), len(cap.names))
     intr = [Intrinsics(k.focal_x, k.focal_y, k.cx - left, k.cy - top, h, w) for k in cap.intrinsics]
-    return dataclasses.replace(cap, intrinsics=intr, image_dir=out / "images")
+    return dataclasses.replace(cap, intrinsics=intr, image_dir=out / "images"), (left, top, w, h)
 
 
 def llff_rows(cap: Capture, note: Note = _quiet) -> np.ndarray:
@@ -292,6 +297,64 @@ def _given_model(folder: Path, image_dir: Path, size: tuple[int, int]):
     return rec
 
 
+class Stopped(KeyboardInterrupt):
+    """A SIGTERM (``timeout``, Slurm, ``kill``) during :func:`process`: raised in the main
+    thread like Ctrl-C's ``KeyboardInterrupt``, so the partial folder is removed on the way
+    out. ``signum`` gives the exit status, 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stops_on_sigterm(fn):
+    """Run ``fn`` with SIGTERM raising :class:`Stopped` (the main thread only: signals are
+    delivered there); the previous handler comes back after it."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if threading.current_thread() is not threading.main_thread():
+            return fn(*args, **kwargs)
+        # pycolmap's import installs glog's signal handlers (a C++ stack dump on SIGTERM):
+        # import it before ours replaces them. PIL first: pycolmap's bundled zlib, loaded
+        # first, would serve PIL's PNG encoder and crash it.
+        for name in ("PIL.Image", "pycolmap"):  # in this order
+            with contextlib.suppress(ImportError):
+                importlib.import_module(name)
+
+        def stop(signum, _frame):
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second copy must not cut cleanup
+            raise Stopped(signum)
+
+        previous = signal.signal(signal.SIGTERM, stop)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if signal.getsignal(signal.SIGTERM) is stop:
+                signal.signal(signal.SIGTERM, previous)
+
+    return wrapper
+
+
+def suggested_factor(width: int, height: int, target: int = 168) -> int:
+    """The downscale for ``autoint train llff/cpu`` (sized for 168×126: fern at 1/24): the
+    factor dividing both sides that brings the width nearest ``target``; 1 for small photos.
+
+    Example: ``suggested_factor(4032, 3024) == 24``; ``suggested_factor(496, 368) == 4``."""
+    divisors = [f for f in range(1, math.gcd(width, height) + 1) if width % f == height % f == 0]
+    return min(divisors, key=lambda f: (abs(math.log(width / f / target)), f))
+
+
+def train_command(out: Path, cap: Capture, formats: Sequence[str]) -> str:
+    """The command that trains the written scene on a CPU in minutes: the CPU preset at the
+    factor of :func:`suggested_factor`."""
+    k = cap.intrinsics[0]
+    factor = suggested_factor(k.width, k.height)
+    cmd = f"autoint train llff/cpu --data {shlex.quote(str(out))} --set data.factor={factor}"
+    return cmd if "llff" in formats else cmd + " --set data.format=transforms"
+
+
+@_stops_on_sigterm
 def process(
     source: Path,
     out: Path,
@@ -303,11 +366,18 @@ def process(
     sharpest: bool = False,
     colmap_model: Path | None = None,
     threads: int = -1,
+    settings: sfm.Settings | None = None,
+    retry: bool = True,
+    verbose: bool = False,
     progress: Progress = _quiet,
     note: Note = _quiet,
 ) -> Capture:
     """The whole of ``autoint process-data``: ``source`` (a folder of images or a video) →
-    scene folder ``out``. Returns the capture written (names, OpenCV poses, intrinsics)."""
+    scene folder ``out``. Returns the capture written (names, OpenCV poses, intrinsics).
+    ``settings`` is the first structure-from-motion attempt, relaxed by
+    :func:`autoint_cli.data.sfm.schedule` with ``retry``; ``verbose`` lets COLMAP's log
+    through. A SIGTERM raises :class:`Stopped` (a ``KeyboardInterrupt``, like Ctrl-C) once the
+    partial folder is gone."""
     source, out = Path(source), Path(out)
     if threads != -1 and not 1 <= threads <= MAX_THREADS:
         raise UserError(f"--threads {threads}: must be -1 (all cores) or 1 to {MAX_THREADS}")
@@ -321,6 +391,7 @@ def process(
         )
     if colmap_model is None:
         colmap.require_pycolmap()  # before decoding a long video
+    colmap.show_colmap_log(verbose)
     rec = None
     if not is_video:  # every check that needs no work folder comes before one exists
         files = imgs.list_images(source)
@@ -339,11 +410,24 @@ def process(
             if colmap_model is not None:
                 rec = _given_model(colmap_model, files[0].parent, size)
         image_dir, names = files[0].parent, [p.name for p in files]
+        used = None  # the structure-from-motion settings that built the model
         if rec is None:
             if matcher == "auto":
                 matcher = "sequential" if is_video else "exhaustive"
-            rec = colmap.run_sfm(
-                image_dir, work, names, camera_model, matcher, threads, 0, progress, note
+            rec, used = sfm.run_sfm_child(
+                image_dir,
+                work,
+                names,
+                camera_model,
+                matcher,
+                threads,
+                0,
+                settings,
+                retry,
+                size,
+                verbose,
+                progress,
+                note,
             )
         registered = {im.name for im in rec.images.values() if im.has_pose}
         left_out = [n for n in names if n not in registered]
@@ -357,18 +441,43 @@ def process(
                 f"registered {len(registered)} of {len(names)} images; left out: "
                 + ", ".join(left_out)
             )
+        sfm_cameras = {c.camera_id: colmap.camera_dict(c) for c in rec.cameras.values()}
         if any(colmap.has_distortion(c) for c in rec.cameras.values()):
             rec, image_dir = colmap.undistort(rec, image_dir, work, progress)
         cap = colmap.to_capture(rec, image_dir, source, note)
-        cap = write_images(cap, tmp, downscales, progress)
+        undistorted = [colmap.camera_dict(c) for c in rec.cameras.values()]
+        cap, box = write_images(cap, tmp, downscales, progress)
         rows = llff_rows(cap, note) if "llff" in formats else None
         progress("writing poses", 0, 1)
         if rows is not None:
             write_npy(tmp / "poses_bounds.npy", rows)
         if "transforms" in formats:
             write_json(tmp / "transforms.json", transforms_json(cap))
+        # the saved model describes the written (cropped) images: re-usable as it is
+        colmap.crop_model(rec, box)
         (tmp / "colmap" / "sparse").mkdir(parents=True)
         rec.write(str(tmp / "colmap" / "sparse"))
+        report = {
+            "generator": f"autoint {__version__} process-data",
+            "input": str(source),
+            "registered": cap.names,
+            "left_out": left_out,
+            "crop": dict(zip(("left", "top", "width", "height"), box)),
+            "cameras": {
+                "structure_from_motion": list(sfm_cameras.values()),
+                "undistorted": undistorted,
+                "written": [colmap.camera_dict(c) for c in rec.cameras.values()],
+            },
+            "settings": {
+                "model": str(colmap_model) if colmap_model is not None else None,
+                "camera_model": camera_model if used else None,
+                "matcher": matcher if used else None,
+                "downscales": list(downscales),
+                **(dataclasses.asdict(used) if used else {}),
+            },
+            "train": train_command(out, cap, formats),
+        }
+        write_json(tmp / "process_data.json", report)
         progress("writing poses", 1, 1)
         shutil.rmtree(work)
         if out.is_dir():

@@ -14,9 +14,8 @@ callable and remarks (images left out, models dropped) to ``note(text)``.
 
 from __future__ import annotations
 
-import contextlib
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +44,14 @@ def _quiet(*_args) -> None:
     pass
 
 
+_log_level = [3]  # glog's: 0 everything, 3 fatal errors only
+
+
+def show_colmap_log(show: bool) -> None:
+    """Let COLMAP's own log through (``process-data --verbose``) or not (the default)."""
+    _log_level[0] = 0 if show else 3
+
+
 def require_pycolmap():
     """The ``pycolmap`` module, or a one-line ``UserError`` saying how to install it."""
     try:
@@ -54,8 +61,9 @@ def require_pycolmap():
             'pycolmap: not installed; process-data needs it: pip install "autoint[capture]" '
             "(or pip install pycolmap)"
         ) from None
-    # COLMAP logs every step through glog on stderr; the caller reports progress itself.
-    pycolmap.logging.minloglevel = 2
+    # COLMAP logs every step (and its failures as "E… sfm.cc:310] …") through glog on stderr;
+    # the caller reports progress and errors itself (process-data --verbose shows the log).
+    pycolmap.logging.minloglevel = _log_level[0]
     return pycolmap
 
 
@@ -105,87 +113,6 @@ def _first_line(e: Exception) -> str:
     return text[-1] if text else type(e).__name__
 
 
-def run_sfm(
-    image_dir: Path,
-    work: Path,
-    names: Sequence[str],
-    camera_model: str = "SIMPLE_RADIAL",
-    matcher: str = "exhaustive",
-    threads: int = -1,
-    seed: int = 0,
-    progress: Progress = _quiet,
-    note: Note = _quiet,
-):
-    """COLMAP on the CPU: SIFT features, exhaustive or sequential matching, incremental mapping.
-    One camera is shared by all images (one phone, one zoom). Returns the largest model; a
-    ``UserError`` when none registers at least 3 images."""
-    pycolmap = require_pycolmap()
-    db = work / "database.db"
-    cpu = pycolmap.Device.cpu
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = camera_model
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = threads
-    # Batches only so the user sees a count; after the first, the batches reuse its camera.
-    step = max(1, min(16, len(names) // 10 or 1))
-    for start in range(0, len(names), step):
-        progress("features", start, len(names))
-        pycolmap.extract_features(
-            db,
-            image_dir,
-            image_names=list(names[start : start + step]),
-            camera_mode=pycolmap.CameraMode.SINGLE,
-            reader_options=reader,
-            extraction_options=extraction,
-            device=cpu,
-        )
-        reader.existing_camera_id = 1
-    progress("features", len(names), len(names))
-    with contextlib.closing(pycolmap.Database.open(db)) as d:
-        no_features = [
-            im.name for im in d.read_all_images() if d.num_keypoints_for_image(im.image_id) == 0
-        ]
-    if no_features:
-        note(f"no features found in {len(no_features)} image(s): {', '.join(no_features)}")
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = threads
-    # exhaustive: every pair; sequential: each image with its next few (counted per image)
-    count = len(names) * (len(names) - 1) // 2 if matcher == "exhaustive" else len(names)
-    progress("matching", 0, count)
-    if matcher == "sequential":
-        pycolmap.match_sequential(db, matching_options=matching, device=cpu)
-    else:
-        pycolmap.match_exhaustive(db, matching_options=matching, device=cpu)
-    with contextlib.closing(pycolmap.Database.open(db)) as d:
-        verified = d.num_verified_image_pairs()
-    progress("matching", count, count)
-    note(f"{verified} image pairs share verified matches")
-    options = pycolmap.IncrementalPipelineOptions()
-    options.num_threads = threads
-    options.random_seed = seed
-    options.min_model_size = 3
-    registered = [0]
-
-    def registered_one(count: int = 1) -> None:
-        registered[0] += count
-        progress("mapping", min(registered[0], len(names)), len(names))
-
-    progress("mapping", 0, len(names))
-    sparse = work / "sparse"
-    sparse.mkdir(parents=True, exist_ok=True)
-    models = pycolmap.incremental_mapping(
-        db,
-        image_dir,
-        sparse,
-        options,
-        initial_image_pair_callback=lambda: registered_one(2),
-        next_image_callback=registered_one,
-    )
-    best = largest_model(models, image_dir, note)
-    progress("mapping", best.num_reg_images(), len(names))
-    return best
-
-
 def largest_model(models: dict, source: Path, note: Note = _quiet):
     """The model with most registered images; the others are named in a note."""
     if not models:
@@ -233,6 +160,32 @@ def undistort(rec, image_dir: Path, work: Path, progress: Progress = _quiet):
     pycolmap.undistort_images(str(out), str(model), str(image_dir))
     progress("undistortion", n, n)
     return pycolmap.Reconstruction(str(out / "sparse")), out / "images"
+
+
+def camera_dict(camera) -> dict:
+    """A COLMAP camera as JSON: ``{"id", "model", "width", "height", "params"}``."""
+    return {
+        "id": int(camera.camera_id),
+        "model": camera.model.name,
+        "width": int(camera.width),
+        "height": int(camera.height),
+        "params": [float(v) for v in camera.params],
+    }
+
+
+def crop_model(rec, box: tuple[int, int, int, int]) -> None:
+    """Make ``rec`` describe its images cropped to ``box`` (left, top, width, height), in
+    place: every camera's size and principal point, every keypoint shifted by (-left, -top)."""
+    left, top, w, h = box
+    for cam in rec.cameras.values():
+        cam.width, cam.height = w, h
+        cam.principal_point_x -= left
+        cam.principal_point_y -= top
+    if left or top:
+        shift = np.array([left, top], np.float64)
+        for im in rec.images.values():
+            for p in im.points2D:
+                p.xy = p.xy - shift
 
 
 def to_capture(rec, image_dir: Path, source: Path, note: Note = _quiet) -> Capture:
