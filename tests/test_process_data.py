@@ -530,3 +530,36 @@ def test_saved_model_reprocesses_to_the_same_scene(rendered, tmp_path, capsys):
     assert report["train"] == f"autoint train llff/cpu --data {out} --set data.factor=1"
     assert first.strip().splitlines()[-1].endswith(report["train"])
     assert load_scene(again, factor=8).images.shape == (12, 5, 7, 3)
+
+
+# ---------------------------------------------------------- transforms.json: alpha, detection
+
+
+def test_transforms_rgba_alpha_estimates_the_box(written, tmp_path):
+    """RGBA views in a transforms.json folder: their alpha reaches ``data.aabb: estimate``."""
+    from autoint_cli.config import load_config
+    from autoint_cli.training.config import RunConfig
+    from autoint_cli.training.run import scene_source
+
+    blender = written["blender"]["train"]
+    transforms_scene(tmp_path / "t", blender)
+    scene = load_scene(tmp_path / "t", "transforms", keep_alpha=True, background="white")
+    alpha = scene.extra["alpha"]
+    assert alpha.shape == (len(blender.files), 32, 32)
+    np.testing.assert_allclose(alpha, blender.alpha, atol=1 / 255)
+    assert 0.05 < alpha.mean() < 0.95  # a real mask, not ones
+    cfg = load_config(RunConfig, None, [f"data.path={tmp_path / 't'}", "data.aabb=estimate"])
+    source = scene_source(cfg, training=False)
+    box = np.asarray(source.box)
+    assert box.shape == (2, 3) and (box[0] < box[1]).all()
+
+
+def test_transforms_folder_format_hints(rendered, tmp_path, capsys):
+    _, written = rendered
+    transforms_scene(tmp_path / "t", written)
+    assert main(["scene-info", str(tmp_path / "t"), "--format", "transforms"]) == 0
+    assert "(transforms)" in capsys.readouterr().out
+    assert main(["scene-info", str(tmp_path / "t"), "--format", "blender"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "transforms_train.json: split file not found" in err[0], err
+    assert "set data.format=transforms" in err[0]

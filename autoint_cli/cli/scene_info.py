@@ -10,9 +10,12 @@ from rich.table import Table
 
 
 def register(sub) -> None:
+    from ..data import format_names
+
     p = sub.add_parser(
         "scene-info",
-        help="load a scene folder (Blender, LLFF, DeepVoxels) and print what was found",
+        help="load a scene folder (Blender, LLFF, transforms.json, DeepVoxels) and print what "
+        "was found",
         description="Load a scene folder as autoint train would and print a summary (views, "
         "splits, focal length, near/far, NDC, background, render path), or the one-line "
         "problem that keeps it from loading.",
@@ -21,7 +24,7 @@ def register(sub) -> None:
     p.add_argument(
         "--format",
         default="auto",
-        choices=["auto", "blender", "llff", "deepvoxels"],
+        choices=["auto", *format_names()],
         help="scene format (auto: detected from the files)",
     )
     p.add_argument("--factor", type=int, default=None, help="downscale (default 1; LLFF 8)")

@@ -186,7 +186,11 @@ def load_blender(
     for split in splits:
         js = root / f"transforms_{split}.json"
         if not js.is_file():
-            raise UserError(f"{js}: split file not found (needed for the '{split}' split)")
+            single = (root / "transforms.json").is_file()  # nerfstudio's layout, not Blender's
+            hint = (
+                f"; {root} holds one transforms.json: set data.format=transforms" if single else ""
+            )
+            raise UserError(f"{js}: split file not found (needed for the '{split}' split){hint}")
         meta = read_json(js)
         frames = meta.get("frames")
         if not isinstance(frames, list) or not frames:

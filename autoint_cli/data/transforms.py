@@ -121,8 +121,11 @@ def load_transforms(
     near: float | None = None,
     far: float | None = None,
     holdout_every: int = 8,
+    keep_alpha: bool = False,
 ) -> SceneData:
     """Load a folder holding one ``transforms.json`` (see the module docstring).
+    ``keep_alpha``: also keep the downscaled alpha [n, H, W] of every view as
+    ``extra["alpha"]`` (ones for RGB files), for ``data.aabb: estimate``.
 
     Example::
 
@@ -159,11 +162,13 @@ def load_transforms(
     if len(files) < 3:
         raise UserError(f"{js}: {len(files)} frame(s); at least 3 needed")
     small = _downscaled(root, files, factor)
+    alpha: list = []
     images = imgs.load_stack(
         small or files,
         1 if small else factor,
         imgs.BACKGROUNDS[background],
         source=root,
+        alpha=alpha if keep_alpha else None,
         cache_tag="transforms",
     )
     h, w = images.shape[1:3]
@@ -197,7 +202,8 @@ def load_transforms(
         background=background,
         render_poses=poses[splits["train"]],  # the capture's own path, in order
         image_paths=files,
-        extra={"factor": factor, "holdout_every": holdout_every, "aabb_scale": aabb_scale},
+        extra={"factor": factor, "holdout_every": holdout_every, "aabb_scale": aabb_scale}
+        | ({"alpha": alpha[0]} if alpha else {}),
     )
 
 

@@ -369,7 +369,8 @@ def scene_source(cfg: RunConfig, training: bool = True) -> SceneRaySource:
     if fmt == "auto" and folder.is_dir():
         fmt = detect_format(folder)
     random_bg = training and cfg.train.random_background
-    alpha = {"keep_alpha": True} if (d.aabb == "estimate" or random_bg) and fmt == "blender" else {}
+    masks_wanted = (d.aabb == "estimate" or random_bg) and fmt in ("blender", "transforms")
+    alpha = {"keep_alpha": True} if masks_wanted else {}
     scene_options = {k: getattr(d, k) for k in ("near", "far", "ndc", "spherify", "holdout_every")}
     scene = load_scene(path, fmt, d.factor, d.background, **scene_options, **alpha)
     box = scene_box(cfg, scene)
