@@ -563,3 +563,16 @@ def test_transforms_folder_format_hints(rendered, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "transforms_train.json: split file not found" in err[0], err
     assert "set data.format=transforms" in err[0]
+
+
+def test_a_factor_that_does_not_divide_names_those_that_do():
+    from autoint_cli.data.images import check_factor
+
+    with pytest.raises(UserError) as e:
+        check_factor(Path("a.png"), (368, 496), 24)  # what process-data wrote, llff/cpu's 24
+    assert str(e.value) == (
+        "a.png: downscale factor 24 does not divide the image size 496x368 (W x H); factors "
+        "that do: 2, 4, 8, 16 (data.factor)"
+    )
+    with pytest.raises(UserError, match="only 1 does"):
+        check_factor(Path("a.png"), (47, 61), 2)

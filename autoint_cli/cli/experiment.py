@@ -45,8 +45,8 @@ def register(sub) -> None:
         "--threads",
         type=int_in(0, 4 * (os.cpu_count() or 1)),
         default=0,
-        help="CPU threads for torch (default: torch's choice; 1 is often fastest for these "
-        "small networks, and much faster on a busy machine)",
+        help="CPU threads for torch (0: torch's choice; 1 is often fastest for these small "
+        "networks, and much faster on a busy machine)",
     )
     p.set_defaults(func=run)
 

@@ -11,6 +11,7 @@ import difflib
 import errno
 import importlib
 import os
+import re
 import signal
 import sys
 
@@ -49,6 +50,9 @@ class Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         raw = kwargs.get("formatter_class") is argparse.RawDescriptionHelpFormatter
         kwargs["formatter_class"] = RawHelpFormatter if raw else HelpFormatter
+        for key in ("description", "epilog"):  # module docstrings: no reST in a terminal
+            if kwargs.get(key):
+                kwargs[key] = plain_text(kwargs[key])
         super().__init__(*args, **kwargs)
 
     def error(self, message: str):
@@ -84,6 +88,12 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if nothing or action.default is argparse.SUPPRESS:
             return action.help
         return super()._get_help_string(action)
+
+
+def plain_text(text: str) -> str:
+    """reST markup of a docstring as a terminal shows it: ``x`` and :role:`x` → x."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return re.sub(r"``([^`]+)``", r"\1", text)
 
 
 class RawHelpFormatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):

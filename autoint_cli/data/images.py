@@ -67,8 +67,11 @@ def check_factor(path: Path, hw: tuple[int, int], factor: int) -> tuple[int, int
         raise UserError(f"{path}: downscale factor must be a positive integer, got {factor!r}")
     h, w = hw
     if h % factor or w % factor:
+        fits = [f for f in range(2, min(h, w) + 1) if h % f == w % f == 0][:8]
+        which = f"; factors that do: {', '.join(map(str, fits))}" if fits else "; only 1 does"
         raise UserError(
             f"{path}: downscale factor {factor} does not divide the image size {w}x{h} (W x H)"
+            f"{which} (data.factor)"
         )
     return h // factor, w // factor
 
