@@ -33,12 +33,14 @@ lines by default (:class:`LineMeter`), a live bar from the CLI on a terminal.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import http.client
 import json
 import os
 import re
 import shutil
+import socket
 import stat
 import time
 import urllib.error
@@ -59,6 +61,16 @@ DRIVE = "https://drive.usercontent.google.com/download?export=download&confirm=t
 BASE_URL_ENV = "AUTOINT_DATA_URL"
 CHUNK = 1 << 20
 RETRIES = 5  # dropped connections resumed within one invocation
+#: what no network looks like before the first byte: no route, or the network is down
+OFFLINE_ERRNOS = (errno.ENETUNREACH, errno.EHOSTUNREACH, errno.ENETDOWN)
+
+
+def _offline(reason) -> bool:
+    """Whether a connection failure means no network (no name resolution, no route, refused):
+    retrying within the same minute will not help."""
+    if isinstance(reason, socket.gaierror | ConnectionRefusedError):
+        return True
+    return isinstance(reason, OSError) and reason.errno in OFFLINE_ERRNOS
 
 
 @dataclass(frozen=True)
@@ -227,10 +239,17 @@ def fetch(url: str, part: Path, say=print, meter: Meter | None = None) -> None:
         except ValueError as e:  # urllib's word for a URL it cannot use
             raise UserError(f"{url}: not a usable URL ({e})") from None
         except (urllib.error.URLError, http.client.HTTPException, OSError) as e:
+            reason = getattr(e, "reason", e)
+            if not have and _offline(reason):
+                raise UserError(
+                    f"{url}: the network is unreachable ({reason}); nothing was downloaded: "
+                    "check the connection (or HTTPS_PROXY) and run the same command again"
+                ) from None
             if attempt == RETRIES:
+                again = f"resume from {part}" if part.exists() else "try again"
                 raise UserError(
                     f"{url}: download interrupted ({type(e).__name__}: {e}); "
-                    f"run the same command to resume from {part}"
+                    f"run the same command to {again}"
                 ) from None
             say(f"{url}: {type(e).__name__}: {e}; resuming")
     raise UserError(f"{url}: the server keeps resuming at the wrong offset; try --base-url")
