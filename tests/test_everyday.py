@@ -16,6 +16,7 @@ from autoint_cli.cli.main import main
 from autoint_cli.evaluation import read_metrics_json
 from autoint_cli.evaluation.metrics import psnr
 from autoint_cli.evaluation.outputs import ERROR_SCALE, colormap_table, error_map, save_view_images
+from autoint_cli.evaluation.strips import layout
 from autoint_cli.progress import Progress
 from autoint_cli.training.logs import TrainLog, read_log
 
@@ -123,8 +124,12 @@ def test_eval_names_views_by_image_with_std_and_images(trained, tmp_path, capsys
         heat = iio.imread(folder / f"{name}_error.png")
         strip = iio.imread(folder / f"{name}_strip.png")
         assert gt.shape == pred.shape == heat.shape == (32, 32, 3)
-        assert strip.shape == (32, 96, 3)
-        np.testing.assert_array_equal(strip, np.concatenate([gt, pred, heat], axis=1))
+        lay = layout(32, 32)  # enlarged ×8 (nearest), labelled, with a colour scale
+        assert strip.shape == (*lay.size, 3) and lay.scale == 8
+        for (top, left), img in zip(lay.panels, (gt, pred, heat), strict=True):
+            panel = strip[top : top + 256, left : left + 256]
+            np.testing.assert_array_equal(panel, img.repeat(8, 0).repeat(8, 1))
+        assert (strip[: lay.panels[0][0]] < 128).any()  # the titles' ink
         # the heat map shows |gt − pred| (from the floats; the PNGs are those rounded)
         diff = np.abs(gt.astype(np.float64) - pred).mean(-1) / 255
         shown = invert_heat(heat)

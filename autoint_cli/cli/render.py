@@ -132,9 +132,29 @@ def render_run(args) -> int:
     )
     if not s["depth_exr"]:
         console.print("note: depth EXRs skipped (OpenImageIO is not installed)")
-    if s["negative_sections"]:
-        console.print(f"note: {s['negative_sections']} sections had ΔΦσ < 0 (clamped to 0)")
+    if (note := negative_note(s)) is not None:
+        console.print(note, markup=False, highlight=False, soft_wrap=True)
     return 0
+
+
+#: share of sections with ΔΦσ < 0 below which render says nothing: field.negative_penalty's
+#: lego_cpu run sits at 0.6 %, where the clamp is invisible; the paper's method is at 60-77 %
+NEGATIVE_QUIET = 0.01
+
+
+def negative_note(stats: dict) -> str | None:
+    """The one line about sections whose ΔΦσ < 0 (clamped to 0), or None below
+    :data:`NEGATIVE_QUIET` of all sections (rays × N)."""
+    sections = stats["views"] * stats["width"] * stats["height"] * stats.get("n_sections", 0)
+    share = stats["negative_sections"] / sections if sections else 0.0
+    if share < NEGATIVE_QUIET:
+        return None
+    return (
+        f"note: {share:.0%} of the sections had ΔΦσ < 0, rendered as 0: usual for AutoInt "
+        "(the paper's method: 60-77 %, with the clamped render within 33-50 dB of the integral "
+        "one); `autoint eval RUN --consistency` measures this run, docs/beyond-the-paper.md "
+        "(Training/rendering consistency) explains"
+    )
 
 
 def render_camera_path(args) -> int:

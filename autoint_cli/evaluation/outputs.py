@@ -9,7 +9,8 @@ For a view named ``r_12`` (`views.view_name`) the folder gets four 8-bit PNGs:
   0 … `ERROR_SCALE` (black: no error; pale yellow: a mean channel error of 0.25 or more,
   i.e. a quarter of the colour range). The scale is the same for every view, run and scene,
   so heat maps can be compared side by side;
-- ``r_12_strip.png``: the three side by side, gt | pred | error, [H, 3W, 3].
+- ``r_12_strip.png``: the three side by side, labelled, with the error's colour scale and the
+  view's PSNR, small views enlarged (nearest) to a judgeable size (`strips.labelled_strip`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import to_uint8, write_png
+from .metrics import psnr
+from .strips import labelled_strip
 
 ERROR_SCALE = 0.25  # mean |pred − gt| over channels shown at the top of the colormap
 COLORMAP = "inferno"
@@ -63,5 +66,6 @@ def save_view_images(folder: Path, name: str, pred: np.ndarray, gt: np.ndarray) 
     write_png(paths["gt"], gt8)
     write_png(paths["pred"], pred8)
     write_png(paths["error"], heat)
-    write_png(paths["strip"], np.concatenate([gt8, pred8, heat], axis=1))
+    score = psnr(np.clip(pred, 0, 1), gt[..., :3])
+    write_png(paths["strip"], labelled_strip(gt8, pred8, heat, score, ERROR_SCALE))
     return paths

@@ -57,7 +57,7 @@ class FieldConfig:
     sampler_layers: int = 6  # Linear layers of the sampling network
     min_section_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
     # Faster collapses the sampler: at 10, lego N=8 put 97% of the weight into one wide section
-    # and lost 3.2 dB (README "Figure 6 (CPU)").
+    # and lost 3.2 dB (docs/results.md, "Figure 6: the sampling network per N").
     sampler_lr_scale: float = 1.0  # the sampling network's learning rate ÷ the field's
     density_activation: Literal["relu", "softplus"] = "relu"  # relu (the paper), per section
     # paper: that N only; quantile: any N; hierarchical: no network, posts at the quantiles of

@@ -1,5 +1,6 @@
 # AutoInt and the NeRF baseline on any LLFF forward-facing scene at 1/24 of the photos
-# (fern: 168×126) in NDC, sized for a 2-core CPU (screened on fern, see README "Results (CPU)"):
+# (fern: 168×126) in NDC, sized for a 2-core CPU (screened on fern, see docs/results.md,
+# "AutoInt against NeRF at equal CPU time"):
 # blender/cpu's networks, schedule and budget with the LLFF data section, NeRF's LLFF noise and
 # 512 rays per step. `autoint compare` trains AutoInt N=8/16/32 (--set field.n_sections=N) and
 # NeRF (--set model=nerf, the `nerf:` section) each for the same budget (train.max_minutes of
