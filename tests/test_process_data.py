@@ -404,7 +404,7 @@ def test_sfm_that_registers_nothing_fails_cleanly(tmp_path, capsys):
     (A full SfM test on the rendered scene is not here: at test sizes its smooth shading gives
     SIFT too little to register.)"""
     _images(tmp_path / "noise", 4)
-    out = tmp_path / "out"
+    out = tmp_path / "new" / "parents" / "out"  # created for the work, removed with it
     assert run_cli(tmp_path / "noise", out, "--threads", "1") == 2
     err = capsys.readouterr().err
     # the whole schedule, one line per retry saying what changed, and no glog line
@@ -418,7 +418,7 @@ def test_sfm_that_registers_nothing_fails_cleanly(tmp_path, capsys):
     assert "sfm.cc" not in err and "Traceback" not in err
     line = err.strip().splitlines()[-1]
     assert line.startswith("autoint: error: ") and "COLMAP built no model with any of 4" in line
-    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["noise"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["noise"]
 
 
 def test_retry_schedule():

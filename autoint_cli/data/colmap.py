@@ -117,8 +117,8 @@ def largest_model(models: dict, source: Path, note: Note = _quiet):
     """The model with most registered images; the others are named in a note."""
     if not models:
         raise UserError(
-            f"{source}: COLMAP registered no images (too little overlap or texture; try more "
-            "images, --matcher exhaustive, or a sharper video)"
+            f"{source}: COLMAP registered no images (too little overlap or texture between the "
+            "views: more images, closer together, sharper)"
         )
     ranked = sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)
     best = ranked[0]
