@@ -526,6 +526,7 @@ def test_saved_model_reprocesses_to_the_same_scene(rendered, tmp_path, capsys):
     assert cams["structure_from_motion"][0]["params"][2:] == [31.0, 23.0]  # cx, cy of 62×46
     assert cams["written"][0]["params"][2:] == [28.0, 20.0]
     assert cams["written"][0]["width"] == 56 and report["settings"]["downscales"] == []
+    assert report["settings"]["structure_from_motion"] is None  # a given model: no SfM run
     # the closing line: a command that trains on a CPU at a factor that divides the images
     assert report["train"] == f"autoint train llff/cpu --data {out} --set data.factor=1"
     assert first.strip().splitlines()[-1].endswith(report["train"])

@@ -259,6 +259,28 @@ def transforms_json(cap: Capture) -> dict:
     return js
 
 
+def process_report(
+    source: Path,
+    out: Path,
+    cap: Capture,
+    left_out: list[str],
+    box: tuple[int, int, int, int],
+    cameras: dict,
+    formats: Sequence[str],
+) -> dict:
+    """``process_data.json``: what was registered and left out, the crop (left, top, width,
+    height), the cameras at each stage, and the command that trains the scene."""
+    return {
+        "generator": f"autoint {__version__} process-data",
+        "input": str(source),
+        "registered": cap.names,
+        "left_out": left_out,
+        "crop": dict(zip(("left", "top", "width", "height"), box, strict=True)),
+        "cameras": cameras,
+        "train": train_command(out, cap, formats),
+    }
+
+
 def _check_out(out: Path) -> list[Path]:
     """Refuse an ``out`` that cannot become the scene folder, before any work: not a folder,
     not empty, a dangling link, under a file or a dangling link, under a folder we cannot
@@ -441,7 +463,7 @@ def process(
                 f"registered {len(registered)} of {len(names)} images; left out: "
                 + ", ".join(left_out)
             )
-        sfm_cameras = {c.camera_id: colmap.camera_dict(c) for c in rec.cameras.values()}
+        sfm_cameras = [colmap.camera_dict(c) for c in rec.cameras.values()]
         if any(colmap.has_distortion(c) for c in rec.cameras.values()):
             rec, image_dir = colmap.undistort(rec, image_dir, work, progress)
         cap = colmap.to_capture(rec, image_dir, source, note)
@@ -457,25 +479,20 @@ def process(
         colmap.crop_model(rec, box)
         (tmp / "colmap" / "sparse").mkdir(parents=True)
         rec.write(str(tmp / "colmap" / "sparse"))
-        report = {
-            "generator": f"autoint {__version__} process-data",
-            "input": str(source),
-            "registered": cap.names,
-            "left_out": left_out,
-            "crop": dict(zip(("left", "top", "width", "height"), box)),
-            "cameras": {
-                "structure_from_motion": list(sfm_cameras.values()),
-                "undistorted": undistorted,
-                "written": [colmap.camera_dict(c) for c in rec.cameras.values()],
-            },
-            "settings": {
-                "model": str(colmap_model) if colmap_model is not None else None,
-                "camera_model": camera_model if used else None,
-                "matcher": matcher if used else None,
-                "downscales": list(downscales),
-                **(dataclasses.asdict(used) if used else {}),
-            },
-            "train": train_command(out, cap, formats),
+        sfm_settings = None
+        if used is not None:
+            sfm_settings = {"camera_model": camera_model, "matcher": matcher}
+            sfm_settings |= dataclasses.asdict(used)
+        cameras = {
+            "structure_from_motion": sfm_cameras,
+            "undistorted": undistorted,
+            "written": [colmap.camera_dict(c) for c in rec.cameras.values()],
+        }
+        report = process_report(source, out, cap, left_out, box, cameras, formats)
+        report["settings"] = {
+            "model": str(colmap_model) if colmap_model is not None else None,
+            "downscales": list(downscales),
+            "structure_from_motion": sfm_settings,
         }
         write_json(tmp / "process_data.json", report)
         progress("writing poses", 1, 1)
