@@ -67,7 +67,9 @@ def register(sub) -> None:
         help="convert this COLMAP sparse model (cameras/images/points3D .bin or .txt) of INPUT's "
         "images instead of running structure from motion (default: run it)",
     )
-    p.add_argument("--threads", type=int, default=-1, help="COLMAP threads (-1: all cores)")
+    p.add_argument(
+        "--threads", type=int, default=-1, help="COLMAP threads (-1: all cores, else 1 to 1024)"
+    )
     first = Settings()
     p.add_argument(
         "--min-tri-angle",
@@ -95,7 +97,7 @@ def register(sub) -> None:
         action="store_true",
         help="one attempt only; by default a run that registers under 90%% of the images is "
         "retried with the initial-pair angle halved down to 4°, then with twice the features, "
-        "a lower peak threshold and (images under 1000 px) an upsampled octave",
+        "a lower peak threshold and (images under 1000 px) the images upsampled ×2",
     )
     p.add_argument("--verbose", action="store_true", help="show COLMAP's own log")
     p.set_defaults(func=run)

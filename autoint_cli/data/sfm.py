@@ -8,9 +8,10 @@ When a run builds no model or registers under :data:`ENOUGH` of the images, the 
 
 1. the initial pair's minimum triangulation angle 16° → 8° → 4° (the matches are re-used);
 2. then new features: twice as many, SIFT's peak threshold a third lower (fainter blobs), and
-   images under 1000 px upsampled ×2 (bicubic) before SIFT — on fern reduced to 72×54, the
-   defaults register 2 of 20 views and this step all of them — mapped at the lowest angle; the
-   model is scaled back to the images' own size.
+   images under 1000 px upsampled ×2 (bicubic) before SIFT, mapped at the lowest angle; the
+   model is scaled back to the images' own size. On fern at 504×378 with a tenth of its
+   contrast (``scripts/hazy_capture.py``) the defaults build no model and this step registers
+   all 20 views, within 0.7 % / 0.3° / 2.2 % of the published centres / rotations / focal.
 
 **The child process.** COLMAP's C++ neither returns to Python for minutes (matching) nor lets
 a SIGTERM through cleanly (glog prints a stack trace). It runs in a child of its own session,
@@ -70,7 +71,13 @@ class Settings:
 
 def schedule(first: Settings, image_size: tuple[int, int]) -> list[Settings]:
     """The attempts, in order: ``first``, then the angle halved down to 4°, then new features
-    (see the module docstring). ``image_size`` (width, height) decides the upsampling."""
+    (see the module docstring). ``image_size`` (width, height) decides the upsampling.
+
+    Example::
+
+        [s.min_tri_angle for s in schedule(Settings(), (504, 378))]  # [16.0, 8.0, 4.0, 4.0]
+        schedule(Settings(), (504, 378))[-1].upsample  # 2
+    """
     out = [first]
     angle = first.min_tri_angle
     while angle / 2 >= 4 - 1e-9:
