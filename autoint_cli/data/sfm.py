@@ -250,10 +250,10 @@ def run_sfm(
         if best is not None and best.num_reg_images() >= ENOUGH * len(names):
             break
     if best is None:
-        tried = "" if len(steps) == 1 else f" with any of {len(steps)} settings"
+        tried = f" with any of {len(steps)} settings" if retry else " (--no-retry)"
         raise UserError(
-            f"{image_dir}: COLMAP built no model{tried} (too little overlap or texture "
-            "between the views: more images, closer together, sharper)"
+            f"{image_dir}: COLMAP built no model{tried}: too little overlap or texture "
+            "between the views (more images, closer together, sharper)"
         )
     return best, best_settings
 
