@@ -417,7 +417,8 @@ def test_sfm_that_registers_nothing_fails_cleanly(tmp_path, capsys):
     )
     assert "sfm.cc" not in err and "Traceback" not in err
     line = err.strip().splitlines()[-1]
-    assert line.startswith("autoint: error: ") and "COLMAP built no model with any of 4 settings: too" in line
+    assert line.startswith("autoint: error: ")
+    assert "COLMAP built no model with any of 4 settings: too little overlap" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["noise"]
 
 
