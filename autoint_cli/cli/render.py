@@ -137,8 +137,10 @@ def render_run(args) -> int:
     return 0
 
 
-#: share of sections with ΔΦσ < 0 below which render says nothing: field.negative_penalty's
-#: lego_cpu run sits at 0.6 %, where the clamp is invisible; the paper's method is at 60-77 %
+#: share of sections with ΔΦσ < 0 below which render says nothing. Measured (docs/
+#: beyond-the-paper.md): the paper's method leaves 60-77 % and renders within 33-50 dB of its
+#: training-time composite; field.negative_penalty brings lego_cpu to 0.6 %. So a run that used
+#: the remedy stays quiet, and one that did not hears once what the clamp means.
 NEGATIVE_QUIET = 0.01
 
 
@@ -151,9 +153,9 @@ def negative_note(stats: dict) -> str | None:
         return None
     return (
         f"note: {share:.0%} of the sections had ΔΦσ < 0, rendered as 0: usual for AutoInt "
-        "(the paper's method: 60-77 %, with the clamped render within 33-50 dB of the integral "
-        "one); `autoint eval RUN --consistency` measures this run, docs/beyond-the-paper.md "
-        "(Training/rendering consistency) explains"
+        "(the paper's method: 60-77 %, its renders within 33-50 dB of the training-time "
+        "composite); `autoint eval RUN --consistency` measures this run, "
+        "docs/beyond-the-paper.md (Training/rendering consistency) explains"
     )
 
 
