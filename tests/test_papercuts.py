@@ -26,7 +26,7 @@ def test_negative_note_is_quiet_below_the_threshold_and_explains_above():
 def test_strip_is_labelled_enlarged_and_has_the_scale():
     rng = np.random.default_rng(0)
     gt, pred, heat = (rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3))
-    strip = labelled_strip(gt, pred, heat, 23.456, ERROR_SCALE)
+    strip = labelled_strip(gt, pred, heat, 23.456, ERROR_SCALE, colormap_table())
     lay = layout(48, 64)
     assert lay.scale == 6 and 48 * lay.scale >= MIN_HEIGHT and strip.shape == (*lay.size, 3)
     for (top, left), img in zip(lay.panels, (gt, pred, heat), strict=True):
@@ -41,4 +41,4 @@ def test_strip_is_labelled_enlarged_and_has_the_scale():
     assert (titles < 100).any(axis=-1).sum() > 200  # text drawn above each panel
     assert layout(400, 400).scale == 1  # large views stay as they are
     # a different PSNR draws a different title
-    assert (labelled_strip(gt, pred, heat, 9.0, ERROR_SCALE) != strip).any()
+    assert (labelled_strip(gt, pred, heat, 9.0, ERROR_SCALE, colormap_table()) != strip).any()

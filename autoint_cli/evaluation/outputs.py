@@ -67,5 +67,7 @@ def save_view_images(folder: Path, name: str, pred: np.ndarray, gt: np.ndarray) 
     write_png(paths["pred"], pred8)
     write_png(paths["error"], heat)
     score = psnr(np.clip(pred, 0, 1), gt[..., :3])
-    write_png(paths["strip"], labelled_strip(gt8, pred8, heat, score, ERROR_SCALE))
+    write_png(
+        paths["strip"], labelled_strip(gt8, pred8, heat, score, ERROR_SCALE, colormap_table())
+    )
     return paths

@@ -58,14 +58,22 @@ def _font():
 
 
 def labelled_strip(
-    gt: np.ndarray, pred: np.ndarray, heat: np.ndarray, psnr: float, error_scale: float
+    gt: np.ndarray,
+    pred: np.ndarray,
+    heat: np.ndarray,
+    psnr: float,
+    error_scale: float,
+    colours: np.ndarray,
 ) -> np.ndarray:
     """gt, pred, heat: [H, W, 3] uint8 → the labelled strip [H', W', 3] uint8 (see the module
-    docstring); ``psnr`` is the view's, ``error_scale`` the error at the top of the heat map's
-    colour scale."""
-    from PIL import Image, ImageDraw
+    docstring); ``psnr`` is the view's; the heat map's scale: ``colours`` [256, 3] uint8 for
+    errors 0 … ``error_scale``.
 
-    from .outputs import colormap_table
+    Example::
+
+        strip = labelled_strip(gt8, pred8, heat, 23.4, ERROR_SCALE, colormap_table())
+    """
+    from PIL import Image, ImageDraw
 
     lay = layout(*gt.shape[:2])
     out = np.full((*lay.size, 3), 255, np.uint8)
@@ -74,7 +82,7 @@ def labelled_strip(
         out[top : top + big.shape[0], left : left + big.shape[1]] = big
     h = gt.shape[0] * lay.scale
     top, left = lay.bar
-    colours = colormap_table()[::-1]  # top of the bar: the largest error
+    colours = colours[::-1]  # top of the bar: the largest error
     rows = np.linspace(0, len(colours) - 1, h).round().astype(int)
     out[top : top + h, left : left + BAR] = colours[rows][:, None, :]
     canvas = Image.fromarray(out)
