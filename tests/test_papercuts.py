@@ -16,6 +16,7 @@ def stats(negative: int) -> dict:
 def test_negative_note_is_quiet_below_the_threshold_and_explains_above():
     total = 2 * 10 * 5 * 8
     assert negative_note(stats(0)) is None
+    assert negative_note(stats(0) | {"n_sections": None}) is None  # NeRF: no sections
     assert negative_note(stats(int(NEGATIVE_QUIET * total) - 1)) is None
     note = negative_note(stats(552))  # 69 %, as a 3-minute lego run
     assert note.startswith("note: 69% of the sections had ΔΦσ < 0, rendered as 0: usual")

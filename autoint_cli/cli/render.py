@@ -147,8 +147,9 @@ NEGATIVE_QUIET = 0.01
 def negative_note(stats: dict) -> str | None:
     """The one line about sections whose ΔΦσ < 0 (clamped to 0), or None below
     :data:`NEGATIVE_QUIET` of all sections (rays × N)."""
-    sections = stats["views"] * stats["width"] * stats["height"] * stats.get("n_sections", 0)
-    share = stats["negative_sections"] / sections if sections else 0.0
+    n = stats.get("n_sections") or 0  # None for NeRF: no sections
+    sections = stats["views"] * stats["width"] * stats["height"] * n
+    share = (stats.get("negative_sections") or 0) / sections if sections else 0.0
     if share < NEGATIVE_QUIET:
         return None
     return (
