@@ -131,8 +131,8 @@ def render_run(args) -> int:
     )
     if not s["depth_exr"]:
         console.print("note: depth EXRs skipped (OpenImageIO is not installed)")
-    if s["negative_sections"]:
-        console.print(f"note: {s['negative_sections']} sections had ΔΦσ < 0 (clamped to 0)")
+    if (note := negative_note(s)) is not None:
+        console.print(note, markup=False, highlight=False, soft_wrap=True)
     return 0
 
 
@@ -152,6 +152,29 @@ def check_frames_fit(path, height: int, width: int, args) -> None:
             f"{where}: {width}x{height} × {frames} frame(s) needs about {human(nbytes)}; this "
             f"machine has {human(machine_bytes())} (give a smaller --resolution or --factor)"
         )
+
+
+#: share of sections with ΔΦσ < 0 below which render says nothing. Measured (docs/
+#: beyond-the-paper.md): the paper's method leaves 60-77 % and renders within 33-50 dB of its
+#: training-time composite; field.negative_penalty brings lego_cpu to 0.6 %. So a run that used
+#: the remedy stays quiet, and one that did not hears once what the clamp means.
+NEGATIVE_QUIET = 0.01
+
+
+def negative_note(stats: dict) -> str | None:
+    """The one line about sections whose ΔΦσ < 0 (clamped to 0), or None below
+    :data:`NEGATIVE_QUIET` of all sections (rays × N)."""
+    n = stats.get("n_sections") or 0  # None for NeRF: no sections
+    sections = stats["views"] * stats["width"] * stats["height"] * n
+    share = (stats.get("negative_sections") or 0) / sections if sections else 0.0
+    if share < NEGATIVE_QUIET:
+        return None
+    return (
+        f"note: {share:.0%} of the sections had ΔΦσ < 0, rendered as 0: usual for AutoInt "
+        "(the paper's method: 60-77 %, its renders within 33-50 dB of the training-time "
+        "composite); `autoint eval RUN --consistency` measures this run, "
+        "docs/beyond-the-paper.md (Training/rendering consistency) explains"
+    )
 
 
 def render_camera_path(args) -> int:

@@ -19,11 +19,18 @@ interrupted run leaves no ``OUT``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
+import functools
+import importlib
 import math
 import os
 import secrets
+import shlex
 import shutil
+import signal
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -32,7 +39,7 @@ import numpy as np
 from .. import __version__
 from ..errors import UserError
 from ..fileio import to_uint8, write_json, write_npy
-from . import colmap
+from . import colmap, sfm
 from . import images as imgs
 from .colmap import Capture, Note, ReportPhase, _quiet
 from .scene import Intrinsics
@@ -43,15 +50,18 @@ OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])  # flips the camera's y and z
 
 def check_images(files: Sequence[Path], source: Path, progress: ReportPhase = _quiet) -> tuple:
     """Decode every file once (a truncated JPEG fails here, not inside COLMAP); returns the
-    shared (width, height). ``UserError`` for fewer than 3 images, an unreadable file or mixed
-    sizes."""
+    shared (width, height). ``UserError`` for fewer than 3 images, an unreadable file, mixed
+    sizes or (``source`` a folder) a link leading out of ``source``."""
     from PIL import Image
 
     if len(files) < 3:
         raise UserError(f"{source}: {len(files)} image(s); structure from motion needs at least 3")
     size = None
+    root = source.resolve() if source.is_dir() else None
     for i, path in enumerate(files):
         progress("checking images", i, len(files))
+        if root is not None and not path.resolve().is_relative_to(root):
+            raise UserError(f"{path}: a link leading outside {source} (images must be in it)")
         try:
             with Image.open(path) as im:
                 im.load()
@@ -144,7 +154,7 @@ def write_images(
     """``images/`` and ``images_<f>/`` (area-downscaled, same file names), all cropped to a
     multiple of every factor (of 8 when there is none: the LLFF loader's default). Returns
     the capture with the cropped intrinsics (the crop is centred: the principal point moves
-    by whole pixels, the focal length stays)."""
+    by whole pixels, the focal length stays) and the crop box (left, top, width, height)."""
     multiple = math.lcm(*downscales) if downscales else 8
     sizes = {(k.width, k.height) for k in cap.intrinsics}
     if len(sizes) > 1:
@@ -168,7 +178,7 @@ def write_images(
             _save(out / f"images_{f}" / name, imgs.downscale(np.ascontiguousarray(img), f))
     progress("writing images", len(cap.names), len(cap.names))
     intr = [Intrinsics(k.focal_x, k.focal_y, k.cx - left, k.cy - top, h, w) for k in cap.intrinsics]
-    return dataclasses.replace(cap, intrinsics=intr, image_dir=out / "images")
+    return dataclasses.replace(cap, intrinsics=intr, image_dir=out / "images"), (left, top, w, h)
 
 
 def llff_rows(cap: Capture, note: Note = _quiet) -> np.ndarray:
@@ -249,13 +259,124 @@ def transforms_json(cap: Capture) -> dict:
     return js
 
 
-def _check_out(out: Path) -> None:
+def process_report(
+    source: Path,
+    out: Path,
+    cap: Capture,
+    left_out: list[str],
+    box: tuple[int, int, int, int],
+    cameras: dict,
+    formats: Sequence[str],
+) -> dict:
+    """``process_data.json``: what was registered and left out, the crop (left, top, width,
+    height), the cameras at each stage, and the command that trains the scene."""
+    return {
+        "generator": f"autoint {__version__} process-data",
+        "input": str(source),
+        "registered": cap.names,
+        "left_out": left_out,
+        "crop": dict(zip(("left", "top", "width", "height"), box, strict=True)),
+        "cameras": cameras,
+        "train": train_command(out, cap, formats),
+    }
+
+
+def _check_out(out: Path) -> list[Path]:
+    """Refuse an ``out`` that cannot become the scene folder, before any work: not a folder,
+    not empty, a dangling link, under a file or a dangling link, under a folder we cannot
+    write. Returns the missing parents of ``out`` (deepest first), created later and removed
+    again when the command fails."""
+    if out.is_symlink() and not out.exists():
+        raise UserError(f"{out}: a link to nothing ({os.readlink(out)}); choose a new folder")
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         raise UserError(f"{out}: folder is not empty (choose a new output folder)")
+    missing, parent = [], out.absolute().parent
+    while not parent.exists():
+        if parent.is_symlink():
+            raise UserError(f"{parent}: a link to nothing ({os.readlink(parent)}), above {out}")
+        missing.append(parent)
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UserError(f"{parent}: a file, not a folder; {out} cannot be created under it")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"{parent}: folder is not writable; {out} cannot be created there")
+    return missing
 
 
+#: write failures that are the disk's state (full, over a quota or ``ulimit -f``)
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+#: ``--threads`` bound: COLMAP makes one thread per count, so 10**12 would not start
+MAX_THREADS = 1024
+
+
+def _given_model(folder: Path, image_dir: Path, size: tuple[int, int]):
+    """The ``--colmap-model`` reconstruction, checked against the images (names confined to
+    ``image_dir``, cameras of their ``size``)."""
+    rec = colmap.read_model(folder)
+    colmap.check_model(rec, Path(folder), image_dir, size)
+    return rec
+
+
+class Stopped(KeyboardInterrupt):
+    """A SIGTERM (``timeout``, Slurm, ``kill``) during :func:`process`: raised in the main
+    thread like Ctrl-C's ``KeyboardInterrupt``, so the partial folder is removed on the way
+    out. ``signum`` gives the exit status, 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stops_on_sigterm(fn):
+    """Run ``fn`` with SIGTERM raising :class:`Stopped` (the main thread only: signals are
+    delivered there); the previous handler comes back after it."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if threading.current_thread() is not threading.main_thread():
+            return fn(*args, **kwargs)
+        # pycolmap's import installs glog's signal handlers (a C++ stack dump on SIGTERM):
+        # import it before ours replaces them. PIL first: pycolmap's bundled zlib, loaded
+        # first, would serve PIL's PNG encoder and crash it.
+        for name in ("PIL.Image", "pycolmap"):  # in this order
+            with contextlib.suppress(ImportError):
+                importlib.import_module(name)
+
+        def stop(signum, _frame):
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second copy must not cut cleanup
+            raise Stopped(signum)
+
+        previous = signal.signal(signal.SIGTERM, stop)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if signal.getsignal(signal.SIGTERM) is stop:
+                signal.signal(signal.SIGTERM, previous)
+
+    return wrapper
+
+
+def suggested_factor(width: int, height: int, target: int = 168) -> int:
+    """The downscale for ``autoint train llff/cpu`` (sized for 168×126: fern at 1/24): the
+    factor dividing both sides that brings the width nearest ``target``; 1 for small photos.
+
+    Example: ``suggested_factor(4032, 3024) == 24``; ``suggested_factor(496, 368) == 4``."""
+    divisors = [f for f in range(1, math.gcd(width, height) + 1) if width % f == height % f == 0]
+    return min(divisors, key=lambda f: (abs(math.log(width / f / target)), f))
+
+
+def train_command(out: Path, cap: Capture, formats: Sequence[str]) -> str:
+    """The command that trains the written scene on a CPU in minutes: the CPU preset at the
+    factor of :func:`suggested_factor`."""
+    k = cap.intrinsics[0]
+    factor = suggested_factor(k.width, k.height)
+    cmd = f"autoint train llff/cpu --data {shlex.quote(str(out))} --set data.factor={factor}"
+    return cmd if "llff" in formats else cmd + " --set data.format=transforms"
+
+
+@_stops_on_sigterm
 def process(
     source: Path,
     out: Path,
@@ -267,13 +388,22 @@ def process(
     sharpest: bool = False,
     colmap_model: Path | None = None,
     threads: int = -1,
+    settings: sfm.Settings | None = None,
+    retry: bool = True,
+    verbose: bool = False,
     progress: ReportPhase = _quiet,
     note: Note = _quiet,
 ) -> Capture:
     """The whole of ``autoint process-data``: ``source`` (a folder of images or a video) →
-    scene folder ``out``. Returns the capture written (names, OpenCV poses, intrinsics)."""
+    scene folder ``out``. Returns the capture written (names, OpenCV poses, intrinsics).
+    ``settings`` is the first structure-from-motion attempt, relaxed by
+    :func:`autoint_cli.data.sfm.schedule` with ``retry``; ``verbose`` lets COLMAP's log
+    through. A SIGTERM raises :class:`Stopped` (a ``KeyboardInterrupt``, like Ctrl-C) once the
+    partial folder is gone."""
     source, out = Path(source), Path(out)
-    _check_out(out)
+    if threads != -1 and not 1 <= threads <= MAX_THREADS:
+        raise UserError(f"--threads {threads}: must be -1 (all cores) or 1 to {MAX_THREADS}")
+    missing = _check_out(out)
     if not source.exists():
         raise UserError(f"{source}: not found (a folder of images or a video file)")
     is_video = source.is_file()
@@ -283,28 +413,43 @@ def process(
         )
     if colmap_model is None:
         colmap.require_pycolmap()  # before decoding a long video
+    colmap.show_colmap_log(verbose)
+    rec = None
+    if not is_video:  # every check that needs no work folder comes before one exists
+        files = imgs.list_images(source)
+        size = check_images(files, source, progress)
+        if colmap_model is not None:
+            rec = _given_model(colmap_model, source, size)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{secrets.token_hex(4)}"
-    tmp.mkdir()
     try:
+        tmp.mkdir()
         work = tmp / "work"
         work.mkdir()
         if is_video:
             files = video_frames(source, work / "frames", frames, sharpest, progress)
-        else:
-            files = imgs.list_images(source)
-        check_images(files, source, progress)
+            size = check_images(files, source, progress)
+            if colmap_model is not None:
+                rec = _given_model(colmap_model, files[0].parent, size)
         image_dir, names = files[0].parent, [p.name for p in files]
-        if colmap_model is not None:
-            rec = colmap.read_model(colmap_model)
-            for im in rec.images.values():
-                if im.has_pose and not (image_dir / im.name).is_file():
-                    raise UserError(f"{source / im.name}: image of {colmap_model} not found")
-        else:
+        used = None  # the structure-from-motion settings that built the model
+        if rec is None:
             if matcher == "auto":
                 matcher = "sequential" if is_video else "exhaustive"
-            rec = colmap.run_sfm(
-                image_dir, work, names, camera_model, matcher, threads, 0, progress, note
+            rec, used = sfm.run_sfm_child(
+                image_dir,
+                work,
+                names,
+                camera_model,
+                matcher,
+                threads,
+                0,
+                settings,
+                retry,
+                size,
+                verbose,
+                progress,
+                note,
             )
         registered = {im.name for im in rec.images.values() if im.has_pose}
         left_out = [n for n in names if n not in registered]
@@ -318,24 +463,51 @@ def process(
                 f"registered {len(registered)} of {len(names)} images; left out: "
                 + ", ".join(left_out)
             )
+        sfm_cameras = [colmap.camera_dict(c) for c in rec.cameras.values()]
         if any(colmap.has_distortion(c) for c in rec.cameras.values()):
             rec, image_dir = colmap.undistort(rec, image_dir, work, progress)
         cap = colmap.to_capture(rec, image_dir, source, note)
-        cap = write_images(cap, tmp, downscales, progress)
+        undistorted = [colmap.camera_dict(c) for c in rec.cameras.values()]
+        cap, box = write_images(cap, tmp, downscales, progress)
         rows = llff_rows(cap, note) if "llff" in formats else None
         progress("writing poses", 0, 1)
         if rows is not None:
             write_npy(tmp / "poses_bounds.npy", rows)
         if "transforms" in formats:
             write_json(tmp / "transforms.json", transforms_json(cap))
+        # the saved model describes the written (cropped) images: re-usable as it is
+        colmap.crop_model(rec, box)
         (tmp / "colmap" / "sparse").mkdir(parents=True)
         rec.write(str(tmp / "colmap" / "sparse"))
+        sfm_settings = None
+        if used is not None:
+            sfm_settings = {"camera_model": camera_model, "matcher": matcher}
+            sfm_settings |= dataclasses.asdict(used)
+        cameras = {
+            "structure_from_motion": sfm_cameras,
+            "undistorted": undistorted,
+            "written": [colmap.camera_dict(c) for c in rec.cameras.values()],
+        }
+        report = process_report(source, out, cap, left_out, box, cameras, formats)
+        report["settings"] = {
+            "model": str(colmap_model) if colmap_model is not None else None,
+            "downscales": list(downscales),
+            "structure_from_motion": sfm_settings,
+        }
+        write_json(tmp / "process_data.json", report)
         progress("writing poses", 1, 1)
         shutil.rmtree(work)
         if out.is_dir():
             out.rmdir()  # checked empty above
         os.replace(tmp, out)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        for folder in missing:  # the parents this command created, deepest first
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(e, OSError) and e.errno in DISK_FULL:
+            raise UserError(
+                f"{out}: cannot write the scene ({e.strerror}); nothing written"
+            ) from None
         raise
     return dataclasses.replace(cap, image_dir=out / "images")

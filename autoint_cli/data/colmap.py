@@ -14,8 +14,8 @@ callable and remarks (images left out, models dropped) to ``note(text)``.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Sequence
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +44,14 @@ def _quiet(*_args) -> None:
     pass
 
 
+_log_level = [3]  # glog's: 0 everything, 3 fatal errors only
+
+
+def show_colmap_log(show: bool) -> None:
+    """Let COLMAP's own log through (``process-data --verbose``) or not (the default)."""
+    _log_level[0] = 0 if show else 3
+
+
 def require_pycolmap():
     """The ``pycolmap`` module, or a one-line ``UserError`` saying how to install it."""
     try:
@@ -53,8 +61,9 @@ def require_pycolmap():
             'pycolmap: not installed; process-data needs it: pip install "autoint[capture]" '
             "(or pip install pycolmap)"
         ) from None
-    # COLMAP logs every step through glog on stderr; the caller reports progress itself.
-    pycolmap.logging.minloglevel = 2
+    # COLMAP logs every step (and its failures as "E… sfm.cc:310] …") through glog on stderr;
+    # the caller reports progress and errors itself (process-data --verbose shows the log).
+    pycolmap.logging.minloglevel = _log_level[0]
     return pycolmap
 
 
@@ -87,10 +96,16 @@ def read_model(folder: Path):
             f"{folder}: not a COLMAP sparse model (needs cameras, images and points3D, "
             ".bin or .txt)"
         )
+    if ext == ".bin":
+        check_binary_model(folder)
     try:
         return pycolmap.Reconstruction(str(folder))
     except Exception as e:  # the bindings raise plain RuntimeError/ValueError with C++ text
-        raise UserError(f"{folder}: cannot read the COLMAP model ({_first_line(e)})") from None
+        text = _first_line(e)
+        # name the file the C++ check is about ("camera.VerifyParams()", "image_id" ...)
+        kind = next((k for k in (*MODEL_FILES, "frames", "rigs") if k[:5] in text.lower()), None)
+        where = folder / f"{kind}{ext}" if kind else folder
+        raise UserError(f"{where}: cannot read the COLMAP model ({text})") from None
 
 
 def _first_line(e: Exception) -> str:
@@ -98,93 +113,12 @@ def _first_line(e: Exception) -> str:
     return text[-1] if text else type(e).__name__
 
 
-def run_sfm(
-    image_dir: Path,
-    work: Path,
-    names: Sequence[str],
-    camera_model: str = "SIMPLE_RADIAL",
-    matcher: str = "exhaustive",
-    threads: int = -1,
-    seed: int = 0,
-    progress: ReportPhase = _quiet,
-    note: Note = _quiet,
-):
-    """COLMAP on the CPU: SIFT features, exhaustive or sequential matching, incremental mapping.
-    One camera is shared by all images (one phone, one zoom). Returns the largest model; a
-    ``UserError`` when none registers at least 3 images."""
-    pycolmap = require_pycolmap()
-    db = work / "database.db"
-    cpu = pycolmap.Device.cpu
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = camera_model
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = threads
-    # Batches only so the user sees a count; after the first, the batches reuse its camera.
-    step = max(1, min(16, len(names) // 10 or 1))
-    for start in range(0, len(names), step):
-        progress("features", start, len(names))
-        pycolmap.extract_features(
-            db,
-            image_dir,
-            image_names=list(names[start : start + step]),
-            camera_mode=pycolmap.CameraMode.SINGLE,
-            reader_options=reader,
-            extraction_options=extraction,
-            device=cpu,
-        )
-        reader.existing_camera_id = 1
-    progress("features", len(names), len(names))
-    with contextlib.closing(pycolmap.Database.open(db)) as d:
-        no_features = [
-            im.name for im in d.read_all_images() if d.num_keypoints_for_image(im.image_id) == 0
-        ]
-    if no_features:
-        note(f"no features found in {len(no_features)} image(s): {', '.join(no_features)}")
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = threads
-    # exhaustive: every pair; sequential: each image with its next few (counted per image)
-    count = len(names) * (len(names) - 1) // 2 if matcher == "exhaustive" else len(names)
-    progress("matching", 0, count)
-    if matcher == "sequential":
-        pycolmap.match_sequential(db, matching_options=matching, device=cpu)
-    else:
-        pycolmap.match_exhaustive(db, matching_options=matching, device=cpu)
-    with contextlib.closing(pycolmap.Database.open(db)) as d:
-        verified = d.num_verified_image_pairs()
-    progress("matching", count, count)
-    note(f"{verified} image pairs share verified matches")
-    options = pycolmap.IncrementalPipelineOptions()
-    options.num_threads = threads
-    options.random_seed = seed
-    options.min_model_size = 3
-    registered = [0]
-
-    def registered_one(count: int = 1) -> None:
-        registered[0] += count
-        progress("mapping", min(registered[0], len(names)), len(names))
-
-    progress("mapping", 0, len(names))
-    sparse = work / "sparse"
-    sparse.mkdir(parents=True, exist_ok=True)
-    models = pycolmap.incremental_mapping(
-        db,
-        image_dir,
-        sparse,
-        options,
-        initial_image_pair_callback=lambda: registered_one(2),
-        next_image_callback=registered_one,
-    )
-    best = largest_model(models, image_dir, note)
-    progress("mapping", best.num_reg_images(), len(names))
-    return best
-
-
 def largest_model(models: dict, source: Path, note: Note = _quiet):
     """The model with most registered images; the others are named in a note."""
     if not models:
         raise UserError(
-            f"{source}: COLMAP registered no images (too little overlap or texture; try more "
-            "images, --matcher exhaustive, or a sharper video)"
+            f"{source}: COLMAP registered no images (too little overlap or texture between the "
+            "views: more images, closer together, sharper)"
         )
     ranked = sorted(models.values(), key=lambda r: r.num_reg_images(), reverse=True)
     best = ranked[0]
@@ -226,6 +160,32 @@ def undistort(rec, image_dir: Path, work: Path, progress: ReportPhase = _quiet):
     pycolmap.undistort_images(str(out), str(model), str(image_dir))
     progress("undistortion", n, n)
     return pycolmap.Reconstruction(str(out / "sparse")), out / "images"
+
+
+def camera_dict(camera) -> dict:
+    """A COLMAP camera as JSON: ``{"id", "model", "width", "height", "params"}``."""
+    return {
+        "id": int(camera.camera_id),
+        "model": camera.model.name,
+        "width": int(camera.width),
+        "height": int(camera.height),
+        "params": [float(v) for v in camera.params],
+    }
+
+
+def crop_model(rec, box: tuple[int, int, int, int]) -> None:
+    """Make ``rec`` describe its images cropped to ``box`` (left, top, width, height), in
+    place: every camera's size and principal point, every keypoint shifted by (-left, -top)."""
+    left, top, w, h = box
+    for cam in rec.cameras.values():
+        cam.width, cam.height = w, h
+        cam.principal_point_x -= left
+        cam.principal_point_y -= top
+    if left or top:
+        shift = np.array([left, top], np.float64)
+        for im in rec.images.values():
+            for p in im.points2D:
+                p.xy = p.xy - shift
 
 
 def to_capture(rec, image_dir: Path, source: Path, note: Note = _quiet) -> Capture:
@@ -282,3 +242,140 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     rot = u @ sign @ vt
     scale = np.trace(np.diag(d) @ sign) / xs.var(0).sum()
     return float(scale), rot, mu_d - scale * rot @ mu_s
+
+
+# ------------------------------------------------------------------------------- model checks
+# A model given with --colmap-model is user input like an archive: its binary files are checked
+# for their exact length (pycolmap reads past a truncated file's end as zeros), its image names
+# must be plain file names of INPUT, and its cameras and poses must describe those images.
+
+#: parameters per COLMAP camera model id (COLMAP's models.h order)
+NUM_PARAMS = {0: 3, 1: 4, 2: 4, 3: 5, 4: 8, 5: 8, 6: 12, 7: 5, 8: 4, 9: 5, 10: 12, 11: 16}
+
+
+class _Reader:
+    """Sequential reads from one binary model file; a short read is a ``UserError``."""
+
+    def __init__(self, path: Path):
+        self.path, self.data, self.pos = path, path.read_bytes(), 0
+
+    def take(self, fmt: str) -> tuple:
+        size = struct.calcsize(fmt)
+        if self.pos + size > len(self.data):
+            raise UserError(f"{self.path}: truncated COLMAP file ({len(self.data)} bytes)")
+        out = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += size
+        return out
+
+    def skip(self, n: int, item: int) -> None:
+        if n < 0 or self.pos + n * item > len(self.data):
+            raise UserError(f"{self.path}: truncated COLMAP file ({len(self.data)} bytes)")
+        self.pos += n * item
+
+    def name(self) -> None:
+        end = self.data.find(b"\0", self.pos)
+        if end < 0:
+            raise UserError(f"{self.path}: truncated COLMAP file (unterminated image name)")
+        self.pos = end + 1
+
+    def end(self) -> None:
+        if self.pos != len(self.data):
+            extra = len(self.data) - self.pos
+            raise UserError(f"{self.path}: {extra} bytes after the last record (not a COLMAP file)")
+
+
+def check_binary_model(folder: Path) -> None:
+    """Walk ``cameras.bin``, ``images.bin`` and ``points3D.bin`` record by record (COLMAP's
+    layout): each must end exactly at its last record. ``UserError`` naming the file if not."""
+    r = _Reader(folder / "cameras.bin")
+    for _ in range(r.take("<Q")[0]):
+        _, model, _, _ = r.take("<iiQQ")
+        if model not in NUM_PARAMS:
+            raise UserError(f"{r.path}: unknown camera model id {model}")
+        r.skip(NUM_PARAMS[model], 8)
+    r.end()
+    r = _Reader(folder / "images.bin")
+    for _ in range(r.take("<Q")[0]):
+        r.take("<i7di")
+        r.name()
+        r.skip(r.take("<Q")[0], 24)
+    r.end()
+    r = _Reader(folder / "points3D.bin")
+    for _ in range(r.take("<Q")[0]):
+        r.take("<Q3d3Bd")
+        r.skip(r.take("<Q")[0], 8)
+    r.end()
+
+
+def model_file(folder: Path, kind: str) -> Path:
+    """``folder/kind.bin`` or ``.txt``: the file of ``kind`` that :func:`read_model` read."""
+    binary = folder / f"{kind}.bin"
+    return binary if (folder / "cameras.bin").is_file() else folder / f"{kind}.txt"
+
+
+def image_path(name: str, image_dir: Path, where: Path) -> Path:
+    """``image_dir / name`` for a name read from a model (``where``): a plain file name of an
+    image in ``image_dir`` whose real path (links followed) stays inside it; else ``UserError``.
+    A crafted model must not make process-data read or write anything else."""
+    if not name or "/" in name or "\\" in name or "\0" in name or name in (".", ".."):
+        raise UserError(
+            f"{where}: image name {name!r} is not a plain file name of {image_dir} (no folders, "
+            "no '..', no absolute paths)"
+        )
+    path = image_dir / name
+    if not path.is_file():
+        raise UserError(f"{path}: image of {where} not found")
+    if not path.resolve().is_relative_to(image_dir.resolve()):
+        raise UserError(f"{path}: a link leading outside {image_dir} (image of {where})")
+    return path
+
+
+def check_model(rec, folder: Path, image_dir: Path, size: tuple[int, int]) -> None:
+    """A model read from ``folder`` against the images it describes (``size``: their (width,
+    height)): confined names (:func:`image_path`), supported cameras of that size with a
+    positive finite focal length and the principal point inside the image, unit quaternions,
+    finite translations and points. ``UserError`` naming the file and the record."""
+    cams, ims = model_file(folder, "cameras"), model_file(folder, "images")
+    used = set()
+    for im in rec.images.values():
+        if not im.has_pose:
+            continue
+        image_path(im.name, image_dir, ims)
+        pose = im.cam_from_world()
+        q, t = np.asarray(pose.rotation.quat, np.float64), np.asarray(pose.translation)
+        if not (np.isfinite(q).all() and abs(np.linalg.norm(q) - 1) < 1e-3):
+            raise UserError(
+                f"{ims}: image {im.name}: rotation quaternion {q.round(6).tolist()} is not of "
+                "unit length"
+            )
+        if not np.isfinite(t).all():
+            raise UserError(f"{ims}: image {im.name}: translation is not finite")
+        used.add(im.camera_id)
+    for cid in sorted(used):
+        if cid not in rec.cameras:
+            raise UserError(f"{ims}: an image uses camera {cid}, which {cams.name} lacks")
+        cam = rec.cameras[cid]
+        distortion_params(cam)  # a supported model
+        params = np.asarray(cam.params, np.float64)
+        fx, fy = cam.focal_length_x, cam.focal_length_y
+        cx, cy = cam.principal_point_x, cam.principal_point_y
+        if (cam.width, cam.height) != tuple(size):
+            raise UserError(
+                f"{cams}: camera {cid} is {cam.width}x{cam.height} but the images are "
+                f"{size[0]}x{size[1]}"
+            )
+        if not np.isfinite(params).all() or not (
+            0 < fx < 1e3 * max(size) and 0 < fy < 1e3 * max(size)
+        ):
+            raise UserError(
+                f"{cams}: camera {cid}: focal length {fx:g} x {fy:g} px is not a focal "
+                "length (positive, finite, under 1000 times the image size)"
+            )
+        if not (0 <= cx <= cam.width and 0 <= cy <= cam.height):
+            raise UserError(
+                f"{cams}: camera {cid}: principal point ({cx:g}, {cy:g}) lies outside the "
+                f"{cam.width}x{cam.height} image"
+            )
+    xyz = np.array([p.xyz for p in rec.points3D.values()], np.float64)
+    if len(xyz) and not np.isfinite(xyz).all():
+        raise UserError(f"{model_file(folder, 'points3D')}: a 3D point is not finite")
