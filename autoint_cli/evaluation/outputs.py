@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import to_uint8, write_png
-from .metrics import psnr
+from ..metrics import psnr
 from .strips import labelled_strip
 
 ERROR_SCALE = 0.25  # mean |pred − gt| over channels shown at the top of the colormap

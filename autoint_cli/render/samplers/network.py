@@ -32,7 +32,7 @@ class PaperConfig(SamplerConfig):
     layers: int = 6  # Linear layers of the sampling network
     min_width: float = 0.05  # each section ≥ this fraction of (far − near)/N
     # Faster collapses the sampler: at 10, lego N=8 put 97% of the weight into one wide section
-    # and lost 3.2 dB (docs/results.md "Figure 6 (CPU)").
+    # and lost 3.2 dB (docs/studies/figure6.md).
     lr_scale: float = 1.0  # the sampling network's learning rate ÷ the model's
 
     def validate(self) -> None:
