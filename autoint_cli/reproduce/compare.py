@@ -38,10 +38,12 @@ from ..evaluation.quality_curves import plot_curves, time_to_quality_lines
 from ..evaluation.speed import SpeedPoint, pareto_front, plot_speed
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
-from ..metrics import metrics
+from ..device import synchronize
+from ..metrics import metrics, psnr
 from ..render.model import render_rays
 from ..render.registry import model_spec
 from ..runs import open_run
+from ..training.checkpoint import latest_checkpoint, list_snapshots
 from .plan import BUILTIN, autoint
 from .samplers import POSTS_LABELS, SAMPLERS
 
@@ -204,9 +206,6 @@ def quality_curve(run_dir: Path, every: int, device) -> list[list[float]]:
     import numpy as np
     import torch
 
-    from ..metrics import psnr
-    from ..training.checkpoint import latest_checkpoint, list_snapshots
-
     points = []
     for path in [*list_snapshots(run_dir), latest_checkpoint(run_dir)]:
         run = open_run(run_dir, device).at_checkpoint(path)
@@ -225,8 +224,6 @@ def time_frames(
     renders the methods starting from the r-th, so none always runs first or last (the device
     synchronised around each frame)."""
     import torch
-
-    from ..device import synchronize
 
     if threads:
         torch.set_num_threads(threads)
