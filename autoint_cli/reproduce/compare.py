@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data import detect_format
+from ..device import synchronize
 from ..errors import UserError
 from ..evaluation.evaluate import scoring_tools
 from ..evaluation.quality_curves import plot_curves, time_to_quality_lines
 from ..evaluation.speed import SpeedPoint, pareto_front, plot_speed
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
-from ..device import synchronize
 from ..metrics import metrics, psnr
 from ..render.model import render_rays
 from ..render.registry import model_spec
