@@ -26,6 +26,16 @@ from ..device import synchronize
 from ..fileio import save_figure, write_text
 from .records import row_label
 
+#: colours and markers for the series the shared style has no entry for, in order
+EXTRA_STYLES = [
+    {"color": c, "marker": m}
+    for c, m in zip(
+        ("tab:blue", "tab:orange", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:pink"),
+        ("s", "o", "D", "^", "v", "P", "X"),
+        strict=True,
+    )
+]
+
 
 @dataclass
 class SpeedPoint:
@@ -127,18 +137,22 @@ def plot_speed(points: list[SpeedPoint], path: Path, title: str = "", protocol: 
     import matplotlib.pyplot as plt
 
     # after the Agg backend is chosen: plot_style imports matplotlib (heavy, plots only)
-    from ..plot_style import plain_log_ticks, variant_style
+    from ..plot_style import OTHER, plain_log_ticks, variant_style
 
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120, layout="constrained")
     series: dict[tuple, list[SpeedPoint]] = {}
     for p in points:
         series.setdefault((p.method, p.sampler), []).append(p)
     # sampler on before off, whatever order the points came in: the legend reads the same
+    others = iter(EXTRA_STYLES)  # methods the shared style does not know (compare's rows)
     for (method, sampler), pts in sorted(series.items(), key=lambda kv: kv[0][1] is False):
         pts = sorted(pts, key=lambda p: p.sections or 0)
         name = method if sampler is None else f"{method}, sampler {'on' if sampler else 'off'}"
+        style = variant_style(method, sampler)
+        if style["color"] == OTHER["color"] and len(series) > 1:
+            style = {**style, **next(others, {})}
         ax.plot([p.ms_per_frame for p in pts], [p.psnr for p in pts], label=name,
-                **variant_style(method, sampler))  # fmt: skip
+                **style)  # fmt: skip
         for p in pts:
             if p.sections is not None:
                 ax.annotate(f"N={p.sections}", (p.ms_per_frame, p.psnr), fontsize=7,
