@@ -206,9 +206,9 @@ def quality_curve(run_dir: Path, every: int, device) -> list[list[float]]:
     import numpy as np
     import torch
 
-    points = []
+    points, run = [], open_run(run_dir, device)  # one run: its config and scene load once
     for path in [*list_snapshots(run_dir), latest_checkpoint(run_dir)]:
-        run = open_run(run_dir, device).at_checkpoint(path)
+        run.at_checkpoint(path)
         with torch.no_grad():
             res = run.render("test", every=every, limit=CURVE_VIEWS, write=False)
         score = float(np.mean([psnr(p, g) for p, g in zip(res.rgb, res.gt, strict=True)]))

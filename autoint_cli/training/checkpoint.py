@@ -38,14 +38,7 @@ def save_checkpoint(run_dir, step: int, state: dict, keep: int = 3) -> Path:
     """Write ``checkpoints/step-<step>.pt`` atomically and keep the newest ``keep`` (≥ 1)."""
     if keep < 1:
         raise ValueError(f"keep must be ≥ 1, got {keep}")
-    folder = checkpoint_dir(run_dir)
-    path = folder / f"step-{step:08d}.pt"
-    buf = io.BytesIO()
-    torch.save({**state, "step": step}, buf)
-    try:
-        write_atomic(path, buf.getvalue())
-    except OSError as e:  # disk full, file size limit, read-only folder
-        raise UserError(f"{path}: cannot write checkpoint ({e.strerror or e})") from None
+    path = _write_state(checkpoint_dir(run_dir) / f"step-{step:08d}.pt", step, state, "checkpoint")
     for old in list_checkpoints(run_dir)[:-keep]:
         old.unlink(missing_ok=True)
     return path
@@ -55,12 +48,18 @@ def save_snapshot(run_dir, index: int, step: int, state: dict) -> Path:
     """Write ``snapshots/snapshot-<index>.pt`` (a checkpoint at a share of the time budget,
     `train.snapshots`) atomically."""
     path = Path(run_dir) / "snapshots" / f"snapshot-{index:03d}.pt"
+    return _write_state(path, step, state, "snapshot")
+
+
+def _write_state(path: Path, step: int, state: dict, what: str) -> Path:
+    """``state`` with its ``step``, written atomically to ``path``; a full disk, a file size
+    limit or a read-only folder is a one-line `UserError` naming ``path``."""
     buf = io.BytesIO()
     torch.save({**state, "step": step}, buf)
     try:
         write_atomic(path, buf.getvalue())
-    except OSError as e:
-        raise UserError(f"{path}: cannot write snapshot ({e.strerror or e})") from None
+    except OSError as e:  # disk full, file size limit, read-only folder
+        raise UserError(f"{path}: cannot write {what} ({e.strerror or e})") from None
     return path
 
 
