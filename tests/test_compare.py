@@ -48,7 +48,7 @@ def test_table_timing_and_targets():
     assert compare.targets(rows)[2].startswith("MISS")
     # the reproduce table's methods: the same names and --set items as `autoint reproduce`,
     # then NeRF with the occupancy grid
-    assert compare.methods([8, 16], True) == {
+    assert compare.methods([8, 16]) == {
         "autoint8": ("model=autoint", "field.n_sections=8"),
         "autoint16": ("model=autoint", "field.n_sections=16"),
         "nerf": ("model=nerf",),
@@ -86,14 +86,35 @@ def test_the_frontier_against_both_nerf_rows():
     )
     assert compare.method_label("nerf-occ", "NeRF") == "NeRF + occupancy grid"
     assert compare.method_label("autoint8_uniform", "AutoInt") == "AutoInt (uniform posts)"
-    got = compare.methods([8], True, samplers=("paper", "occupancy"))
+    got = compare.methods([8], samplers=("paper", "occupancy"))
     assert list(got) == ["autoint8_paper", "autoint8_occupancy", "nerf", "nerf-occ"]
     assert compare.views_every(200) == 25 and compare.views_every(3) == 1
 
 
+def test_a_second_seed_needs_only_the_occupancy_row():
+    """``--baselines nerf-occ``: no vanilla NeRF row; the frontier's target is still checked
+    against NeRF + occupancy grid (the peer-faithful one needs both rows and is left out)."""
+    assert list(compare.methods([8], ("nerf-occ",), samplers=("uniform",))) == [
+        "autoint8_uniform",
+        "nerf-occ",
+    ]
+    assert list(compare.methods([8], ())) == ["autoint8"]
+    rows = {
+        "autoint8_uniform": row("AutoInt (uniform posts)", 8, 25.0, 9, 9.0),
+        "nerf-occ": row("NeRF + occupancy grid", None, 24.8, 129, 40.0),
+    }
+    compare.add_timing(rows, {"autoint8_uniform": [10.0, 8.0, 12.0], "nerf-occ": [30.0] * 3})
+    assert rows["autoint8_uniform"]["speedup_nerf-occ"] == 3.0
+    assert "ΔPSNR vs NeRF |" not in compare.table(rows)[0]
+    assert compare.targets(rows) == [
+        "PASS: autoint8_uniform (25.00 dB) renders 3.0× faster than NeRF + occupancy grid "
+        "(target ≥ 3×)"
+    ]
+
+
 def test_also_adds_autoint_with_another_sampler(capsys):
     """``--also grid@8``: AutoInt N=8 with the grid sampler beside the preset's N=8, before NeRF."""
-    got = compare.methods([8, 16], True, (compare.parse_also("grid@8"),))
+    got = compare.methods([8, 16], also=(compare.parse_also("grid@8"),))
     assert list(got) == ["autoint8", "autoint16", "autoint8_grid", "nerf", "nerf-occ"]
     assert got["autoint8_grid"] == (
         "model=autoint",

@@ -12,6 +12,7 @@ from ..fileio import write_json
 from ..reproduce.compare import (
     BUILTIN,
     CPU_PRESETS,
+    NERF_ROWS,
     Settings,
     compare,
     evaluate,
@@ -68,7 +69,16 @@ def register(sub) -> None:
         help="also train AutoInt at N sections with SAMPLER (uniform, paper, grid, "
         "hierarchical), e.g. --also grid@8 (repeatable; default: none)",
     )
-    p.add_argument("--no-nerf", action="store_true", help="skip the NeRF baseline")
+    p.add_argument(
+        "--baselines",
+        nargs="*",
+        choices=tuple(NERF_ROWS),
+        default=list(NERF_ROWS),
+        metavar="ROW",
+        help=f"the NeRF rows to train: {', '.join(NERF_ROWS)} (vanilla coarse + fine, and with "
+        "an occupancy grid); none: AutoInt only",
+    )
+    p.add_argument("--no-nerf", action="store_true", help="no NeRF row (--baselines with none)")
     p.add_argument(
         "--every",
         type=int,
@@ -110,7 +120,8 @@ def run(args) -> int:
         raise UserError(f"--sections {min(args.sections)}: must be ≥ 1")
     clock = args.clock or ("wall" if args.device.startswith("cuda") else "cpu")
     s = Settings(
-        args.minutes, clock, args.config, tuple(args.sections), not args.no_nerf,
+        args.minutes, clock, args.config, tuple(args.sections),
+        () if args.no_nerf else tuple(dict.fromkeys(args.baselines)),
         args.every, args.rounds, args.parallel, args.threads, args.lpips, args.overrides,
         args.eval_only, tuple(parse_also(a) for a in args.also), tuple(args.samplers),
         args.device,
@@ -136,7 +147,7 @@ def train_commands(scene: str, out: Path, s: Settings) -> dict[str, list[str]]:
     """Method → the ``autoint train`` command `compare` will run for it on ``scene``."""
     config = s.config or CPU_PRESETS[BUILTIN if scene == BUILTIN else scene_format(scene)]
     commands = {}
-    for name, extra in methods(s.sections, s.nerf, s.also).items():
+    for name, extra in methods(s.sections, s.baselines, s.also, s.samplers).items():
         cmd = ["autoint", "train", config, "--run-dir", str(out / name)]
         commands[name] = cmd + [a for item in overrides(scene, s, extra) for a in ("--set", item)]
     return commands

@@ -65,7 +65,7 @@ class Settings:
     clock: str = "cpu"
     config: str | None = None  # None: the format's CPU preset (`CPU_PRESETS`)
     sections: tuple[int, ...] = (8, 16, 32)
-    nerf: bool = True
+    baselines: tuple[str, ...] = tuple(NERF_ROWS)  # the NeRF rows (`NERF_ROWS` keys) to train
     every: int = 0  # 0: every k-th test view with k giving at least VIEWS_WANTED views
     rounds: int = 3
     parallel: int = 4
@@ -89,10 +89,12 @@ def scene_format(scene: str) -> str:
     return fmt
 
 
-def methods(sections, nerf: bool, also=(), samplers=()) -> dict[str, tuple[str, ...]]:
+def methods(
+    sections, baselines=tuple(NERF_ROWS), also=(), samplers=()
+) -> dict[str, tuple[str, ...]]:
     """Method name → ``--set`` items: AutoInt at each N (with the preset's sampler, or with
-    each of ``samplers``), AutoInt with each ``also`` (sampler, N), then vanilla NeRF and NeRF
-    with the occupancy grid."""
+    each of ``samplers``), AutoInt with each ``also`` (sampler, N), then the ``baselines``
+    (`NERF_ROWS` keys: vanilla NeRF, NeRF with the occupancy grid)."""
     out = {}
     for n in sections:
         if samplers:
@@ -100,8 +102,9 @@ def methods(sections, nerf: bool, also=(), samplers=()) -> dict[str, tuple[str, 
         else:
             out.update([autoint(n)])
     out.update(also_method(sampler, n) for sampler, n in also)
-    if nerf:
+    if "nerf" in baselines:
         out.update(model_spec("nerf").methods())
+    if NERF_OCC in baselines:
         out[NERF_OCC] = ("model=nerf", "nerf.sampler.kind=occupancy")
     return out
 
@@ -308,14 +311,12 @@ def table(rows: dict[str, dict]) -> list[str]:
 
 
 def targets(rows: dict[str, dict]) -> list[str]:
-    """PASS/MISS per `TARGETS` entry whose method was run (none without NeRF), and the
+    """PASS/MISS per `TARGETS` entry whose method was run against vanilla NeRF, and the
     frontier's: NeRF + occupancy grid at least vanilla NeRF's PSNR with at most a quarter of
-    its actual evaluations; some AutoInt row at NeRF + occupancy grid's PSNR or better at
-    least 3× faster."""
-    nerf, out = rows.get("nerf"), []
-    if nerf is None:
-        return out
-    for name, kind, bound in TARGETS:
+    its actual evaluations (both rows needed); some AutoInt row at NeRF + occupancy grid's
+    PSNR or better at least 3× faster (the occupancy row needed)."""
+    nerf, occ, out = rows.get("nerf"), rows.get(NERF_OCC), []
+    for name, kind, bound in TARGETS if nerf is not None else ():
         if name not in rows:
             continue
         r = rows[name]
@@ -326,15 +327,16 @@ def targets(rows: dict[str, dict]) -> list[str]:
             v = r["psnr"] - nerf["psnr"]
             ok, what = v >= bound, f"{name} PSNR {v:+.2f} dB vs NeRF (target ≥ {bound:+g} dB)"
         out.append(f"{'PASS' if ok else 'MISS'}: {what}")
-    occ = rows.get(NERF_OCC)
     if occ is None:
         return out
-    share = occ["evals_per_ray_actual"] / max(nerf["evals_per_ray_actual"], 1e-9)
-    ok = occ["psnr"] >= nerf["psnr"] and share <= 0.25
-    out.append(
-        f"{'PASS' if ok else 'MISS'}: NeRF + occupancy grid {occ['psnr'] - nerf['psnr']:+.2f} dB "
-        f"vs NeRF with {share:.2f} of its actual evaluations per ray (target ≥ +0, ≤ 0.25)"
-    )
+    if nerf is not None:
+        share = occ["evals_per_ray_actual"] / max(nerf["evals_per_ray_actual"], 1e-9)
+        ok = occ["psnr"] >= nerf["psnr"] and share <= 0.25
+        out.append(
+            f"{'PASS' if ok else 'MISS'}: NeRF + occupancy grid "
+            f"{occ['psnr'] - nerf['psnr']:+.2f} dB vs NeRF with {share:.2f} of its actual "
+            "evaluations per ray (target ≥ +0, ≤ 0.25)"
+        )
     autoint = {m: r for m, r in rows.items() if m not in NERF_ROWS}
     good = {m: r for m, r in autoint.items() if r["psnr"] >= occ["psnr"]}
     if good:
@@ -368,7 +370,7 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     fmt = scene_format(scene)
     config = s.config or CPU_PRESETS[BUILTIN if scene == BUILTIN else fmt]
     out.mkdir(parents=True, exist_ok=True)
-    todo = methods(s.sections, s.nerf, s.also, s.samplers)
+    todo = methods(s.sections, s.baselines, s.also, s.samplers)
     if not s.eval_only:
         jobs = []
         for name, extra in todo.items():
