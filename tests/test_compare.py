@@ -182,3 +182,33 @@ def test_command_end_to_end_on_the_builtin_scene(tmp_path, capsys):
     assert len(results["nerf"]["curve"]) >= 2  # snapshots, then the end
     assert (tmp_path / "frontier.png").is_file() and (tmp_path / "curves.png").is_file()
     assert (tmp_path / "table.md").read_text().startswith("Comparison: builtin (blender, 48x48")
+
+
+def test_merge_two_seeds_of_one_scene(tmp_path, capsys):
+    """``compare --merge``: one table per scene over the seeds (mean [min–max]), the frontier's
+    target per output, and across seeds only a method that reaches the occupancy row in both."""
+    psnrs = {0: (25.0, 24.9, 24.8), 1: (24.0, 24.9, 24.6)}  # uniform, paper, NeRF + occ
+    for seed, (uniform, paper, occ) in psnrs.items():
+        out = tmp_path / f"lego_s{seed}"
+        rows = {
+            "autoint8_uniform": row("AutoInt (uniform posts)", 8, uniform, 9, 9.0),
+            "autoint8_paper": row("AutoInt (paper posts)", 8, paper, 10, 9.5),
+            "nerf-occ": row("NeRF + occupancy grid", None, occ, 129, 40.0),
+        }
+        ms = {"autoint8_uniform": [10.0] * 3, "autoint8_paper": [7.5] * 3}
+        compare.add_timing(rows, {**ms, "nerf-occ": [30.0] * 3})
+        for name in rows:
+            (out / name).mkdir(parents=True)
+            (out / name / "config.yaml").write_text(f"train:\n  seed: {seed}\n")
+        (out / "results.json").write_text(json.dumps(rows))
+        (out / "table.md").write_text("Comparison: lego (blender, 100x100, blender/cpu), …\n")
+    assert main(["compare", "--merge", str(tmp_path / "lego_s0"), str(tmp_path / "lego_s1")]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("## lego\n")
+    assert "| AutoInt (uniform posts) | 8 | 0, 1 | 24.50 [24.00–25.00] |" in text
+    assert text.rstrip().endswith(  # uniform misses seed 1; paper reaches both, 4× faster
+        "- across seeds: PASS: autoint8_paper reaches NeRF + occupancy grid's PSNR in all 2 "
+        "seed(s), at least 4.0× faster (target ≥ 3×)"
+    )
+    assert "- lego_s1: PASS: autoint8_paper (24.90 dB) renders 4.0× faster" in text
+    assert main(["compare", "--merge", str(tmp_path)]) == 2  # not a compare output

@@ -23,6 +23,7 @@ from ..reproduce.compare import (
     scene_name,
     time_frames,
 )
+from ..reproduce.compare_seeds import merge
 from . import add_set_argument
 from .preflight import check_out, check_trainings
 
@@ -94,6 +95,14 @@ def register(sub) -> None:
     )
     add_set_argument(p, "passed to every `autoint train`, e.g. --set train.lr=1e-3")
     p.add_argument("--eval-only", action="store_true", help="skip training, render the runs")
+    p.add_argument(
+        "--merge",
+        type=Path,
+        nargs="+",
+        metavar="OUT",
+        help="print finished compare outputs (scenes × seeds, e.g. --set train.seed=1) as one "
+        "table per scene: PSNR mean [min–max] over seeds, and the frontier's target per seed",
+    )
     p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
     p.add_argument("--timing", type=Path, nargs="+", help=argparse.SUPPRESS)  # phase 3
     p.set_defaults(func=run)
@@ -106,6 +115,9 @@ def run(args) -> int:
         return 0
     if args.timing:
         print(json.dumps(time_frames(args.timing, args.rounds, args.threads, args.device)))
+        return 0
+    if args.merge:
+        print(merge(args.merge), end="")
         return 0
     if not args.scenes:
         raise UserError("SCENE: give at least one scene folder, or builtin")
