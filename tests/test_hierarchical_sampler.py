@@ -4,6 +4,7 @@ Bin weights against a hand computation on a box density, stop-gradient, posts mo
 spanning [near, far] exactly with the minimum width for N = 1 … 256, the collapse guard, the
 evaluation count, and `autoint train` / `autoint eval` end to end."""
 
+import dataclasses
 import math
 
 import pytest
@@ -168,6 +169,32 @@ def test_render_counts_the_coarse_pass():
     off_out = f.render_integral(rays, 1.0, FieldRenderOptions(use_sampler=False))
     assert off_out["evals_per_ray"].item() == 9 * 2
     assert not torch.allclose(f.render_integral(rays, 1.0)["posts"], off_out["posts"])
+
+
+def test_any_run_renders_with_hierarchical_posts_untrained():
+    """`untrained_sampler`: a field trained with uniform posts renders with hierarchical ones
+    (``FieldRenderOptions.sampler``) exactly as a field built with that sampler and the same
+    weights; the coarse pass is counted; samplers that learn are refused."""
+    from autoint_cli.render.samplers import untrained_kinds, untrained_sampler
+    from autoint_cli.render.samplers.uniform import UniformConfig
+
+    plain = make_field()
+    trained_uniform = RadianceField(dataclasses.replace(plain.cfg, sampler=UniformConfig()))
+    trained_uniform.load_state_dict(plain.state_dict(), strict=False)
+    assert untrained_kinds() == ("hierarchical",)
+    swap = FieldRenderOptions(sampler=untrained_sampler("hierarchical", 8))
+    rays = make_rays()
+    got = trained_uniform.render_integral(rays, 1.0, swap)
+    want = plain.render_integral(rays, 1.0, FieldRenderOptions())  # built with hierarchical
+    torch.testing.assert_close(got["posts"], want["posts"])
+    torch.testing.assert_close(got["rgb"], want["rgb"])
+    assert got["evals_per_ray"].item() == want["evals_per_ray"].item() == 9 * 2 + 17
+    uniform = trained_uniform.render_integral(rays, 1.0, FieldRenderOptions())
+    assert uniform["evals_per_ray"].item() == 9 * 2
+    assert not torch.allclose(uniform["posts"], got["posts"])
+    assert trained_uniform.flops_per_ray(swap) == plain.flops_per_ray()
+    with pytest.raises(KeyError, match="not one of the untrained"):
+        untrained_sampler("grid", 8)
 
 
 def test_bad_settings():

@@ -4,6 +4,7 @@ leaves the run exactly as training without it."""
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import sys
 import time
@@ -23,7 +24,7 @@ from autoint_cli.viewer.cameras import (
     vertical_fov,
     viser_to_c2w,
 )
-from autoint_cli.viewer.frames import render_frame
+from autoint_cli.viewer.frames import camera_rays, render_frame
 from autoint_cli.viewer.inspector import plot_probe, probe_ray
 
 from .test_training import TINY
@@ -102,8 +103,6 @@ def test_ray_inspector_shows_density_posts_and_weights(trained):
     scene = run.source.scene
     i = int(scene.splits["test"][0])
     k = scene.intrinsics[i]
-    from autoint_cli.viewer.frames import camera_rays
-
     rays = camera_rays(run.source, scene.poses[i], k)
     middle = (k.height // 2) * k.width + k.width // 2
     centre = rays[middle : middle + 1]
@@ -127,15 +126,53 @@ def start(trained):
     return Viewer(Target.of_run(open_run(trained, "cpu")), "127.0.0.1", 0)
 
 
+def test_posts_from_a_sampler_the_run_did_not_train(trained):
+    """The posts dropdown offers every untrained sampler (hierarchical): its frame is the
+    render with that sampler in place of the run's, and the inspector shows its posts."""
+    from autoint_cli.render.samplers import untrained_sampler
+    from autoint_cli.viewer.server import Settings, posts_choices
+
+    viewer = start(trained)
+    try:
+        assert posts_choices(viewer.target) == ("as trained", "uniform posts", "hierarchical posts")
+        run = open_run(trained, "cpu")
+        scene = run.source.scene
+        i = int(scene.splits["test"][0])
+        options = viewer._options(Settings(4, "hierarchical posts"))
+        frame = render_frame(
+            run.model, run.source, scene.poses[i], scene.intrinsics[i], options, run.device
+        )
+        swap = untrained_sampler("hierarchical", 4)
+        want = dataclasses.replace(run.options(4), sampler=swap)
+        rays = camera_rays(run.source, scene.poses[i], scene.intrinsics[i])
+        with torch.no_grad():
+            res = run.model.render(rays, run.source.background, want)
+        posts = 5 * len(run.model.nets)
+        assert frame.evals_per_ray == res.evals_per_ray == posts + 17  # + the coarse pass
+        assert np.allclose(frame.rgb.reshape(-1, 3), res.rgb.clamp(0, 1).numpy(), atol=1e-6)
+        trained_frame = render_frame(
+            run.model, run.source, scene.poses[i], scene.intrinsics[i], run.options(),
+            run.device,
+        )  # fmt: skip
+        assert not np.allclose(frame.rgb, trained_frame.rgb, atol=1e-4)
+        ray = rays[40:41]
+        probe = probe_ray(run.model, ray, 4, True, sampler=swap)
+        assert np.allclose(probe.posts, run.model.posts(ray, 4, True, swap)[0].numpy())
+        assert probe.sampler  # hierarchical posts differ from uniform ones
+    finally:
+        viewer.stop()
+
+
 def test_saved_camera_path_renders_with_autoint_render(trained, capsys):
     viewer = start(trained)
     try:
         scene = viewer.target.source.scene
         ids = scene.splits["train"][:3]
-        viewer.keyframes = [np.asarray(scene.poses[int(i)], np.float64) for i in ids]
-        viewer.path_fov, viewer.path_aspect = vertical_fov(scene.intrinsics[0]), 1.0
-        viewer.seconds_num.value, viewer.fps_num.value = 1.0, 6
-        path = viewer.save_path("orbit")
+        panel = viewer.path
+        panel.keyframes = [np.asarray(scene.poses[int(i)], np.float64) for i in ids]
+        panel.path_fov, panel.path_aspect = vertical_fov(scene.intrinsics[0]), 1.0
+        panel.seconds_num.value, panel.fps_num.value = 1.0, 6
+        path = panel.save_path("orbit")
     finally:
         viewer.stop()
     assert path == trained / "camera_paths" / "orbit.json"

@@ -30,7 +30,14 @@ from .field_networks import (
     phi_inference,
 )
 from .model import RenderOptions, RenderOutput, TrainOutput, linear_flops, train_output, unsupported
-from .samplers import RaySamples, SamplerConfig, build_sampler, sampler_spec, uniform_samples
+from .samplers import (
+    RaySamples,
+    Sampler,
+    SamplerConfig,
+    build_sampler,
+    sampler_spec,
+    uniform_samples,
+)
 from .samplers.base import AllMax, RaySampleFn, param_groups
 from .samplers.hierarchical import optical_depth
 from .samplers.network import PaperConfig
@@ -130,6 +137,9 @@ class FieldRenderOptions(RenderOptions):
     early_stop: float = 0.0  # stop a ray once its transmittance is ≤ this (0: off)
     stop_group: int = STOP_GROUP  # sections evaluated between early-stop checks
     use_sampler: bool = True  # place sections with the learned sampler where there is one
+    #: place them with this sampler instead of the run's: one that works untrained
+    #: (`Sampler.untrained`, e.g. hierarchical; `untrained_sampler`)
+    sampler: Sampler | None = None
 
 
 AS_TRAINED = FieldRenderOptions()
@@ -187,17 +197,26 @@ class RadianceField(nn.Module):
         use_sampler: bool = True,
         generator: torch.Generator | None = None,
         train: bool = False,
+        sampler: Sampler | None = None,
     ) -> RaySamples:
         """Posts [n_rays, N+1] (``n_sections`` overrides N): the sampler's where it serves that
         N (the paper's: its trained N only), else uniform; ``use_sampler=False`` takes uniform
-        posts at every N. ``generator``/``train``: a sampler's stratified training draws."""
-        if use_sampler and self.sampler.serves(n_sections):
-            return self.sampler.sample(rays, n_sections, self.probe, generator, train)
+        posts at every N. ``generator``/``train``: a sampler's stratified training draws.
+        ``sampler``: this one instead of the run's (`FieldRenderOptions.sampler`)."""
+        placer = self.sampler if sampler is None else sampler
+        if use_sampler and placer.serves(n_sections):
+            return placer.sample(rays, n_sections, self.probe, generator, train)
         return uniform_samples(rays, n_sections or self.cfg.n_sections)
 
-    def posts(self, rays: Rays, n_sections: int | None = None, use_sampler: bool = True):
+    def posts(
+        self,
+        rays: Rays,
+        n_sections: int | None = None,
+        use_sampler: bool = True,
+        sampler: Sampler | None = None,
+    ) -> Tensor:
         """The rendering posts [n_rays, N+1] (`samples` without training draws)."""
-        return self.samples(rays, n_sections, use_sampler).t
+        return self.samples(rays, n_sections, use_sampler, sampler=sampler).t
 
     def probe(self, rays: Rays, t: Tensor) -> Tensor:
         """The sampler's look at the field: τ [n_rays, P−1] of the intervals between the
@@ -206,6 +225,23 @@ class RadianceField(nn.Module):
         with torch.no_grad():
             phi = field_phi_sigma(self, rays)(t).to(t.dtype)
             return optical_depth(phi, t, self.cfg.density_activation)
+
+    # -- inspection (e.g. the viewer's ray inspector) ---------------------------------------
+    def density_along(self, rays: Rays, t: Tensor) -> Tensor:
+        """The grad network's density σ (after the density activation) at distances ``t``
+        [n_rays, S] → [n_rays, S]: what training fits, wherever the caller samples it."""
+        with torch.enable_grad():  # the grad network is Φ's derivative in t
+            sigma = self._evaluate(self._inputs(rays, t), grad=True)[..., 0]
+        return self._density(sigma.detach())
+
+    def section_weights(self, rays: Rays, posts: Tensor) -> Tensor:
+        """The integral render's weight T·(1 − e^−τ) of each section between ``posts``
+        [n_rays, N+1] → [n_rays, N], τ from ΔΦσ (`optical_depth`) in float64."""
+        phi = self._phi(rays, posts, None)[..., 0].double()
+        w, _ = weights_from_optical_depth(
+            optical_depth(phi, posts.double(), self.cfg.density_activation)
+        )
+        return w.float()
 
     @staticmethod
     def _inputs(rays: Rays, t: Tensor) -> Tensor:
@@ -275,7 +311,7 @@ class RadianceField(nn.Module):
             totals={"negative_sections": out["negative_sections"]},
             settings={
                 "n_sections": o.n_sections or self.cfg.n_sections,
-                "sampler": self._uses_sampler(o.n_sections, o.use_sampler),
+                "sampler": self._uses_sampler(o.n_sections, o.use_sampler, o.sampler),
             },
             samples=out["posts"] if keep else None,
             weights=out["weights"] if keep else None,
@@ -294,10 +330,11 @@ class RadianceField(nn.Module):
             group = max(1, min(options.stop_group, n)) if options.early_stop > 0 else n
             orient = sum(getattr(net, "orientation_flops", 0) for net in self.nets)
             total -= orient * ((n + 1) - -(-n // group))
-        if not self._uses_sampler(options.n_sections, options.use_sampler):
+        if not self._uses_sampler(options.n_sections, options.use_sampler, options.sampler):
             return float(total)
         # the sampler's own network, and its probe points (the density network each)
-        return float(total + self.sampler.flops_per_ray(n, linear_flops(self.nets[0])))
+        placer = options.sampler or self.sampler
+        return float(total + placer.flops_per_ray(n, linear_flops(self.nets[0])))
 
     # -- training: grad networks sampled inside sections --------------------------------------
     def render_grad(
@@ -372,24 +409,30 @@ class RadianceField(nn.Module):
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
         o = options
+        placer = o.sampler or self.sampler
         if o.use_sampler:
-            rays = self.sampler.narrow(rays)  # e.g. the grid's empty rays: no network call
+            rays = placer.narrow(rays)  # e.g. the grid's empty rays: no network call
         out = render_hits(self._integral, rays, background, o)
         n = o.n_sections or self.cfg.n_sections
-        uses = self._uses_sampler(o.n_sections, o.use_sampler)
-        posts = self.sampler.points(n) if uses else n + 1
-        out["evals_per_ray"] = torch.tensor(posts * len(self.nets) + self._sampler_evals(n, uses))
+        uses = self._uses_sampler(o.n_sections, o.use_sampler, o.sampler)
+        posts = placer.points(n) if uses else n + 1
+        evals = posts * len(self.nets) + self._sampler_evals(n, uses, placer)
+        out["evals_per_ray"] = torch.tensor(evals)
         return out
 
-    def _uses_sampler(self, n_sections: int | None, use_sampler: bool = True) -> bool:
-        """Whether a sampler that follows the scene places the posts at ``n_sections``."""
-        return use_sampler and self.sampler.places and self.sampler.serves(n_sections)
+    def _uses_sampler(
+        self, n_sections: int | None, use_sampler: bool = True, sampler: Sampler | None = None
+    ) -> bool:
+        """Whether a sampler that follows the scene (``sampler``, else the run's) places the
+        posts at ``n_sections``."""
+        placer = self.sampler if sampler is None else sampler
+        return use_sampler and placer.places and placer.serves(n_sections)
 
-    def _sampler_evals(self, n: int, uses: bool) -> int:
+    def _sampler_evals(self, n: int, uses: bool, sampler: Sampler | None = None) -> int:
         """Network evaluations per ray that place the posts: the sampling network once, the
         hierarchical sampler's coarse pass N_c + 1 (the density network), the grid sampler and
         uniform posts 0 (grid lookups are no network evaluation)."""
-        return self.sampler.evals_per_ray(n) if uses else 0
+        return (sampler or self.sampler).evals_per_ray(n) if uses else 0
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).
@@ -411,7 +454,7 @@ class RadianceField(nn.Module):
     def _integral(self, rays: Rays, background, options: FieldRenderOptions):
         n_sections, dtype, use_sampler = options.n_sections, options.dtype, options.use_sampler
         early_stop, stop_group = options.early_stop, options.stop_group
-        posts = self.posts(rays, n_sections, use_sampler)  # [n, N+1]
+        posts = self.posts(rays, n_sections, use_sampler, options.sampler)  # [n, N+1]
         n, n_sec = posts.shape
         n_sec -= 1
         group = max(1, min(stop_group, n_sec)) if early_stop > 0 else n_sec
@@ -421,8 +464,8 @@ class RadianceField(nn.Module):
         weights = posts.new_zeros(n, n_sec) if options.keep_samples else None
         active = torch.arange(n, device=posts.device)
         phi_prev, negatives = None, 0
-        uses = self._uses_sampler(n_sections, use_sampler)
-        evals = n * self._sampler_evals(n_sections or self.cfg.n_sections, uses)  # the posts
+        uses = self._uses_sampler(n_sections, use_sampler, options.sampler)
+        evals = n * self._sampler_evals(n_sections or self.cfg.n_sections, uses, options.sampler)
         for s in range(0, n_sec, group):
             e = min(s + group, n_sec)
             sub, p = rays[active], posts[active, s : e + 1]  # p: [m, g+1]

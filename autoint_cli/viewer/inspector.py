@@ -4,8 +4,8 @@ AutoInt renders a ray from its integral network Φ at N + 1 posts; a section's o
 ΔΦσ across it. The inspector samples the grad network's σ (∂Φσ/∂t, what training fits) densely
 along the ray and sets beside it the posts and each section's weight, for the posts the run
 places (its sampler) and for uniform posts at the same N: where the sections fall against
-where the scene is. It needs a model with sections, posts and its Φ (`probes`): AutoInt's
-radiance field; other models get None.
+where the scene is. It needs a model with posts, the grad network's density along a ray and
+section weights (`probes`): AutoInt's radiance field; other models get None.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from ..rays import Rays
+from ..render.sampling import uniform_posts
 
 
 @dataclass
@@ -33,16 +34,23 @@ class RayProbe:
 
 
 def probes(model: torch.nn.Module) -> bool:
-    """Whether `probe_ray` can inspect ``model`` (AutoInt's field: posts, Φ and its grad)."""
-    return all(hasattr(model, a) for a in ("posts", "_phi", "_evaluate", "_inputs", "_density"))
+    """Whether `probe_ray` can inspect ``model`` (AutoInt's field: its posts, the grad
+    network's density along a ray and the integral render's section weights)."""
+    return all(hasattr(model, a) for a in ("posts", "density_along", "section_weights"))
 
 
 @torch.no_grad()
 def probe_ray(
-    model: torch.nn.Module, ray: Rays, n_sections: int, use_sampler: bool, samples: int = 256
+    model: torch.nn.Module,
+    ray: Rays,
+    n_sections: int,
+    use_sampler: bool,
+    samples: int = 256,
+    sampler=None,
 ) -> RayProbe | None:
     """The `RayProbe` of ``ray`` (a batch of one) at N = ``n_sections``; None where the model
-    cannot be probed or the ray misses the scene (near ≥ far).
+    cannot be probed or the ray misses the scene (near ≥ far). ``sampler``: a `Sampler` that
+    places the posts instead of the run's (the viewer's untrained choices).
 
     Example::
 
@@ -54,41 +62,17 @@ def probe_ray(
     device = next(model.parameters()).device
     ray = ray.to(device)
     t = torch.linspace(float(ray.near[0]), float(ray.far[0]), samples, device=device)[None]
-    with torch.enable_grad():  # the grad network is Φ's derivative in t
-        sigma = model._evaluate(model._inputs(ray, t), grad=True)[..., 0]
-    sigma = model._density(sigma.detach())
-    posts = model.posts(ray, n_sections, use_sampler)
-    sampler = bool(use_sampler and not torch.allclose(posts, _uniform(ray, n_sections)))
-    uniform = _uniform(ray, n_sections)
+    posts = model.posts(ray, n_sections, use_sampler, sampler)
+    uniform = uniform_posts(ray.near, ray.far, n_sections)
     return RayProbe(
         t[0].cpu().numpy(),
-        sigma[0].float().cpu().numpy(),
+        model.density_along(ray, t)[0].float().cpu().numpy(),
         posts[0].float().cpu().numpy(),
-        _weights(model, ray, posts)[0].cpu().numpy(),
+        model.section_weights(ray, posts)[0].cpu().numpy(),
         uniform[0].float().cpu().numpy(),
-        _weights(model, ray, uniform)[0].cpu().numpy(),
-        sampler,
+        model.section_weights(ray, uniform)[0].cpu().numpy(),
+        bool(use_sampler and not torch.allclose(posts, uniform)),
     )
-
-
-def _uniform(ray: Rays, n: int) -> torch.Tensor:
-    """Uniform posts [1, n + 1] from near to far."""
-    u = torch.linspace(0.0, 1.0, n + 1, device=ray.near.device)
-    return ray.near[:, None] + (ray.far - ray.near)[:, None] * u
-
-
-def _weights(model, ray: Rays, posts: torch.Tensor) -> torch.Tensor:
-    """Section weights [1, N] of the integral render at ``posts`` [1, N+1]: T·(1 − e^−τ) with
-    τ = ΔΦσ (relu-clamped; softplus fields: softplus(ΔΦσ/δ)·δ, as the renderer)."""
-    phi = model._phi(ray, posts, None)[..., 0].double()
-    dphi, delta = phi[:, 1:] - phi[:, :-1], (posts[:, 1:] - posts[:, :-1]).double()
-    if getattr(model.cfg, "density_activation", "relu") == "relu":
-        tau = torch.relu(dphi)
-    else:
-        tau = torch.nn.functional.softplus(dphi / delta.clamp_min(1e-10)) * delta
-    alive = torch.exp(-torch.cumsum(tau, -1))
-    before = torch.cat([torch.ones_like(alive[:, :1]), alive[:, :-1]], -1)
-    return (before * (1 - torch.exp(-tau))).float()
 
 
 def plot_probe(probe: RayProbe, width: int = 480, height: int = 300) -> np.ndarray:

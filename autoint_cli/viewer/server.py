@@ -13,7 +13,6 @@ full size. A browser that goes away mid-frame only loses that frame.
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -24,17 +23,14 @@ import numpy as np
 import torch
 
 from ..data.scene import Intrinsics
-from ..errors import UserError
-from ..fileio import write_json
 from ..rays import SceneRaySource
-from ..rays.camera_path import camera_path_json
 from ..render.model import RenderOptions
+from ..render.samplers import untrained_kinds, untrained_sampler
 from . import require_viser
 from .cameras import (
     c2w_to_viser,
     fov_intrinsics,
     frame_size,
-    interpolate_path,
     preview_short_side,
     scene_up,
     vertical_fov,
@@ -42,6 +38,7 @@ from .cameras import (
 )
 from .frames import OUTPUTS, Frame, colorize, error_map, render_frame, to_uint8
 from .inspector import plot_probe, probe_ray, probes
+from .paths import CameraPathPanel
 
 PREVIEW_SECONDS = 0.07  # a moving camera's frame budget: ≥ 10 frames per second with overhead
 SETTLE_SECONDS = 0.15  # a camera still for this long gets its full-size frame
@@ -75,12 +72,24 @@ class Target:
         )  # fmt: skip
 
 
+AS_TRAINED, UNIFORM = "as trained", "uniform posts"  # the posts dropdown's fixed choices
+
+
+def posts_choices(target: Target) -> tuple[str, ...]:
+    """The posts dropdown: as trained (a run with a sampler), uniform posts, and the posts of
+    every sampler that works untrained (e.g. ``hierarchical posts``) where the model takes one
+    at render time (AutoInt: ``FieldRenderOptions.sampler``)."""
+    first = (AS_TRAINED,) if target.has_sampler else ()
+    takes = hasattr(target.options(None, True), "sampler")
+    return (*first, UNIFORM, *(f"{k} posts" for k in untrained_kinds() if takes))
+
+
 @dataclass
 class Settings:
     """The controls every browser shares."""
 
     sections: int | None
-    sampler: bool
+    posts: str  # a `posts_choices` entry
     output: str = "rgb"
     inspect: bool = False
 
@@ -107,7 +116,7 @@ class FrameStats:
     size: tuple[int, int] = (0, 0)
     evals: tuple[int, float] = (0, 0.0)
     n_sections: int | None = None
-    sampler: bool = False
+    posts: str = ""  # what placed the sections (a `posts_choices` entry)
     psnr: float | None = None
     view: str = ""
 
@@ -128,11 +137,9 @@ class Viewer:
         scene = target.source.scene
         self.k0 = scene.intrinsics[0]
         self.full_short = size or min(self.k0.height, self.k0.width)
-        self.settings = Settings(target.sections, target.has_sampler)
+        self.settings = Settings(target.sections, posts_choices(target)[0])
+        self._untrained: dict[str, object] = {}  # kind → its sampler, built once
         self.clients: dict[int, ClientView] = {}
-        self.keyframes: list[np.ndarray] = []  # camera-to-world [4, 4] of the camera path
-        self.markers: list = []  # their frusta in the scene
-        self.frustum_scale = 0.1
         self.stats = FrameStats()
         self.seconds_per_ray = 0.0  # measured on earlier frames
         self.wake = threading.Event()
@@ -269,7 +276,7 @@ class Viewer:
         with self.target.lock:
             frame = render_frame(
                 self.target.model, self.target.source, c2w, k,
-                self.target.options(settings.sections, settings.sampler), self.target.device,
+                self._options(settings), self.target.device,
                 self.target.chunk, evals_map=output == "evaluations per ray",
             )  # fmt: skip
         rays = frame.height * frame.width
@@ -286,11 +293,28 @@ class Viewer:
         view.rendered, view.full = version, full
         self.stats = FrameStats(
             self.stats.count + 1, frame.seconds, (frame.width, frame.height),
-            (frame.evals_per_ray, frame.evals_per_ray_actual), frame.n_sections, frame.sampler,
-            psnr, "" if at is None else f"{at[0]} view {at[1]}",
+            (frame.evals_per_ray, frame.evals_per_ray_actual), frame.n_sections,
+            settings.posts if frame.sampler else UNIFORM, psnr,
+            "" if at is None else f"{at[0]} view {at[1]}",
         )  # fmt: skip
         self._show_stats()
         return True
+
+    def _placement(self, settings: Settings) -> tuple[bool, object]:
+        """(whether a sampler places the posts, the untrained sampler that does or None)."""
+        kind = settings.posts.removesuffix(" posts")
+        if kind in untrained_kinds():
+            if kind not in self._untrained:
+                built = untrained_sampler(kind, self.target.sections or 1)
+                self._untrained[kind] = built.to(self.target.device)
+            return True, self._untrained[kind]
+        return settings.posts != UNIFORM, None
+
+    def _options(self, settings: Settings) -> RenderOptions:
+        """The render options of the panel's settings."""
+        use, sampler = self._placement(settings)
+        options = self.target.options(settings.sections, use)
+        return options if sampler is None else dataclasses.replace(options, sampler=sampler)
 
     def _intrinsics(self, at, fov: float, aspect: float, full: bool) -> Intrinsics:
         """A scene view's own intrinsics at full size (so its ground truth compares), else the
@@ -338,13 +362,9 @@ class Viewer:
                     "N sections", 1, MAX_SECTIONS, 1, min(target.sections, MAX_SECTIONS)
                 )
                 self.n_slider.on_update(lambda _: self._set(sections=int(self.n_slider.value)))
-                choices = (
-                    ("as trained", "uniform posts") if target.has_sampler else ("uniform posts",)
-                )
-                self.sampler_dd = gui.add_dropdown("posts", choices, initial_value=choices[0])
-                self.sampler_dd.on_update(
-                    lambda _: self._set(sampler=self.sampler_dd.value == "as trained")
-                )
+                choices = posts_choices(target)
+                self.posts_dd = gui.add_dropdown("posts", choices, initial_value=choices[0])
+                self.posts_dd.on_update(lambda _: self._set(posts=self.posts_dd.value))
             self.output_dd = gui.add_dropdown("output", OUTPUTS, initial_value="rgb")
             self.output_dd.on_update(lambda _: self._set(output=self.output_dd.value))
         with gui.add_folder("Views"):
@@ -360,19 +380,9 @@ class Viewer:
             )
             self.inspect_img = gui.add_image(np.full((8, 8, 3), 255, np.uint8), visible=False)
         self.server.scene.on_click()(self._clicked)
-        with gui.add_folder("Camera path", expand_by_default=False):
-            add = gui.add_button("add keyframe (current view)")
-            add.on_click(lambda event: self._add_keyframe(event.client))
-            clear = gui.add_button("clear keyframes")
-            clear.on_click(lambda _: self._clear_keyframes())
-            self.seconds_num = gui.add_number("seconds", 4.0, min=0.5, max=600.0, step=0.5)
-            self.fps_num = gui.add_number("fps", 24, min=1, max=120, step=1)
-            preview = gui.add_button("preview path")
-            preview.on_click(lambda event: self._preview_path(event.client))
-            self.path_name = gui.add_text("file name", "camera_path")
-            save = gui.add_button("save camera path")
-            save.on_click(lambda event: self._save_path(event.client))
-            self.path_md = gui.add_markdown("no keyframes")
+        self.path = CameraPathPanel(
+            gui, self.server.scene, self.target.folder, self.full_short, self._play
+        )
         self.train_md = gui.add_markdown("")
 
     def _set(self, **changes) -> None:
@@ -390,7 +400,7 @@ class Viewer:
     def _show_stats(self) -> None:
         s = self.stats
         posts = "" if s.n_sections is None else f" · N = {s.n_sections}"
-        posts += " (sampler)" if s.sampler else (" (uniform)" if s.n_sections else "")
+        posts += f" ({s.posts})" if s.n_sections else ""
         lines = [
             f"**frame {s.count}** · {s.seconds * 1e3:.1f} ms · {s.size[0]}×{s.size[1]}{posts}",
             f"evaluations per ray: {s.evals[0]} nominal, {s.evals[1]:.1f} actual",
@@ -408,7 +418,7 @@ class Viewer:
         poses = np.asarray(scene.poses)
         centres = poses[np.asarray(train, int), :3, 3] if len(train) else poses[:, :3, 3]
         scale = 0.05 * float(np.linalg.norm(centres - centres.mean(0), axis=-1).mean() or 1.0)
-        self.frustum_scale = scale
+        self.path.frustum_scale = scale
         for index, i in enumerate(train):
             k = scene.intrinsics[int(i)]
             wxyz, position = c2w_to_viser(poses[int(i)])
@@ -441,8 +451,9 @@ class Viewer:
         near, far = source.scene.view_near_far(0)
         ray = Rays.from_world(o, d, up, near, far, source.ndc, source.box)
         n = self.settings.sections or self.target.sections or 1
+        use, sampler = self._placement(self.settings)
         with self.target.lock:
-            probe = probe_ray(self.target.model, ray, n, self.settings.sampler)
+            probe = probe_ray(self.target.model, ray, n, use, sampler=sampler)
         if probe is None:
             self.inspect_md.content = "that ray misses the scene (it renders the background)"
             self.inspect_img.visible = False
@@ -455,83 +466,20 @@ class Viewer:
             f"t = {peak:.2f}; posts {', '.join(f'{p:.2f}' for p in probe.posts)}"
         )
 
-    # -- camera paths ---------------------------------------------------------------------------
-    def _client_pose(self, client) -> tuple[np.ndarray, float]:
-        return viser_to_c2w(client.camera.wxyz, client.camera.position), float(client.camera.fov)
-
-    def _add_keyframe(self, client) -> None:
-        if client is None:
-            return
-        pose, fov = self._client_pose(client)
-        if not self.keyframes:
-            self.path_fov, self.path_aspect = fov, float(client.camera.aspect)
-        self.keyframes.append(pose)
-        marker = self.server.scene.add_camera_frustum(
-            f"/keyframes/{len(self.keyframes)}", fov, self.path_aspect, scale=self.frustum_scale,
-            color=(230, 120, 40), wxyz=c2w_to_viser(pose)[0], position=pose[:3, 3],
-        )  # fmt: skip
-        self.markers.append(marker)
-        self.path_md.content = f"{len(self.keyframes)} keyframe(s)"
-
-    def _clear_keyframes(self) -> None:
-        self.keyframes.clear()
-        for marker in self.markers:
-            marker.remove()
-        self.markers.clear()
-        self.path_md.content = "no keyframes"
-
-    def path_poses(self) -> np.ndarray:
-        """The camera path's frames [m, 4, 4]: the keyframes interpolated at the panel's
-        seconds × fps."""
-        frames = max(1, round(float(self.seconds_num.value) * float(self.fps_num.value)))
-        return interpolate_path(self.keyframes, frames)
-
-    def _preview_path(self, client) -> None:
+    def _play(self, client, poses: np.ndarray, fps: float) -> None:
+        """Move ``client``'s camera through ``poses`` at ``fps`` (frames at preview size)."""
         view = None if client is None else self.clients.get(client.client_id)
-        if view is None or not self.keyframes:
+        if view is None:
             return
         view.playing = True
         try:
-            for pose in self.path_poses():
+            for pose in poses:
                 wxyz, position = c2w_to_viser(pose)
                 with client.atomic():
                     client.camera.wxyz = wxyz
                     client.camera.position = position
-                time.sleep(1.0 / float(self.fps_num.value))
+                time.sleep(1.0 / fps)
         finally:
             view.playing = False
             view.version += 1
             self.wake.set()
-
-    def save_path(self, name: str) -> Path:
-        """Write the camera path as nerfstudio camera-path JSON to
-        ``RUN/camera_paths/<name>.json`` (what ``autoint render --camera-path`` renders)."""
-        if self.target.folder is None:
-            raise UserError("camera path: no run folder to save it in")
-        if not self.keyframes:
-            raise UserError("camera path: add a keyframe first")
-        stem = "".join(c for c in name.strip() if c.isalnum() or c in "-_.") or "camera_path"
-        height, width = frame_size(self.full_short, self.path_aspect)
-        data = camera_path_json(
-            self.path_poses(), math.degrees(self.path_fov), height, width,
-            float(self.fps_num.value),
-        )  # fmt: skip
-        data["keyframe_poses"] = [k.reshape(-1).tolist() for k in self.keyframes]
-        path = self.target.folder / "camera_paths" / f"{stem.removesuffix('.json')}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_json(path, data, indent=1)
-        return path
-
-    def _save_path(self, client) -> None:
-        try:
-            path = self.save_path(str(self.path_name.value))
-        except UserError as e:
-            self.path_md.content = str(e)
-            return
-        except OSError as e:
-            self.path_md.content = f"not saved: {e.strerror}"
-            return
-        self.path_md.content = (
-            f"saved {path} ({len(self.path_poses())} frames); render it with "
-            f"`autoint render {self.target.folder} --camera-path {path}`"
-        )

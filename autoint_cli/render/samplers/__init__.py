@@ -9,8 +9,10 @@ from .registry import (
     sampler_names,
     sampler_spec,
     sampler_specs,
+    untrained_kinds,
+    untrained_sampler,
 )
 
 __all__ = ["Probe", "RaySamples", "Sampler", "SamplerConfig", "SamplerSpec", "build_sampler"]
 __all__ += ["default_settings", "register", "registered", "sampler_names", "sampler_spec"]
-__all__ += ["sampler_specs", "uniform_samples"]
+__all__ += ["sampler_specs", "uniform_samples", "untrained_kinds", "untrained_sampler"]

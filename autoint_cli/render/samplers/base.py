@@ -127,6 +127,9 @@ class Sampler(nn.Module):
     any_n: bool = True
     #: how the model reads the distances: "posts" (AutoInt) or "points" (NeRF sets it)
     reads: str = "posts"
+    #: whether it works untrained (nothing learned, no state kept): a render may put it in
+    #: place of the one a run trained (`registry.untrained_sampler`)
+    untrained: bool = False
 
     def __init__(self, settings: SamplerConfig, n: int):
         super().__init__()

@@ -164,6 +164,7 @@ class HierarchicalSampler(Sampler):
     """Posts at the quantiles of the probe's coarse pass (see the module)."""
 
     probes = True
+    untrained = True
 
     def sample(
         self,

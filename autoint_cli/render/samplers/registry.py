@@ -62,6 +62,29 @@ def build_sampler(settings: SamplerConfig, n: int) -> Sampler:
     return sampler_spec(settings.kind).build(settings, n)
 
 
+def untrained_kinds() -> tuple[str, ...]:
+    """The kinds that place posts untrained (`Sampler.untrained`, uniform left out): any
+    AutoInt run can render with them, e.g. ``("hierarchical",)``."""
+    return tuple(
+        k for k, s in _REGISTERED.items() if s.build.untrained and s.build.places and k != "uniform"
+    )
+
+
+def untrained_sampler(kind: str, n: int) -> Sampler:
+    """The sampler ``kind`` (one of `untrained_kinds`) at its default settings for a model
+    trained at N = ``n``, to render with in place of the run's
+    (``FieldRenderOptions(sampler=…)``).
+
+    Example::
+
+        opts = dataclasses.replace(run.options(), sampler=untrained_sampler("hierarchical", 8))
+        run.model.render(rays, bg, opts).evals_per_ray  # 9 posts + 17 coarse evaluations
+    """
+    if kind not in untrained_kinds():
+        raise KeyError(f"sampler {kind!r}: not one of the untrained {', '.join(untrained_kinds())}")
+    return build_sampler(default_settings(kind), n)
+
+
 def default_settings(kind: str) -> SamplerConfig:
     """The default settings of the sampler ``kind``."""
     return sampler_spec(kind).config()

@@ -47,6 +47,7 @@ class UniformSampler(Sampler):
     """Uniform posts (AutoInt without a sampler), or NeRF's stratified linspace."""
 
     places = False
+    untrained = True
 
     def sample(
         self,
