@@ -8,6 +8,7 @@ from pathlib import Path
 from rich.console import Console
 
 from .. import distributed
+from ..errors import UserError
 from ..presets import resolve_config
 from ..progress import Progress
 from ..render.registry import model_spec
@@ -98,7 +99,6 @@ def training_progress(trainer: Trainer, console: Console) -> Progress:
 
 def live_viewer(port: int, console: Console):
     """The `LiveViewer` of ``--viewer PORT`` (checked before training starts)."""
-    from ..errors import UserError
     from ..viewer import require_viser
     from ..viewer.live import LiveViewer
 

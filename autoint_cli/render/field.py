@@ -19,6 +19,7 @@ from torch import Tensor, nn
 
 from ..budget import mlp_params, require_model_fits
 from ..config import ConfigValueError
+from ..engine import evaluate
 from ..rays import Rays
 from .aabb import render_hits
 from .compositing import add_background, composite, safe_divide, weights_from_optical_depth
@@ -440,8 +441,6 @@ class RadianceField(nn.Module):
         Outside autograd this is the inference path: `torch.inference_mode` and the engine's
         plain-tensor primal pass (fused Linear+activation kernels on CPU).
         """
-        from ..engine import evaluate
-
         if torch.is_grad_enabled():
             return self._evaluate(self._inputs(rays, t), grad=False)
         with torch.inference_mode():

@@ -24,7 +24,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from ..errors import UserError
-from ..fileio import read_json, write_json, write_text
+from ..fileio import read_json, save_figure, write_json, write_text
 from ..jobs import Job, run_all
 
 
@@ -247,8 +247,6 @@ def plot_psnr(args, rows: dict[str, dict], path: Path) -> Path:
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from ..fileio import save_figure
-
     fig, axes = plt.subplots(1, len(args.settings), figsize=(4.5 * len(args.settings), 3.6),
                              dpi=100, layout="constrained", squeeze=False)  # fmt: skip
     for ax, setting in zip(axes[0], args.settings, strict=True):
@@ -283,8 +281,6 @@ def plot_posts(args, rows: dict[str, dict], n: int, path: Path) -> Path:
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
-
-    from ..fileio import save_figure
 
     settings = [s for s in args.settings if any(k.startswith(f"{s}/N{n}_") for k in rows)]
     if not settings:

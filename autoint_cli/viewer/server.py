@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..data.scene import Intrinsics
-from ..rays import SceneRaySource
+from ..rays import Rays, SceneRaySource
 from ..render.model import RenderOptions
 from ..render.samplers import untrained_kinds, untrained_sampler
 from . import require_viser
@@ -441,8 +441,6 @@ class Viewer:
             self.wake.set()
 
     def _inspect(self, event) -> None:
-        from ..rays import Rays
-
         o = torch.tensor([event.ray_origin], dtype=torch.float32)
         d = torch.tensor([event.ray_direction], dtype=torch.float32)
         camera = event.client.camera
