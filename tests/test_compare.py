@@ -212,3 +212,33 @@ def test_merge_two_seeds_of_one_scene(tmp_path, capsys):
     )
     assert "- lego_s1: PASS: autoint8_paper (24.90 dB) renders 4.0× faster" in text
     assert main(["compare", "--merge", str(tmp_path)]) == 2  # not a compare output
+
+
+def test_curves_are_told_apart_by_n_and_scores_are_reused(tmp_path):
+    """Two AutoInt rows of one posts label at different N keep two curves; a row scored after
+    the run's latest checkpoint with the same request is reused, else rendered again."""
+    rows = {
+        "autoint8_uniform": {**row("AutoInt (uniform posts)", 8, 24.0, 9, 9.0),
+                             "curve": [[60.0, 20.0], [120.0, 24.0]]},
+        "autoint16_uniform": {**row("AutoInt (uniform posts)", 16, 23.0, 17, 17.0),
+                              "curve": [[60.0, 19.0], [120.0, 23.0]]},
+    }  # fmt: skip
+    assert list(compare.curves(rows)) == [
+        "AutoInt (uniform posts) N=8",
+        "AutoInt (uniform posts) N=16",
+    ]
+    lines = compare.time_to_quality(rows)
+    assert lines[2] == "| AutoInt (uniform posts) N=8 | 2.0 min | 1.8 min |"  # 23 dB: 105 s
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    ckpt = run / "checkpoints" / "step-00000010.pt"
+    ckpt.write_bytes(b"")
+    wanted = compare.request(compare.Settings())
+    assert not compare.scored(run, wanted)  # nothing scored yet
+    (run / "compare_row.json").write_text(json.dumps({"request": wanted, "psnr": 20.0}))
+    os.utime(ckpt, (1, 1))
+    assert compare.scored(run, wanted)
+    assert not compare.scored(run, {**wanted, "every": 2})  # another view subset
+    os.utime(ckpt, None)  # trained on since
+    os.utime(run / "compare_row.json", (1, 1))
+    assert not compare.scored(run, wanted)

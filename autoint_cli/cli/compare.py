@@ -38,8 +38,8 @@ def register(sub) -> None:
         "score snapshots at every tenth of the budget (time to quality) and time one frame per "
         "method in --rounds interleaved rounds. Writes OUT/results.json, OUT/table.md (the "
         "Pareto front of speed against PSNR starred), OUT/frontier.png and OUT/curves.png and "
-        "prints the table with the targets. "
-        "Finished run folders are reused. Plumbing smoke: autoint compare builtin --minutes 0.1",
+        "prints the table with the targets. Finished run folders are reused, and their scores "
+        "where nothing changed. Plumbing smoke: autoint compare builtin --minutes 0.1",
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="Blender or LLFF folders, or builtin")
     p.add_argument("--minutes", type=float, default=30.0, help="training budget per method")

@@ -12,7 +12,8 @@ Three phases, each in processes of their own (`autoint_cli.jobs`, ``threads`` to
    time, so other users of a shared machine do not shrink one method's budget more than
    another's), ``parallel`` at a time; a run folder that spent its budget is reused.
 2. ``autoint compare --worker RUN``: render every ``every``-th test view into
-   ``RUN/renders/test`` (``autoint eval`` reuses them) → ``RUN/compare_row.json``.
+   ``RUN/renders/test`` (``autoint eval`` reuses them) → ``RUN/compare_row.json``; a row newer
+   than the run's latest checkpoint, scored with the same views, LPIPS and device, is reused.
 3. ``autoint compare --timing RUN…``: one frame (test view 0) of every method in ``rounds``
    interleaved rounds (A B C D, B C D A, …) in one process: ms/frame is the median over rounds,
    the speed-up the median of NeRF's time over the method's in the same round, with min–max.
@@ -36,6 +37,7 @@ from ..device import synchronize
 from ..errors import UserError
 from ..evaluation.evaluate import scoring_tools
 from ..evaluation.quality_curves import plot_curves, time_to_quality_lines
+from ..evaluation.records import row_label
 from ..evaluation.speed import SpeedPoint, pareto_front, plot_speed
 from ..fileio import read_json, write_json, write_text
 from ..jobs import Job, run_all, thread_env
@@ -171,6 +173,20 @@ def _autoint(*args: str) -> list[str]:
     return [sys.executable, "-m", "autoint_cli", *args]
 
 
+def request(s: Settings) -> dict:
+    """What a row's scores depend on besides the weights: the view subset, LPIPS, the device."""
+    return {"every": s.every, "lpips": s.lpips, "device": s.device}
+
+
+def scored(run_dir: Path, wanted: dict) -> bool:
+    """Whether ``run_dir/compare_row.json`` holds the scores of its latest checkpoint under
+    ``wanted`` (`request`): then `compare` reuses the row instead of rendering again."""
+    path, ckpt = run_dir / "compare_row.json", latest_checkpoint(run_dir)
+    if not path.is_file() or ckpt is None or path.stat().st_mtime < ckpt.stat().st_mtime:
+        return False
+    return read_json(path).get("request") == wanted
+
+
 def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = "cpu") -> dict:
     """Render the test split of one trained run → its row of the table (no timing): the
     scene's value of every registered metric (`Run.evaluate`, the one evaluation path), and
@@ -179,7 +195,7 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = 
 
     if threads:
         torch.set_num_threads(threads)
-    device = torch.device(device)
+    device, every_asked = torch.device(device), every
     run = open_run(run_dir, device)
     every = every or views_every(run.source.num_views("test"))
     tools = scoring_tools(lpips, device)
@@ -187,6 +203,7 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = 
         (e,) = run.evaluate("test", every=every, tools=tools, save_float=True)  # as trained
     state, stats = run.state, e.stats
     return {
+        "request": {"every": every_asked, "lpips": lpips, "device": str(device)},
         "method": run.spec.label,
         "N": run.sections,
         **e.scene.values,
@@ -354,10 +371,14 @@ def targets(rows: dict[str, dict]) -> list[str]:
     return out
 
 
+def curves(rows: dict[str, dict]) -> dict[str, list]:
+    """Row label with its N (``AutoInt (uniform posts) N=8``) → its time-to-quality curve."""
+    return {row_label(r["method"], r["N"]): r.get("curve") or [] for r in rows.values()}
+
+
 def time_to_quality(rows: dict[str, dict]) -> list[str]:
     """Per method, the training time it needs to reach each other method's final PSNR."""
-    curves = {r["method"]: r.get("curve") or [] for r in rows.values()}
-    return time_to_quality_lines(curves)
+    return time_to_quality_lines(curves(rows))
 
 
 def scene_name(scene: str) -> str:
@@ -383,7 +404,8 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     print(f"rendering the test views ({subset}), {s.parallel} at a time", flush=True)
     flags = ["--every", str(s.every), "--threads", str(s.threads), "--lpips", s.lpips]
     flags += ["--device", s.device]
-    worker = {m: _autoint("compare", "--worker", str(out / m), *flags) for m in todo}
+    todo_rows = [m for m in todo if not scored(out / m, request(s))]
+    worker = {m: _autoint("compare", "--worker", str(out / m), *flags) for m in todo_rows}
     _run_all([Job(m, c, out / f"{m}.eval.log", s.threads) for m, c in worker.items()], s.parallel)
     rows = {m: read_json(out / m / "compare_row.json") for m in todo}
     for name, row in rows.items():  # the table tells the rows apart by posts and sampling
@@ -408,8 +430,7 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     )
     title = f"{scene_name(scene)}, {s.minutes:g} {s.clock} min per method"
     plot_speed([speed_point(r) for r in rows.values()], out / "frontier.png", title)
-    plot_curves({r["method"]: r.get("curve") or [] for r in rows.values()}, out / "curves.png",
-                title)  # fmt: skip
+    plot_curves(curves(rows), out / "curves.png", title)
     quality = [
         f"Time to quality (training {s.clock} time to reach each final PSNR, first "
         f"{CURVE_VIEWS} views of the subset, snapshots every tenth of the budget):",
