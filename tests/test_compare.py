@@ -231,14 +231,14 @@ def test_curves_are_told_apart_by_n_and_scores_are_reused(tmp_path):
     assert lines[2] == "| AutoInt (uniform posts) N=8 | 2.0 min | 1.8 min |"  # 23 dB: 105 s
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
-    ckpt = run / "checkpoints" / "step-00000010.pt"
-    ckpt.write_bytes(b"")
+    (run / "checkpoints" / "step-00000010.pt").write_bytes(b"")
     wanted = compare.request(compare.Settings())
     assert not compare.scored(run, wanted)  # nothing scored yet
-    (run / "compare_row.json").write_text(json.dumps({"request": wanted, "psnr": 20.0}))
-    os.utime(ckpt, (1, 1))
+    row_at = {"request": wanted, "checkpoint": "step-00000010.pt", "psnr": 20.0}
+    (run / "compare_row.json").write_text(json.dumps(row_at))
+    assert compare.scored(run, wanted)
+    (run / "checkpoints" / "step-00000010.pt").write_bytes(b"x")  # a spent run saved again
     assert compare.scored(run, wanted)
     assert not compare.scored(run, {**wanted, "every": 2})  # another view subset
-    os.utime(ckpt, None)  # trained on since
-    os.utime(run / "compare_row.json", (1, 1))
+    (run / "checkpoints" / "step-00000020.pt").write_bytes(b"")  # trained on since
     assert not compare.scored(run, wanted)

@@ -12,8 +12,8 @@ Three phases, each in processes of their own (`autoint_cli.jobs`, ``threads`` to
    time, so other users of a shared machine do not shrink one method's budget more than
    another's), ``parallel`` at a time; a run folder that spent its budget is reused.
 2. ``autoint compare --worker RUN``: render every ``every``-th test view into
-   ``RUN/renders/test`` (``autoint eval`` reuses them) → ``RUN/compare_row.json``; a row newer
-   than the run's latest checkpoint, scored with the same views, LPIPS and device, is reused.
+   ``RUN/renders/test`` (``autoint eval`` reuses them) → ``RUN/compare_row.json``; a row of
+   the run's latest checkpoint, scored with the same views, LPIPS and device, is reused.
 3. ``autoint compare --timing RUN…``: one frame (test view 0) of every method in ``rounds``
    interleaved rounds (A B C D, B C D A, …) in one process: ms/frame is the median over rounds,
    the speed-up the median of NeRF's time over the method's in the same round, with min–max.
@@ -179,12 +179,14 @@ def request(s: Settings) -> dict:
 
 
 def scored(run_dir: Path, wanted: dict) -> bool:
-    """Whether ``run_dir/compare_row.json`` holds the scores of its latest checkpoint under
-    ``wanted`` (`request`): then `compare` reuses the row instead of rendering again."""
+    """Whether ``run_dir/compare_row.json`` holds the scores of the run's latest checkpoint
+    (by its step: a spent run resumed by `compare` saves the same step again) under ``wanted``
+    (`request`): then `compare` reuses the row instead of rendering again."""
     path, ckpt = run_dir / "compare_row.json", latest_checkpoint(run_dir)
-    if not path.is_file() or ckpt is None or path.stat().st_mtime < ckpt.stat().st_mtime:
+    if not path.is_file() or ckpt is None:
         return False
-    return read_json(path).get("request") == wanted
+    row = read_json(path)
+    return row.get("request") == wanted and row.get("checkpoint") == ckpt.name
 
 
 def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = "cpu") -> dict:
@@ -204,6 +206,7 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = 
     state, stats = run.state, e.stats
     return {
         "request": {"every": every_asked, "lpips": lpips, "device": str(device)},
+        "checkpoint": latest_checkpoint(run_dir).name,
         "method": run.spec.label,
         "N": run.sections,
         **e.scene.values,
