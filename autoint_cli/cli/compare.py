@@ -101,7 +101,8 @@ def register(sub) -> None:
         nargs="+",
         metavar="OUT",
         help="print finished compare outputs (scenes × seeds, e.g. --set train.seed=1) as one "
-        "table per scene: PSNR mean [min–max] over seeds, and the frontier's target per seed",
+        "table per scene: PSNR mean [min–max] over seeds, and the frontier's target per seed "
+        "(default: none: train and compare)",
     )
     p.add_argument("--worker", type=Path, help=argparse.SUPPRESS)  # phase 2 of one run
     p.add_argument("--timing", type=Path, nargs="+", help=argparse.SUPPRESS)  # phase 3
