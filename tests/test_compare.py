@@ -232,7 +232,8 @@ def test_curves_are_told_apart_by_n_and_scores_are_reused(tmp_path):
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "step-00000010.pt").write_bytes(b"")
-    wanted = compare.request(compare.Settings())
+    s = compare.Settings()
+    wanted = compare.request(s.every, s.lpips, s.device)
     assert not compare.scored(run, wanted)  # nothing scored yet
     row_at = {"request": wanted, "checkpoint": "step-00000010.pt", "psnr": 20.0}
     (run / "compare_row.json").write_text(json.dumps(row_at))

@@ -204,7 +204,7 @@ class RadianceField(nn.Module):
         N (the paper's: its trained N only), else uniform; ``use_sampler=False`` takes uniform
         posts at every N. ``generator``/``train``: a sampler's stratified training draws.
         ``sampler``: this one instead of the run's (`FieldRenderOptions.sampler`)."""
-        placer = self.sampler if sampler is None else sampler
+        placer = self._placer(sampler)
         if use_sampler and placer.serves(n_sections):
             return placer.sample(rays, n_sections, self.probe, generator, train)
         return uniform_samples(rays, n_sections or self.cfg.n_sections)
@@ -334,7 +334,7 @@ class RadianceField(nn.Module):
         if not self._uses_sampler(options.n_sections, options.use_sampler, options.sampler):
             return float(total)
         # the sampler's own network, and its probe points (the density network each)
-        placer = options.sampler or self.sampler
+        placer = self._placer(options.sampler)
         return float(total + placer.flops_per_ray(n, linear_flops(self.nets[0])))
 
     # -- training: grad networks sampled inside sections --------------------------------------
@@ -410,7 +410,7 @@ class RadianceField(nn.Module):
             out["evals_per_ray"], out["evals_per_ray_actual"]  # tensor(67), tensor(41.3)
         """
         o = options
-        placer = o.sampler or self.sampler
+        placer = self._placer(o.sampler)
         if o.use_sampler:
             rays = placer.narrow(rays)  # e.g. the grid's empty rays: no network call
         out = render_hits(self._integral, rays, background, o)
@@ -426,14 +426,19 @@ class RadianceField(nn.Module):
     ) -> bool:
         """Whether a sampler that follows the scene (``sampler``, else the run's) places the
         posts at ``n_sections``."""
-        placer = self.sampler if sampler is None else sampler
+        placer = self._placer(sampler)
         return use_sampler and placer.places and placer.serves(n_sections)
 
     def _sampler_evals(self, n: int, uses: bool, sampler: Sampler | None = None) -> int:
         """Network evaluations per ray that place the posts: the sampling network once, the
         hierarchical sampler's coarse pass N_c + 1 (the density network), the grid sampler and
         uniform posts 0 (grid lookups are no network evaluation)."""
-        return (sampler or self.sampler).evals_per_ray(n) if uses else 0
+        return self._placer(sampler).evals_per_ray(n) if uses else 0
+
+    def _placer(self, sampler: Sampler | None) -> Sampler:
+        """The sampler that places the posts: ``sampler`` (`FieldRenderOptions.sampler`), else
+        the run's."""
+        return self.sampler if sampler is None else sampler
 
     def _phi(self, rays: Rays, t: Tensor, dtype: torch.dtype | None) -> Tensor:
         """Φ at distances t [n_rays, P] → [n_rays, P, 4] (σ, r, g, b).

@@ -173,9 +173,10 @@ def _autoint(*args: str) -> list[str]:
     return [sys.executable, "-m", "autoint_cli", *args]
 
 
-def request(s: Settings) -> dict:
-    """What a row's scores depend on besides the weights: the view subset, LPIPS, the device."""
-    return {"every": s.every, "lpips": s.lpips, "device": s.device}
+def request(every: int, lpips: str, device) -> dict:
+    """What a row's scores depend on besides the weights: the view subset asked for (0: the
+    default), LPIPS, the device."""
+    return {"every": every, "lpips": lpips, "device": str(device)}
 
 
 def scored(run_dir: Path, wanted: dict) -> bool:
@@ -205,7 +206,7 @@ def evaluate(run_dir: Path, every: int, threads: int, lpips: str, device: str = 
         (e,) = run.evaluate("test", every=every, tools=tools, save_float=True)  # as trained
     state, stats = run.state, e.stats
     return {
-        "request": {"every": every_asked, "lpips": lpips, "device": str(device)},
+        "request": request(every_asked, lpips, device),
         "checkpoint": latest_checkpoint(run_dir).name,
         "method": run.spec.label,
         "N": run.sections,
@@ -407,7 +408,8 @@ def compare(scene: str, out: Path, s: Settings) -> str:
     print(f"rendering the test views ({subset}), {s.parallel} at a time", flush=True)
     flags = ["--every", str(s.every), "--threads", str(s.threads), "--lpips", s.lpips]
     flags += ["--device", s.device]
-    todo_rows = [m for m in todo if not scored(out / m, request(s))]
+    wanted = request(s.every, s.lpips, s.device)
+    todo_rows = [m for m in todo if not scored(out / m, wanted)]
     worker = {m: _autoint("compare", "--worker", str(out / m), *flags) for m in todo_rows}
     _run_all([Job(m, c, out / f"{m}.eval.log", s.threads) for m, c in worker.items()], s.parallel)
     rows = {m: read_json(out / m / "compare_row.json") for m in todo}
